@@ -1,0 +1,337 @@
+//! # Control laws: the SMC of eq. 27, a PID baseline, open loop, and the rod state observer
+//!
+//! [`Controller`] is the core one control period calls: measured rod length (mm) and the
+//! reference of the same instant ([`RodReference`]) in, a motor speed command (rpm, ±max speed)
+//! and the law's internals ([`ControlOutput`]) out. It holds one law ([`ControllerKind`]) and a
+//! [`RodObserver`] that gives x, ẋ, ẍ from the quantised rod length and the command sent.
+//! No I/O; the period is fixed at construction, time advances one period per `step`.
+//!
+//! ## The control-oriented model (a deliberate departure from eq. 26's coefficients)
+//! The paper writes the plant as x‴ = f(x, ẋ, ẍ) + b·u (eq. 23/26) with
+//! a1 = 4βₑĀ²/(mVₜ) + K/m ≈ 7.9·10⁶ s⁻² and b = 4βₑĀDₘ/(mVₜs̃ᵣ): those coefficients describe
+//! the ≈ 400 Hz hydraulic mode (oil compliance against the moved mass). A 500 Hz loop samples
+//! below that mode's Nyquist rate and cannot cancel it; the literal law is ill-conditioned
+//! (û/b̂ differences of 10⁶-size terms). What the controller does see is the motor drive's
+//! velocity loop (≈ 20 Hz, ζ ≈ 0.8), the pump's flow-to-speed gain and the leakage. We keep the
+//! structure of eq. 23–27 exactly and use those dynamics ([`ControlModel`]):
+//! x‴ = −a1·ẋ − a2·ẍ + b·u with a1 = ω_m² (1/s²), a2 = 2ζω_m (1/s), b = G·ω_m²
+//! (mm/s³ per rpm), G the rod-speed gain (mm/s per rpm), G_ext = Dₘ/(6·60·A1) when extending
+//! and G_ret = Dₘ/(6·60·A2) when retracting. The hydraulic mode is left to the plant's own
+//! damping and to the robustness margin; b ∝ 1/m over the mass range as in eq. 26 gives
+//! β = √(1.8/1.4) and b̂ = √(b_min·b_max). This choice is dimensionally consistent and is
+//! stated in the project notes.
+//!
+//! Corrections of the printed equations (DESIGN §7): û = −f̂ + x_d‴ − 2λë − λ²ė (one
+//! derivative higher than printed), β = √(b_max/b_min) ≥ 1.
+//!
+//! ## Defaults and what they achieve
+//! Tuned on the test plant of `control/closed_loop_tests.rs` (2nd-order 20 Hz ζ 0.8 motor,
+//! 60 000 rpm/s, ±5000 rpm, A1/A2 gains with 3 % leakage loss, rod quantised to 0.15 mm, ZOH)
+//! on the paper's 0.1 Hz sine 139.05 → 38.9 mm: see [`SmcConfig`], [`PidConfig`],
+//! [`ObserverConfig`] for the values; the tests assert the SMC's max |error| ≤ 0.25 mm over
+//! 10–30 s at 500 Hz and 1 kHz.
+//!
+//! ## Inputs that are not numbers
+//! A non-finite measurement or reference gives a hold: speed 0 rpm, `hold = true`. The
+//! observer then skips its correction but still predicts with the 0 rpm actually sent, the PID
+//! does not integrate; nothing non-finite enters any state.
+
+mod model;
+mod observer;
+mod pid;
+mod smc;
+
+#[cfg(test)]
+mod closed_loop_tests;
+
+pub use model::{ControlModel, Direction, rod_gain_mm_s_per_rpm};
+pub use observer::{ObserverConfig, RodEstimate, RodObserver};
+pub use pid::{Pid, PidConfig, PidTerms};
+pub use smc::{Smc, SmcConfig, SmcTerms, sat, switching_gain};
+
+use crate::validate::{ConfigError, check_range, key, relation_error};
+
+/// Which law runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControllerKind {
+    /// Sliding mode control, eq. 27 (`"smc"`).
+    #[default]
+    Smc,
+    /// PID baseline (`"pid"`).
+    Pid,
+    /// Constant speed command, for identification (`"open-loop"`).
+    OpenLoop,
+}
+
+/// The `controller` section of a profile.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// The law that runs.
+    pub kind: ControllerKind,
+    /// Open loop only: the constant motor speed command, rpm (|speed| ≤ the model's max).
+    pub speed_rpm: f64,
+    /// SMC tuning.
+    pub smc: SmcConfig,
+    /// PID tuning.
+    pub pid: PidConfig,
+    /// Observer tuning.
+    pub observer: ObserverConfig,
+}
+
+impl ControllerConfig {
+    /// Checks every field of every subsection (`{prefix}.smc.…`, `{prefix}.pid.…`, …).
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        check_range(prefix, "speed_rpm", self.speed_rpm, -100_000.0, 100_000.0, "rpm")?;
+        self.smc.validate(&key(prefix, "smc"))?;
+        self.pid.validate(&key(prefix, "pid"))?;
+        self.observer.validate(&key(prefix, "observer"))
+    }
+}
+
+/// The reference for one instant: rod length and its first three time derivatives.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct RodReference {
+    /// x_d, mm.
+    pub rod_mm: f64,
+    /// ẋ_d, mm/s.
+    pub rod_mm_s: f64,
+    /// ẍ_d, mm/s².
+    pub rod_mm_s2: f64,
+    /// x_d‴, mm/s³.
+    pub rod_mm_s3: f64,
+}
+
+impl RodReference {
+    /// A reference at rest at `rod_mm`.
+    pub fn at_rest(rod_mm: f64) -> Self {
+        Self { rod_mm, ..Self::default() }
+    }
+
+    /// Whether all four values are finite.
+    pub fn is_finite(&self) -> bool {
+        self.rod_mm.is_finite()
+            && self.rod_mm_s.is_finite()
+            && self.rod_mm_s2.is_finite()
+            && self.rod_mm_s3.is_finite()
+    }
+}
+
+/// One period's result. Fields a law does not compute are 0 (e.g. `s`, `k` for PID).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlOutput {
+    /// Motor speed command, rpm, within ±max speed; 0 on hold.
+    pub speed_rpm: f64,
+    /// SMC sliding variable s, mm/s² (0 for other laws).
+    pub s: f64,
+    /// Measured rod length minus reference, mm (e = x − x_d; NaN on hold with bad inputs).
+    pub error_mm: f64,
+    /// SMC equivalent control û, mm/s³ (0 for other laws).
+    pub u_hat: f64,
+    /// SMC switching gain k, mm/s³ (0 for other laws).
+    pub k: f64,
+    /// The command was limited to ±max speed.
+    pub saturated: bool,
+    /// The inputs were not finite (or the observer had no first sample): the command is a
+    /// hold (0 rpm) and no law ran.
+    pub hold: bool,
+    /// Observer's rod length, mm (NaN before the first finite sample).
+    pub rod_est_mm: f64,
+    /// Observer's rod speed, mm/s.
+    pub rod_est_mm_s: f64,
+    /// Observer's rod acceleration, mm/s².
+    pub rod_est_mm_s2: f64,
+}
+
+#[derive(Debug, Clone)]
+enum Law {
+    Smc(Smc),
+    Pid(Pid),
+    OpenLoop { speed_rpm: f64 },
+}
+
+/// The controller core: one law plus the rod observer. See the module doc.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    kind: ControllerKind,
+    law: Law,
+    observer: RodObserver,
+}
+
+impl Controller {
+    /// Validates `cfg` (keys `controller.…`), `model` (keys `controller.model.…`) and
+    /// `period_s` (10 µs..=100 ms) and builds the controller; the observer starts at the first
+    /// finite measurement (or at [`Controller::reset`]).
+    pub fn new(cfg: &ControllerConfig, model: &ControlModel, period_s: f64) -> Result<Self, ConfigError> {
+        cfg.validate("controller")?;
+        model.validate("controller.model")?;
+        check_range("controller", "period_s", period_s, 1e-5, 0.1, "s")?;
+        let law = match cfg.kind {
+            ControllerKind::Smc => Law::Smc(Smc::new(&cfg.smc, model)),
+            ControllerKind::Pid => Law::Pid(Pid::new(&cfg.pid, model, period_s)),
+            ControllerKind::OpenLoop => {
+                if cfg.speed_rpm.abs() > model.max_speed_rpm {
+                    return Err(relation_error(
+                        "controller",
+                        "speed_rpm",
+                        format!("{} rpm", cfg.speed_rpm),
+                        &format!("-{0}..={0} rpm (the model's max_speed_rpm)", model.max_speed_rpm),
+                    ));
+                }
+                Law::OpenLoop { speed_rpm: cfg.speed_rpm }
+            }
+        };
+        Ok(Self { kind: cfg.kind, law, observer: RodObserver::new(&cfg.observer, model, period_s) })
+    }
+
+    /// The law that runs.
+    pub fn kind(&self) -> ControllerKind {
+        self.kind
+    }
+
+    /// The observer (for inspection: motor speed and bias estimates).
+    pub fn observer(&self) -> &RodObserver {
+        &self.observer
+    }
+
+    /// Starts the observer at rest at `rod_mm` (first sample, or after a hold) and clears the
+    /// PID's integrator. A non-finite `rod_mm` leaves the observer waiting for a sample.
+    pub fn reset(&mut self, rod_mm: f64) {
+        self.observer.reset(rod_mm);
+        if let Law::Pid(pid) = &mut self.law {
+            pid.reset(rod_mm);
+        }
+    }
+
+    /// One control period: measured rod length and the reference for the same instant →
+    /// motor speed command. Non-finite inputs give a hold (see the module doc).
+    pub fn step(&mut self, measured_rod_mm: f64, reference: &RodReference) -> ControlOutput {
+        let measured_ok = measured_rod_mm.is_finite();
+        if measured_ok && !self.observer.is_initialized() {
+            self.reset(measured_rod_mm);
+        }
+        self.observer.correct(measured_rod_mm);
+        let est = self.observer.estimate();
+        let mut out = ControlOutput {
+            speed_rpm: 0.0,
+            s: 0.0,
+            error_mm: measured_rod_mm - reference.rod_mm,
+            u_hat: 0.0,
+            k: 0.0,
+            saturated: false,
+            hold: false,
+            rod_est_mm: est.rod_mm,
+            rod_est_mm_s: est.rod_mm_s,
+            rod_est_mm_s2: est.rod_mm_s2,
+        };
+        if !(measured_ok && reference.is_finite() && self.observer.is_initialized()) {
+            if let Law::Pid(pid) = &mut self.law {
+                pid.skip();
+            }
+            out.hold = true;
+            self.observer.predict(0.0);
+            return out;
+        }
+        match &mut self.law {
+            Law::Smc(smc) => {
+                let t = smc.control(&est, reference);
+                out.speed_rpm = t.speed_rpm;
+                out.s = t.s;
+                out.u_hat = t.u_hat;
+                out.k = t.k;
+                out.saturated = t.saturated;
+            }
+            Law::Pid(pid) => {
+                let t = pid.control(measured_rod_mm, reference);
+                out.speed_rpm = t.speed_rpm;
+                out.saturated = t.saturated;
+            }
+            Law::OpenLoop { speed_rpm } => out.speed_rpm = *speed_rpm,
+        }
+        self.observer.predict(out.speed_rpm);
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn controller(kind: ControllerKind) -> Controller {
+        let cfg = ControllerConfig { kind, speed_rpm: 1200.0, ..ControllerConfig::default() };
+        Controller::new(&cfg, &ControlModel::default(), 0.002).unwrap()
+    }
+
+    #[test]
+    fn open_loop_returns_speed_rpm() {
+        let mut c = controller(ControllerKind::OpenLoop);
+        assert_eq!(c.kind(), ControllerKind::OpenLoop);
+        for k in 0..10 {
+            let out = c.step(50.0 + k as f64, &RodReference::at_rest(10.0));
+            assert_eq!(out.speed_rpm, 1200.0);
+            assert!(!out.hold && !out.saturated);
+        }
+        let cfg = ControllerConfig { kind: ControllerKind::OpenLoop, speed_rpm: 6000.0, ..Default::default() };
+        let e = Controller::new(&cfg, &ControlModel::default(), 0.002).unwrap_err();
+        assert_eq!(e.key, "controller.speed_rpm");
+    }
+
+    #[test]
+    fn non_finite_inputs_hold_without_corrupting_state() {
+        for kind in [ControllerKind::Smc, ControllerKind::Pid, ControllerKind::OpenLoop] {
+            let mut c = controller(kind);
+            let r = RodReference::at_rest(60.0);
+            c.step(50.0, &r);
+            c.step(50.0, &r);
+            let bad = [
+                (f64::NAN, r),
+                (f64::INFINITY, r),
+                (50.0, RodReference { rod_mm_s3: f64::NAN, ..r }),
+                (50.0, RodReference { rod_mm: f64::NEG_INFINITY, ..r }),
+            ];
+            for (y, rr) in bad {
+                let out = c.step(y, &rr);
+                assert!(out.hold, "{kind:?}");
+                assert_eq!(out.speed_rpm, 0.0);
+                assert!(out.rod_est_mm.is_finite() && out.rod_est_mm_s.is_finite());
+            }
+            let out = c.step(50.0, &r);
+            assert!(!out.hold);
+            assert!(out.speed_rpm.is_finite() && out.rod_est_mm.is_finite());
+            if kind != ControllerKind::OpenLoop {
+                assert!(out.speed_rpm > 0.0, "{kind:?}: 10 mm below the reference must extend");
+            }
+        }
+    }
+
+    #[test]
+    fn hold_before_the_first_sample() {
+        let mut c = controller(ControllerKind::Smc);
+        let out = c.step(f64::NAN, &RodReference::at_rest(60.0));
+        assert!(out.hold && out.speed_rpm == 0.0 && out.rod_est_mm.is_nan());
+        let out = c.step(60.0, &RodReference::at_rest(60.0));
+        assert!(!out.hold && out.rod_est_mm == 60.0 && out.speed_rpm == 0.0);
+    }
+
+    #[test]
+    fn config_serde_names_and_validation() {
+        let cfg: ControllerConfig = toml::from_str("kind = \"open-loop\"\nspeed_rpm = 100.0").unwrap();
+        assert_eq!(cfg.kind, ControllerKind::OpenLoop);
+        assert_eq!(cfg.smc, SmcConfig::default());
+        let cfg: ControllerConfig = toml::from_str("kind = \"pid\"\n[smc]\nlambda_per_s = 12.0").unwrap();
+        assert_eq!(cfg.kind, ControllerKind::Pid);
+        assert_eq!(cfg.smc.lambda_per_s, 12.0);
+        assert!(toml::from_str::<ControllerConfig>("kind = \"smc\"\nbogus = 1").is_err());
+        let bad = ControllerConfig {
+            observer: ObserverConfig { bandwidth_hz: -1.0, ..Default::default() },
+            ..Default::default()
+        };
+        assert_eq!(bad.validate("controller").unwrap_err().key, "controller.observer.bandwidth_hz");
+        let e = Controller::new(&ControllerConfig::default(), &ControlModel::default(), 0.0).unwrap_err();
+        assert_eq!(e.key, "controller.period_s");
+        let bad_model = ControlModel { max_speed_rpm: 0.0, ..Default::default() };
+        let e = Controller::new(&ControllerConfig::default(), &bad_model, 0.002).unwrap_err();
+        assert_eq!(e.key, "controller.model.max_speed_rpm");
+    }
+}

@@ -1,0 +1,390 @@
+//! Fixed-size messages exchanged between the polyknee processes.
+//!
+//! Every payload is `#[repr(C)]`, `Copy`, has no pointers and starts with a [`Header`]. Each type
+//! carries an explicit, versioned iceoryx2 `type_name` (`polyknee::EncoderSample/v1`): change
+//! the version whenever the layout changes, so that an old binary fails to connect instead of
+//! reading garbage. Units are in the field names.
+
+use iceoryx2::prelude::*;
+
+/// Common header of every sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::Header/v1")]
+pub struct Header {
+    /// Per-publisher sequence number, starting at 0 when the publisher starts.
+    pub seq: u64,
+    /// Control tick this sample belongs to: time = tick × control period.
+    pub tick: u64,
+    /// CLOCK_MONOTONIC when the sample was published, ns (comparable across processes).
+    pub stamp_ns: u64,
+}
+
+/// Bit flags of [`EncoderSample::status`].
+pub mod encoder_status {
+    /// The reading is valid.
+    pub const OK: u32 = 0;
+    /// The device gave no reading this period (the previous value is repeated).
+    pub const NO_READING: u32 = 1;
+    /// The reading was rejected as physically implausible.
+    pub const IMPLAUSIBLE: u32 = 2;
+    /// The angle could not be converted through the linkage (outside its range).
+    pub const OUT_OF_RANGE: u32 = 4;
+}
+
+/// `polyknee/encoder`: one AMT203-V reading converted through the linkage and eq. 10.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::EncoderSample/v1")]
+pub struct EncoderSample {
+    /// Header; `tick` is the control tick this reading was taken at.
+    pub header: Header,
+    /// Raw absolute position, counts (0..counts_per_turn).
+    pub counts: u32,
+    /// Bit set of [`encoder_status`] flags (0 = ok).
+    pub status: u32,
+    /// Encoder (linkage) angle θ4, degrees.
+    pub encoder_deg: f64,
+    /// Knee angle θp (eq. 1–7), degrees.
+    pub knee_deg: f64,
+    /// Rod length x from eq. 10, mm.
+    pub rod_mm: f64,
+}
+
+/// `polyknee/reference`: the planner's reference for one tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::ReferenceSample/v1")]
+pub struct ReferenceSample {
+    /// Header; `tick` matches the encoder sample this reference was made for.
+    pub header: Header,
+    /// Trajectory time, s.
+    pub t_s: f64,
+    /// Knee angle, degrees.
+    pub knee_deg: f64,
+    /// Knee angular velocity, deg/s.
+    pub knee_deg_s: f64,
+    /// Knee angular acceleration, deg/s².
+    pub knee_deg_s2: f64,
+    /// Knee angular jerk, deg/s³.
+    pub knee_deg_s3: f64,
+    /// Rod length reference, mm.
+    pub rod_mm: f64,
+    /// Rod velocity reference, mm/s.
+    pub rod_mm_s: f64,
+    /// Rod acceleration reference, mm/s².
+    pub rod_mm_s2: f64,
+    /// Rod jerk reference, mm/s³.
+    pub rod_mm_s3: f64,
+}
+
+/// Modes of a [`MotorCommand`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MotorMode {
+    /// Zero speed with the drive enabled: the EHA holds by hydraulic lock.
+    Hold = 0,
+    /// Follow `speed_rpm`.
+    Run = 1,
+    /// Disable the drive (power stage off).
+    Disable = 2,
+}
+
+impl MotorMode {
+    /// Decodes a wire value; anything unknown is `None` (the motor then holds).
+    pub fn from_u32(v: u32) -> Option<Self> {
+        match v {
+            0 => Some(Self::Hold),
+            1 => Some(Self::Run),
+            2 => Some(Self::Disable),
+            _ => None,
+        }
+    }
+}
+
+/// `polyknee/motor/command`: the controller's speed command (one publisher only).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::MotorCommand/v1")]
+pub struct MotorCommand {
+    /// Header; `tick` is the encoder tick the command was computed from.
+    pub header: Header,
+    /// Motor shaft speed command, rpm (positive extends the rod).
+    pub speed_rpm: f64,
+    /// A [`MotorMode`] as `u32`.
+    pub mode: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+impl MotorCommand {
+    /// A hold command (zero speed, drive enabled) for `tick`.
+    pub fn hold(tick: u64) -> Self {
+        Self {
+            header: Header {
+                tick,
+                ..Header::default()
+            },
+            speed_rpm: 0.0,
+            mode: MotorMode::Hold as u32,
+            reserved: 0,
+        }
+    }
+    /// A run command at `speed_rpm` for `tick`.
+    pub fn run(tick: u64, speed_rpm: f64) -> Self {
+        Self {
+            speed_rpm,
+            mode: MotorMode::Run as u32,
+            ..Self::hold(tick)
+        }
+    }
+}
+
+/// Drive states reported in [`MotorState::drive_state`].
+pub mod drive_state {
+    /// Power stage off.
+    pub const DISABLED: u32 = 0;
+    /// Enabled, following the speed command.
+    pub const RUNNING: u32 = 1;
+    /// Enabled, holding zero speed (stale, invalid or hold command).
+    pub const HOLDING: u32 = 2;
+    /// Fault; see `fault_code`.
+    pub const FAULT: u32 = 3;
+}
+
+/// `polyknee/motor/state`: what the drive reports after applying a command for one period.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::MotorState/v1")]
+pub struct MotorState {
+    /// Header; `tick` is the tick of the command that was applied.
+    pub header: Header,
+    /// Actual motor speed at the start of the period, rpm.
+    pub speed_start_rpm: f64,
+    /// Actual motor speed at the end of the period, rpm.
+    pub speed_rpm: f64,
+    /// Speed being applied after the guards, rpm.
+    pub applied_rpm: f64,
+    /// One of [`drive_state`].
+    pub drive_state: u32,
+    /// Drive fault code (0 = none).
+    pub fault_code: u32,
+    /// Commands rejected by the guard so far (NaN, out of range, unknown mode).
+    pub rejected_commands: u64,
+    /// Periods spent holding because the command was stale.
+    pub stale_holds: u64,
+}
+
+/// `polyknee/plant/state`: the simulated EHA and leg (ground truth, simulation only).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::PlantState/v1")]
+pub struct PlantState {
+    /// Header; `tick` is the tick at which this state holds.
+    pub header: Header,
+    /// True rod length, mm.
+    pub rod_mm: f64,
+    /// True rod velocity, mm/s.
+    pub rod_mm_s: f64,
+    /// True knee angle (exact inverse of eq. 10), degrees.
+    pub knee_deg: f64,
+    /// True encoder (linkage) angle θ4, degrees.
+    pub encoder_deg: f64,
+    /// Cap-side chamber pressure, bar.
+    pub p1_bar: f64,
+    /// Rod-side chamber pressure, bar.
+    pub p2_bar: f64,
+    /// Ideal pump flow, mm³/s.
+    pub pump_flow_mm3_s: f64,
+    /// Total leakage flow, mm³/s.
+    pub leakage_mm3_s: f64,
+    /// Make-up flow from the reservoir, mm³/s.
+    pub makeup_mm3_s: f64,
+    /// Relief (and shuttle vent) flow to the reservoir, mm³/s.
+    pub relief_mm3_s: f64,
+    /// End-stop contact: −1 at 0 mm, +1 at full stroke, 0 free.
+    pub end_stop: i32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// Controller states reported in [`ControllerStatus::state`].
+pub mod controller_state {
+    /// Tracking.
+    pub const RUNNING: u32 = 0;
+    /// Holding: input stale or missing.
+    pub const HOLD_STALE: u32 = 1;
+    /// Holding: input invalid (NaN, implausible).
+    pub const HOLD_INVALID: u32 = 2;
+    /// Waiting for the first samples.
+    pub const WAITING: u32 = 3;
+}
+
+/// `polyknee/controller/status`: internals of the control law for one tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::ControllerStatus/v1")]
+pub struct ControllerStatus {
+    /// Header.
+    pub header: Header,
+    /// 0 = smc, 1 = pid, 2 = open-loop.
+    pub kind: u32,
+    /// One of [`controller_state`].
+    pub state: u32,
+    /// Sliding variable s, mm/s² (SMC).
+    pub s: f64,
+    /// Tracking error x − x_d, mm.
+    pub error_mm: f64,
+    /// Equivalent control û, mm/s³ (SMC).
+    pub u_hat: f64,
+    /// Switching gain k, mm/s³ (SMC).
+    pub k: f64,
+    /// Speed command, rpm.
+    pub speed_cmd_rpm: f64,
+    /// Estimated rod length, mm.
+    pub rod_est_mm: f64,
+    /// Estimated rod velocity, mm/s.
+    pub rod_est_mm_s: f64,
+    /// Estimated rod acceleration, mm/s².
+    pub rod_est_mm_s2: f64,
+    /// 1 if the command was saturated at the speed limit.
+    pub saturated: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Deadline misses of the encoder input so far.
+    pub deadline_misses: u64,
+}
+
+/// Service identities used in [`Health::service`].
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ServiceId {
+    /// polyknee-encoder
+    Encoder = 1,
+    /// polyknee-motor
+    Motor = 2,
+    /// polyknee-controller
+    Controller = 3,
+    /// polyknee-planner
+    Planner = 4,
+    /// polyknee-plant-sim
+    PlantSim = 5,
+}
+
+impl ServiceId {
+    /// All services, in start order.
+    pub const ALL: [ServiceId; 5] = [
+        ServiceId::PlantSim,
+        ServiceId::Motor,
+        ServiceId::Encoder,
+        ServiceId::Planner,
+        ServiceId::Controller,
+    ];
+    /// The service's short name (`encoder`, `plant-sim`, ...).
+    pub fn name(self) -> &'static str {
+        match self {
+            ServiceId::Encoder => "encoder",
+            ServiceId::Motor => "motor",
+            ServiceId::Controller => "controller",
+            ServiceId::Planner => "planner",
+            ServiceId::PlantSim => "plant-sim",
+        }
+    }
+    /// Decodes a wire value.
+    pub fn from_u32(v: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| *s as u32 == v)
+    }
+}
+
+/// Service life-cycle states reported in [`Health::state`].
+pub mod service_state {
+    /// Opening ports.
+    pub const STARTING: u32 = 0;
+    /// Ports open, waiting for the start command.
+    pub const READY: u32 = 1;
+    /// Running.
+    pub const RUNNING: u32 = 2;
+    /// Lockstep run complete (plant-sim only).
+    pub const DONE: u32 = 3;
+    /// Shutting down.
+    pub const STOPPING: u32 = 4;
+}
+
+/// `polyknee/health`: heartbeat and counters of one service.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::Health/v1")]
+pub struct Health {
+    /// Header; `tick` is the last tick the service handled.
+    pub header: Header,
+    /// A [`ServiceId`] as `u32`.
+    pub service: u32,
+    /// One of [`service_state`].
+    pub state: u32,
+    /// Process id.
+    pub pid: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Input deadline misses so far.
+    pub deadline_misses: u64,
+    /// Samples published so far.
+    pub published: u64,
+    /// Faults (rejected inputs, implausible readings) so far.
+    pub faults: u64,
+}
+
+/// Commands of [`RunControl::command`].
+pub mod run_command {
+    /// Nothing yet: services wait.
+    pub const WAIT: u32 = 0;
+    /// Start the run.
+    pub const START: u32 = 1;
+    /// Stop: services hold, then exit.
+    pub const STOP: u32 = 2;
+}
+
+/// `polyknee/run/control`: the supervisor's start/stop and lockstep flow control.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::RunControl/v1")]
+pub struct RunControl {
+    /// Header.
+    pub header: Header,
+    /// One of [`run_command`].
+    pub command: u32,
+    /// 1 for lockstep, 0 for real time.
+    pub lockstep: u32,
+    /// CLOCK_MONOTONIC of tick 0 in real time, ns.
+    pub start_ns: u64,
+    /// Last tick of the run (the plant stops after it).
+    pub end_tick: u64,
+    /// Lockstep flow control: the supervisor has recorded every tick up to this one.
+    pub ack_tick: u64,
+}
+
+/// Access to the [`Header`] every payload starts with.
+pub trait HasHeader {
+    /// The header, mutable (the publisher fills sequence and stamp).
+    fn header_mut(&mut self) -> &mut Header;
+    /// The header.
+    fn header(&self) -> &Header;
+}
+
+macro_rules! impl_has_header {
+    ($($t:ty),*) => {$(
+        impl HasHeader for $t {
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+            fn header(&self) -> &Header { &self.header }
+        }
+    )*};
+}
+impl_has_header!(
+    EncoderSample,
+    ReferenceSample,
+    MotorCommand,
+    MotorState,
+    PlantState,
+    ControllerStatus,
+    Health,
+    RunControl
+);

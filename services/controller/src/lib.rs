@@ -1,0 +1,14 @@
+//! # polyknee-controller
+//!
+//! The sliding-mode controller of eq. 27 (and the PID and open-loop baselines) at the control
+//! rate. It wakes on each encoder sample, pairs it with the reference of the same tick, and
+//! publishes the motor speed command on `polyknee/motor/command` (it is the only process allowed
+//! to) and its internals on `polyknee/controller/status`. A stale or invalid encoder gives a hold
+//! command, never a guess.
+//!
+//! - [`core::ControllerCore`]: one control period over plain values; no I/O.
+//! - [`shell::run`]: ports, deadline watchdog, heartbeat.
+#![warn(missing_docs)]
+
+pub mod core;
+pub mod shell;

@@ -1,0 +1,92 @@
+//! Wiring: encoder + reference (same tick) → core → motor command and status.
+
+use std::collections::VecDeque;
+use std::time::Duration;
+
+use polyknee_common::clock::now_ns;
+use polyknee_common::ipc;
+use polyknee_common::msg::{EncoderSample, ReferenceSample, ServiceId, controller_state, service_state};
+use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::topics;
+
+use crate::core::ControllerCore;
+
+/// Runs the controller until STOP or a signal.
+pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
+    let mut ctx = ServiceContext::open(ServiceId::Controller, args)?;
+    let mut core = ControllerCore::new(&ctx.profile)
+        .map_err(|e| ServiceError::Model(format!("controller: {e}")))?;
+    let encoder = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::ENCODER, topics::CONTROL_BUFFER)?;
+    let reference = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::REFERENCE, topics::CONTROL_BUFFER)?;
+    let mut command = ctx.domain.publisher(&ctx.node, &topics::MOTOR_COMMAND)?;
+    let mut status = ctx.domain.publisher(&ctx.node, &topics::CONTROLLER_STATUS)?;
+    let Some(start) = ctx.wait_for_start()? else {
+        return Ok(());
+    };
+    let lockstep = start.lockstep == 1;
+    let ws = ipc::waitset()?;
+    let attach = |l| {
+        ws.attach_notification(l)
+            .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))
+    };
+    let _g1 = attach(encoder.listener())?;
+    let _g2 = attach(reference.listener())?;
+    let _g3 = attach(ctx.run_control().listener())?;
+    let period = Duration::from_nanos(ctx.profile.run.period_ns());
+    let deadline = topics::ENCODER.deadline(period);
+    let mut latest_enc: Option<EncoderSample> = None;
+    let mut refs: VecDeque<ReferenceSample> = VecDeque::new();
+    let mut last_done: Option<u64> = None;
+    let mut last_input_ns = now_ns();
+    loop {
+        encoder.consume_events();
+        reference.consume_events();
+        ctx.run_control().consume_events();
+        encoder.drain(|s| latest_enc = Some(s))?;
+        reference.drain(|r| {
+            refs.push_back(r);
+            if refs.len() > 64 {
+                refs.pop_front();
+            }
+        })?;
+        if let Some(enc) = latest_enc {
+            let tick = enc.header.tick;
+            let fresh = last_done.is_none_or(|t| tick > t);
+            if fresh {
+                if let Some(r) = refs.iter().find(|r| r.header.tick == tick).copied() {
+                    refs.retain(|r| r.header.tick > tick);
+                    let (cmd, st) = core.step(&enc, &r);
+                    command.publish(cmd)?;
+                    status.publish(st)?;
+                    ctx.counters.published += 1;
+                    last_done = Some(tick);
+                    last_input_ns = now_ns();
+                }
+            }
+        }
+        if !lockstep && now_ns().saturating_sub(last_input_ns) > deadline.as_nanos() as u64 {
+            // encoder (or planner) silent: hold, once per deadline
+            core.deadline_misses += 1;
+            ctx.counters.deadline_misses += 1;
+            let tick = last_done.map_or(0, |t| t + 1);
+            let (cmd, st) = core.hold(tick, controller_state::HOLD_STALE);
+            command.publish(cmd)?;
+            status.publish(st)?;
+            last_input_ns = now_ns();
+        }
+        ctx.heartbeat(last_done.unwrap_or(0), service_state::RUNNING);
+        let timeout = if lockstep { Duration::from_millis(100) } else { deadline };
+        if ctx.should_stop() || !ipc::wait(&ws, timeout)? {
+            break;
+        }
+    }
+    // leave the actuator in hold
+    let (cmd, _) = core.hold(last_done.map_or(0, |t| t + 1), controller_state::HOLD_STALE);
+    let _ = command.publish(cmd);
+    ctx.send_health(last_done.unwrap_or(0), service_state::STOPPING);
+    Ok(())
+}

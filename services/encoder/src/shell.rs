@@ -1,0 +1,135 @@
+//! Wiring: plant state (simulation) → backend → core → `polyknee/encoder`.
+
+use std::time::Duration;
+
+use polyknee_common::clock::{now_ns, sleep_until_ns};
+use polyknee_common::ipc;
+use polyknee_common::msg::{PlantState, RunControl, ServiceId, service_state};
+use polyknee_common::profile::EncoderBackend as Backend;
+use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::topics;
+
+use crate::backend::{EncoderBackend, SimEncoder};
+use crate::core::EncoderCore;
+
+/// Runs the encoder service until STOP or a signal.
+pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
+    let mut ctx = ServiceContext::open(ServiceId::Encoder, args)?;
+    let mut core =
+        EncoderCore::new(&ctx.profile).map_err(|e| ServiceError::Model(format!("encoder: {e}")))?;
+    let Backend::Sim = ctx.profile.services.encoder;
+    let mut backend = SimEncoder::new(
+        ctx.profile.encoder.counts_per_turn as u32,
+        ctx.profile.encoder.noise_counts,
+        ctx.profile.run.seed,
+    );
+    let plant = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::PLANT_STATE, topics::CONTROL_BUFFER)?;
+    let mut publisher = ctx.domain.publisher(&ctx.node, &topics::ENCODER)?;
+    let Some(start) = ctx.wait_for_start()? else {
+        return Ok(());
+    };
+    tracing::info!("encoder: started ({})", mode_name(&start));
+    if start.lockstep == 1 {
+        lockstep(&mut ctx, &mut core, &mut backend, &plant, &mut publisher)
+    } else {
+        real_time(&mut ctx, &start, &mut core, &mut backend, &plant, &mut publisher)
+    }
+}
+
+fn mode_name(r: &RunControl) -> &'static str {
+    if r.lockstep == 1 { "lockstep" } else { "real time" }
+}
+
+fn sample(
+    tick: u64,
+    core: &mut EncoderCore,
+    backend: &mut SimEncoder,
+    ctx: &mut ServiceContext,
+) -> polyknee_common::msg::EncoderSample {
+    let counts = match backend.read_counts() {
+        Ok(c) => Some(c),
+        Err(e) => {
+            ctx.counters.faults += 1;
+            tracing::debug!("encoder: {e}");
+            None
+        }
+    };
+    core.convert(tick, counts)
+}
+
+fn lockstep(
+    ctx: &mut ServiceContext,
+    core: &mut EncoderCore,
+    backend: &mut SimEncoder,
+    plant: &ipc::Sub<PlantState>,
+    publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
+) -> Result<(), ServiceError> {
+    let ws = ipc::waitset()?;
+    let _g = ws
+        .attach_notification(plant.listener())
+        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let _r = ws
+        .attach_notification(ctx.run_control().listener())
+        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let mut last_tick = None;
+    let mut pending = Vec::new();
+    loop {
+        plant.consume_events();
+        ctx.run_control().consume_events();
+        plant.drain(|s| pending.push(s))?;
+        for s in pending.drain(..) {
+            if last_tick.is_some_and(|t| s.header.tick <= t) {
+                continue;
+            }
+            last_tick = Some(s.header.tick);
+            backend.set_truth(s.encoder_deg);
+            let out = sample(s.header.tick, core, backend, ctx);
+            publisher.publish(out)?;
+            ctx.counters.published += 1;
+        }
+        ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
+        if ctx.should_stop() || !ipc::wait(&ws, Duration::from_millis(100))? {
+            break;
+        }
+    }
+    ctx.send_health(last_tick.unwrap_or(0), service_state::STOPPING);
+    Ok(())
+}
+
+fn real_time(
+    ctx: &mut ServiceContext,
+    start: &RunControl,
+    core: &mut EncoderCore,
+    backend: &mut SimEncoder,
+    plant: &ipc::Sub<PlantState>,
+    publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
+) -> Result<(), ServiceError> {
+    let period = ctx.profile.run.period_ns();
+    let mut tick = now_ns().saturating_sub(start.start_ns) / period;
+    loop {
+        tick += 1;
+        let due = start.start_ns + tick * period;
+        sleep_until_ns(due);
+        let now = now_ns();
+        if now > due + period {
+            // overran a whole period: count the missed samples and realign
+            let late = (now - due) / period;
+            ctx.counters.deadline_misses += late;
+            tick += late;
+        }
+        if let Some(s) = plant.latest()? {
+            backend.set_truth(s.encoder_deg);
+        }
+        let out = sample(tick, core, backend, ctx);
+        publisher.publish(out)?;
+        ctx.counters.published += 1;
+        ctx.heartbeat(tick, service_state::RUNNING);
+        if ctx.should_stop() {
+            break;
+        }
+    }
+    ctx.send_health(tick, service_state::STOPPING);
+    Ok(())
+}

@@ -1,0 +1,52 @@
+//! The drive. The model-level motor is here; the EPOS4 over CANopen implements the same trait.
+
+use polyknee_common::hydraulics::{MotorConfig, MotorModel};
+
+/// What the drive reports after one period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DriveReport {
+    /// Speed at the start of the period, rpm.
+    pub speed_start_rpm: f64,
+    /// Speed at the end of the period, rpm.
+    pub speed_rpm: f64,
+    /// Drive fault code (0 = none).
+    pub fault_code: u32,
+}
+
+/// A motor drive that follows a speed command.
+pub trait MotorBackend {
+    /// Applies `speed_rpm` (enabled) or switches the power stage off for `dt_s` seconds.
+    fn apply(&mut self, speed_rpm: f64, enabled: bool, dt_s: f64) -> DriveReport;
+}
+
+/// The model-level motor: the drive's velocity loop, speed and acceleration limits
+/// (see [`MotorModel`]).
+#[derive(Debug, Clone)]
+pub struct SimMotor {
+    model: MotorModel,
+    substep_s: f64,
+}
+
+impl SimMotor {
+    /// A simulated motor integrated with substeps of at most `substep_s`.
+    pub fn new(cfg: &MotorConfig, substep_s: f64) -> Self {
+        Self {
+            model: MotorModel::new(cfg),
+            substep_s,
+        }
+    }
+}
+
+impl MotorBackend for SimMotor {
+    fn apply(&mut self, speed_rpm: f64, enabled: bool, dt_s: f64) -> DriveReport {
+        let start = self.model.speed_rpm();
+        // disabled: no torque; the EHA's hydraulic lock stops the pump, modelled as a zero command
+        let cmd = if enabled { speed_rpm } else { 0.0 };
+        self.model.advance(cmd, dt_s, self.substep_s);
+        DriveReport {
+            speed_start_rpm: start,
+            speed_rpm: self.model.speed_rpm(),
+            fault_code: 0,
+        }
+    }
+}

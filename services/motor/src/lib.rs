@@ -1,0 +1,18 @@
+//! # polyknee-motor
+//!
+//! Drives the Maxon motor of the EHA through its drive and owns the actuator's safety: it never
+//! trusts its input. A stale command (older than `safety.command_deadline_periods`), NaN, an
+//! unknown mode or a speed beyond `safety.max_command_rpm` becomes a hold (zero speed with the
+//! drive enabled: the pump-controlled EHA then holds by hydraulic lock) and is counted.
+//!
+//! - [`guard::MotorGuard`]: command validation; no I/O.
+//! - [`backend::MotorBackend`]: the drive; [`backend::SimMotor`] is the model-level motor
+//!   (the EPOS4 over CANopen plugs in here).
+//! - [`core::MotorCore`]: guard + backend for one period.
+//! - [`shell::run`]: ports, command watchdog, heartbeat.
+#![warn(missing_docs)]
+
+pub mod backend;
+pub mod core;
+pub mod guard;
+pub mod shell;

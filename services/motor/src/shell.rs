@@ -1,0 +1,94 @@
+//! Wiring: `polyknee/motor/command` → guard → drive → `polyknee/motor/state`, with a watchdog
+//! on the command's deadline.
+
+use std::time::Duration;
+
+use polyknee_common::clock::now_ns;
+use polyknee_common::ipc;
+use polyknee_common::msg::{MotorCommand, ServiceId, service_state};
+use polyknee_common::profile::MotorBackend as Backend;
+use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::topics;
+
+use crate::backend::SimMotor;
+use crate::core::MotorCore;
+
+/// Runs the motor service until STOP or a signal; leaves the drive holding.
+pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
+    let mut ctx = ServiceContext::open(ServiceId::Motor, args)?;
+    let Backend::Sim = ctx.profile.services.motor;
+    let substep_s = ctx.profile.hydraulics.step_us * 1e-6;
+    let backend = SimMotor::new(&ctx.profile.motor, substep_s);
+    let mut core = MotorCore::new(backend, ctx.profile.safety.max_command_rpm);
+    let commands = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER)?;
+    let mut state = ctx.domain.publisher(&ctx.node, &topics::MOTOR_STATE)?;
+    let Some(start) = ctx.wait_for_start()? else {
+        return Ok(());
+    };
+    let lockstep = start.lockstep == 1;
+    let ws = ipc::waitset()?;
+    let _g1 = ws
+        .attach_notification(commands.listener())
+        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let _g2 = ws
+        .attach_notification(ctx.run_control().listener())
+        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let period_ns = ctx.profile.run.period_ns();
+    let period_s = ctx.profile.run.period_s();
+    let deadline_ns = ctx.profile.safety.command_deadline_periods * period_ns;
+    let mut last_tick: Option<u64> = None;
+    let mut latest: Option<MotorCommand> = None;
+    let mut latest_ns = now_ns();
+    let mut last_update_ns = now_ns();
+    let mut pending = Vec::new();
+    loop {
+        commands.consume_events();
+        ctx.run_control().consume_events();
+        commands.drain(|c| pending.push(c))?;
+        if lockstep {
+            for c in pending.drain(..) {
+                if last_tick.is_some_and(|t| c.header.tick <= t) {
+                    continue;
+                }
+                last_tick = Some(c.header.tick);
+                let s = core.period(c.header.tick, Some(&c), period_s);
+                state.publish(s)?;
+                ctx.counters.published += 1;
+            }
+        } else {
+            if let Some(c) = pending.drain(..).last() {
+                latest = Some(c);
+                latest_ns = now_ns();
+                last_tick = Some(c.header.tick);
+            }
+            let now = now_ns();
+            let fresh = now.saturating_sub(latest_ns) <= deadline_ns;
+            if !fresh && latest.is_some() {
+                ctx.counters.deadline_misses += 1;
+            }
+            let dt_s = (now.saturating_sub(last_update_ns) as f64 * 1e-9).min(10.0 * period_s);
+            last_update_ns = now;
+            let cmd = if fresh { latest.as_ref() } else { None };
+            let s = core.period(last_tick.unwrap_or(0), cmd, dt_s);
+            state.publish(s)?;
+            ctx.counters.published += 1;
+        }
+        ctx.counters.faults = core.guard.rejected;
+        ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
+        let timeout = if lockstep {
+            Duration::from_millis(100)
+        } else {
+            Duration::from_nanos(period_ns)
+        };
+        if ctx.should_stop() || !ipc::wait(&ws, timeout)? {
+            break;
+        }
+    }
+    // leave the drive holding
+    let s = core.period(last_tick.map_or(0, |t| t + 1), None, period_s);
+    let _ = state.publish(s);
+    ctx.send_health(last_tick.unwrap_or(0), service_state::STOPPING);
+    Ok(())
+}

@@ -1,0 +1,44 @@
+//! Tick → reference sample. No I/O.
+
+use polyknee_common::msg::{Header, ReferenceSample};
+use polyknee_common::profile::Profile;
+use polyknee_common::trajectory::Trajectory;
+use polyknee_common::validate::ConfigError;
+
+/// The planner's core: the trajectory sampled at tick × period.
+#[derive(Debug, Clone)]
+pub struct PlannerCore {
+    trajectory: Trajectory,
+    period_s: f64,
+}
+
+impl PlannerCore {
+    /// Builds the trajectory of the profile's `[planner]`.
+    pub fn new(profile: &Profile) -> Result<Self, ConfigError> {
+        Ok(Self {
+            trajectory: Trajectory::new(&profile.planner)?,
+            period_s: profile.run.period_s(),
+        })
+    }
+
+    /// The reference for `tick`.
+    pub fn reference(&self, tick: u64) -> ReferenceSample {
+        let t_s = tick as f64 * self.period_s;
+        let r = self.trajectory.sample(t_s);
+        ReferenceSample {
+            header: Header {
+                tick,
+                ..Header::default()
+            },
+            t_s,
+            knee_deg: r.knee_deg,
+            knee_deg_s: r.knee_deg_s,
+            knee_deg_s2: r.knee_deg_s2,
+            knee_deg_s3: r.knee_deg_s3,
+            rod_mm: r.rod_mm,
+            rod_mm_s: r.rod_mm_s,
+            rod_mm_s2: r.rod_mm_s2,
+            rod_mm_s3: r.rod_mm_s3,
+        }
+    }
+}

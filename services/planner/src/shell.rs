@@ -1,0 +1,53 @@
+//! Wiring: `polyknee/encoder` (tick) → core → `polyknee/reference`.
+
+use std::time::Duration;
+
+use polyknee_common::ipc;
+use polyknee_common::msg::{ServiceId, service_state};
+use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::topics;
+
+use crate::core::PlannerCore;
+
+/// Runs the planner until STOP or a signal.
+pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
+    let mut ctx = ServiceContext::open(ServiceId::Planner, args)?;
+    let core =
+        PlannerCore::new(&ctx.profile).map_err(|e| ServiceError::Model(format!("planner: {e}")))?;
+    let encoder = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::ENCODER, topics::CONTROL_BUFFER)?;
+    let mut publisher = ctx.domain.publisher(&ctx.node, &topics::REFERENCE)?;
+    if ctx.wait_for_start()?.is_none() {
+        return Ok(());
+    }
+    let ws = ipc::waitset()?;
+    let _g = ws
+        .attach_notification(encoder.listener())
+        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let _r = ws
+        .attach_notification(ctx.run_control().listener())
+        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let deadline = topics::ENCODER.deadline(Duration::from_nanos(ctx.profile.run.period_ns()));
+    let mut last_tick: Option<u64> = None;
+    let mut ticks = Vec::new();
+    loop {
+        encoder.consume_events();
+        ctx.run_control().consume_events();
+        encoder.drain(|s| ticks.push(s.header.tick))?;
+        for tick in ticks.drain(..) {
+            if last_tick.is_some_and(|t| tick <= t) {
+                continue;
+            }
+            last_tick = Some(tick);
+            publisher.publish(core.reference(tick))?;
+            ctx.counters.published += 1;
+        }
+        ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
+        if ctx.should_stop() || !ipc::wait(&ws, deadline.max(Duration::from_millis(100)))? {
+            break;
+        }
+    }
+    ctx.send_health(last_tick.unwrap_or(0), service_state::STOPPING);
+    Ok(())
+}

@@ -1,0 +1,67 @@
+//! The plant for one control period. No I/O.
+
+use polyknee_common::hydraulics::EhaPlant;
+use polyknee_common::kinematics::{FourBar, knee_deg_from_rod_mm, rod_mm_from_knee_deg};
+use polyknee_common::msg::{Header, PlantState};
+use polyknee_common::profile::Profile;
+use polyknee_common::trajectory::Trajectory;
+
+/// EHA + leg + linkage: what the simulated encoder sees.
+#[derive(Debug, Clone)]
+pub struct PlantSimCore {
+    plant: EhaPlant,
+    fourbar: FourBar,
+    last_encoder_deg: f64,
+}
+
+impl PlantSimCore {
+    /// The plant of the profile, at rest at the reference's start angle (no initial error,
+    /// as in the paper's experiment).
+    pub fn new(profile: &Profile) -> Result<Self, String> {
+        let fourbar = FourBar::new(&profile.kinematics).map_err(|e| format!("kinematics: {e}"))?;
+        let start_knee = Trajectory::new(&profile.planner)
+            .map_err(|e| format!("planner: {e}"))?
+            .start_knee_deg();
+        let plant = EhaPlant::new(&profile.hydraulics, rod_mm_from_knee_deg(start_knee))
+            .map_err(|e| format!("hydraulics: {e}"))?;
+        let last_encoder_deg = fourbar.encoder_deg_from_knee_deg(start_knee).unwrap_or(0.0);
+        Ok(Self {
+            plant,
+            fourbar,
+            last_encoder_deg,
+        })
+    }
+
+    /// Integrates `dt_s` with the motor speed going linearly from `speed_start_rpm` to
+    /// `speed_end_rpm`.
+    pub fn advance(&mut self, dt_s: f64, speed_start_rpm: f64, speed_end_rpm: f64) {
+        self.plant.advance(dt_s, speed_start_rpm, speed_end_rpm);
+    }
+
+    /// The true state, stamped with `tick`.
+    pub fn state(&mut self, tick: u64) -> PlantState {
+        let s = self.plant.snapshot();
+        let knee_deg = knee_deg_from_rod_mm(s.rod_mm);
+        if let Ok(e) = self.fourbar.encoder_deg_from_knee_deg(knee_deg) {
+            self.last_encoder_deg = e;
+        }
+        PlantState {
+            header: Header {
+                tick,
+                ..Header::default()
+            },
+            rod_mm: s.rod_mm,
+            rod_mm_s: s.rod_mm_s,
+            knee_deg,
+            encoder_deg: self.last_encoder_deg,
+            p1_bar: s.p1_bar,
+            p2_bar: s.p2_bar,
+            pump_flow_mm3_s: s.pump_flow_mm3_s,
+            leakage_mm3_s: s.leakage_mm3_s,
+            makeup_mm3_s: s.makeup_mm3_s,
+            relief_mm3_s: s.relief_mm3_s,
+            end_stop: i32::from(s.end_stop),
+            reserved: 0,
+        }
+    }
+}

@@ -1,0 +1,55 @@
+//! All five cores closed in one loop, no processes and no IPC: exactly the lockstep chain
+//! (plant → encoder → planner → controller → motor → plant), so a batch run and a multi-process
+//! lockstep run of the same profile give the same rows. Used for tests, sweeps and convergence.
+
+use polyknee_common::profile::Profile;
+use polyknee_controller::core::ControllerCore;
+use polyknee_encoder::backend::{EncoderBackend, SimEncoder};
+use polyknee_encoder::core::EncoderCore;
+use polyknee_motor::backend::SimMotor;
+use polyknee_motor::core::MotorCore;
+use polyknee_planner::core::PlannerCore;
+use polyknee_plant_sim::core::PlantSimCore;
+
+use crate::record::Row;
+
+/// Runs `profile` for `profile.run.duration_s` in one process; one row per control period.
+pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, String> {
+    let period_s = profile.run.period_s();
+    let end_tick = profile.run.end_tick();
+    let mut plant = PlantSimCore::new(profile)?;
+    let mut enc_core = EncoderCore::new(profile).map_err(|e| format!("encoder: {e}"))?;
+    let mut sim_enc = SimEncoder::new(
+        profile.encoder.counts_per_turn as u32,
+        profile.encoder.noise_counts,
+        profile.run.seed,
+    );
+    let planner = PlannerCore::new(profile).map_err(|e| format!("planner: {e}"))?;
+    let mut ctl = ControllerCore::new(profile).map_err(|e| format!("controller: {e}"))?;
+    let mut motor = MotorCore::new(
+        SimMotor::new(&profile.motor, profile.hydraulics.step_us * 1e-6),
+        profile.safety.max_command_rpm,
+    );
+    let mut rows = Vec::with_capacity(end_tick as usize + 1);
+    let mut state = plant.state(0);
+    for k in 0..=end_tick {
+        sim_enc.set_truth(state.encoder_deg);
+        let enc = enc_core.convert(k, sim_enc.read_counts().ok());
+        let r = planner.reference(k);
+        let (cmd, st) = ctl.step(&enc, &r);
+        let ms = motor.period(k, Some(&cmd), period_s);
+        rows.push(Row::from_samples(
+            k as f64 * period_s,
+            &enc,
+            &r,
+            &st,
+            Some(&ms),
+            Some(&state),
+        ));
+        if k < end_tick {
+            plant.advance(period_s, ms.speed_start_rpm, ms.speed_rpm);
+            state = plant.state(k + 1);
+        }
+    }
+    Ok(rows)
+}

@@ -1,0 +1,123 @@
+//! The service processes of one run: spawn in order, watch, stop (no orphans).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use polyknee_common::ipc::DOMAIN_ENV;
+use polyknee_common::msg::ServiceId;
+
+/// One running service process.
+pub struct ServiceProcess {
+    /// Which service.
+    pub id: ServiceId,
+    /// The child process.
+    pub child: Child,
+    /// Where its log goes.
+    pub log: PathBuf,
+}
+
+/// Finds `polyknee-<name>` next to the running `polyknee` executable (or in `POLYKNEE_BIN_DIR`).
+pub fn service_binary(id: ServiceId) -> Result<PathBuf, String> {
+    let dir = match std::env::var_os("POLYKNEE_BIN_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => std::env::current_exe()
+            .map_err(|e| format!("cannot locate the polyknee executable: {e}"))?
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default(),
+    };
+    let exe = dir.join(format!("polyknee-{}", id.name()));
+    if exe.is_file() {
+        Ok(exe)
+    } else {
+        Err(format!(
+            "cannot find `{}`; build every service with `cargo build --workspace --bins` (the supervisor looks next to its own executable, or in POLYKNEE_BIN_DIR)",
+            exe.display()
+        ))
+    }
+}
+
+/// Starts service `id` on `profile` in `domain`; its stderr goes to `<log_dir>/<name>.log`.
+pub fn spawn(
+    id: ServiceId,
+    profile: &Path,
+    domain: &str,
+    log_dir: &Path,
+) -> Result<ServiceProcess, String> {
+    let exe = service_binary(id)?;
+    let log = log_dir.join(format!("{}.log", id.name()));
+    let file = std::fs::File::create(&log)
+        .map_err(|e| format!("cannot create log `{}`: {e}", log.display()))?;
+    let child = Command::new(&exe)
+        .arg("--profile")
+        .arg(profile)
+        .env(DOMAIN_ENV, domain)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::from(file))
+        .spawn()
+        .map_err(|e| format!("cannot start `{}`: {e}", exe.display()))?;
+    Ok(ServiceProcess { id, child, log })
+}
+
+impl ServiceProcess {
+    /// `Some(description)` if the process has exited.
+    pub fn exited(&mut self) -> Option<String> {
+        match self.child.try_wait() {
+            Ok(Some(status)) => Some(status.to_string()),
+            Ok(None) => None,
+            Err(e) => Some(format!("unknown ({e})")),
+        }
+    }
+
+    /// The last lines of its log (for error messages).
+    pub fn log_tail(&self, lines: usize) -> String {
+        let text = std::fs::read_to_string(&self.log).unwrap_or_default();
+        let all: Vec<&str> = text.lines().collect();
+        all[all.len().saturating_sub(lines)..].join("\n")
+    }
+
+    fn signal(&self, sig: libc::c_int) {
+        // SAFETY: kill(2) on our own child's pid; harmless if it already exited.
+        unsafe {
+            libc::kill(self.child.id() as libc::pid_t, sig);
+        }
+    }
+}
+
+/// Stops every process: waits up to `grace` for them to leave on their own (after STOP),
+/// then SIGTERM, then SIGKILL. Returns a line per process that needed force.
+pub fn stop_all(procs: &mut [ServiceProcess], grace: Duration) -> Vec<String> {
+    let mut notes = Vec::new();
+    let wait_all = |procs: &mut [ServiceProcess], d: Duration| {
+        let t0 = Instant::now();
+        while t0.elapsed() < d {
+            if procs.iter_mut().all(|p| p.exited().is_some()) {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        false
+    };
+    if wait_all(procs, grace) {
+        return notes;
+    }
+    for p in procs.iter_mut() {
+        if p.exited().is_none() {
+            notes.push(format!("{}: did not stop in {grace:?}, sent SIGTERM", p.id.name()));
+            p.signal(libc::SIGTERM);
+        }
+    }
+    if wait_all(procs, Duration::from_secs(2)) {
+        return notes;
+    }
+    for p in procs.iter_mut() {
+        if p.exited().is_none() {
+            notes.push(format!("{}: killed", p.id.name()));
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+        }
+    }
+    notes
+}

@@ -1,0 +1,170 @@
+//! `polyknee`: run, batch, clean. See the crate documentation.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand};
+use polyknee_common::profile::Profile;
+use polyknee_supervisor::record::{RunFacts, Summary, write_csv};
+
+#[derive(Parser)]
+#[command(name = "polyknee", version, about = "Control stack for the polycentric knee exoskeleton with an EHA")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Start the profile's process graph, run it, stop it and report (the default command).
+    Run(RunArgs),
+    /// Run the same cores in one process, no IPC (fast; identical to --lockstep).
+    Batch(RunArgs),
+    /// Remove the shared memory and files a crashed run left in a domain.
+    Clean {
+        /// Domain (iceoryx2 prefix); default: the default profile's, or POLYKNEE_DOMAIN.
+        #[arg(long)]
+        domain: Option<String>,
+    },
+}
+
+#[derive(Args, Default)]
+struct RunArgs {
+    /// Profile file (TOML); default: profiles/sim.toml, the paper's experiment in simulation.
+    #[arg(long)]
+    profile: Option<PathBuf>,
+    /// Run length, s (overrides run.duration_s).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Deterministic lockstep instead of real time.
+    #[arg(long)]
+    lockstep: bool,
+    /// Override a profile value, e.g. --set controller.kind=pid (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Write the summary as JSON.
+    #[arg(long)]
+    summary: Option<PathBuf>,
+    /// Write the sampled signals as CSV (one row per control period).
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// iceoryx2 domain (overrides run.domain and POLYKNEE_DOMAIN).
+    #[arg(long)]
+    domain: Option<String>,
+    /// Directory for the services' logs and the resolved profile (default: a temp dir).
+    #[arg(long)]
+    work_dir: Option<PathBuf>,
+    /// No progress line.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+fn load(args: &RunArgs) -> Result<Profile, String> {
+    let mut sets = args.set.clone();
+    if let Some(d) = args.duration {
+        sets.push(format!("run.duration_s={d}"));
+    }
+    if args.lockstep {
+        sets.push("run.lockstep=true".into());
+    }
+    if let Some(d) = &args.domain {
+        sets.push(format!("run.domain=\"{d}\""));
+    }
+    let path = match &args.profile {
+        Some(p) => Some(p.clone()),
+        None => {
+            let local = PathBuf::from("profiles/sim.toml");
+            local.is_file().then_some(local)
+        }
+    };
+    Profile::load(path.as_deref(), &sets).map_err(|e| e.to_string())
+}
+
+fn outputs(args: &RunArgs, rows: &[polyknee_supervisor::record::Row], summary: &Summary) -> Result<(), String> {
+    println!("{}", summary.table());
+    if let Some(p) = &args.summary {
+        let json = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
+        std::fs::write(p, json + "\n").map_err(|e| format!("cannot write `{}`: {e}", p.display()))?;
+        println!("summary written to {}", p.display());
+    }
+    if let Some(p) = &args.csv {
+        write_csv(p, rows).map_err(|e| format!("cannot write `{}`: {e}", p.display()))?;
+        println!("{} rows written to {}", rows.len(), p.display());
+    }
+    Ok(())
+}
+
+fn cmd_run(args: &RunArgs) -> Result<(), String> {
+    let profile = load(args)?;
+    if let Some(d) = &args.domain {
+        // the command line wins over the environment
+        // SAFETY: single-threaded at this point; no other thread reads the environment.
+        unsafe { std::env::set_var(polyknee_common::ipc::DOMAIN_ENV, d) };
+    }
+    let work_dir = args.work_dir.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("polyknee-run-{}", std::process::id()))
+    });
+    let opts = polyknee_supervisor::run::RunOptions {
+        profile,
+        work_dir: work_dir.clone(),
+        progress: !args.quiet,
+    };
+    let out = polyknee_supervisor::run::run(&opts)?;
+    for e in &out.events {
+        tracing::info!("{e}");
+    }
+    outputs(args, &out.rows, &out.summary)?;
+    if args.work_dir.is_none() {
+        let _ = std::fs::remove_dir_all(&work_dir);
+    }
+    Ok(())
+}
+
+fn cmd_batch(args: &RunArgs) -> Result<(), String> {
+    let profile = load(args)?;
+    let t0 = std::time::Instant::now();
+    let rows = polyknee_supervisor::batch::run_batch(&profile)?;
+    let facts = RunFacts {
+        mode: "batch".into(),
+        wall_s: t0.elapsed().as_secs_f64(),
+        ..RunFacts::default()
+    };
+    let summary = Summary::new(&profile, &rows, facts);
+    outputs(args, &rows, &summary)
+}
+
+fn cmd_clean(domain: Option<String>) -> Result<(), String> {
+    let prefix = match domain {
+        Some(d) => d,
+        None => std::env::var(polyknee_common::ipc::DOMAIN_ENV)
+            .unwrap_or_else(|_| polyknee_common::profile::RunConfig::default().domain),
+    };
+    let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
+    let dead = d.cleanup_dead_nodes();
+    let files = d.files();
+    let n = d.remove_files();
+    println!(
+        "domain `{prefix}`: cleaned {} dead node(s), removed {n} of {} file(s)",
+        dead.len(),
+        files.len()
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    polyknee_common::service::init_tracing();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        None => cmd_run(&RunArgs::default()),
+        Some(Cmd::Run(a)) => cmd_run(&a),
+        Some(Cmd::Batch(a)) => cmd_batch(&a),
+        Some(Cmd::Clean { domain }) => cmd_clean(domain),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("polyknee: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,240 @@
+//! Per-tick rows, CSV output and the run summary.
+
+use std::io::Write;
+use std::path::Path;
+
+use polyknee_common::msg::{
+    ControllerStatus, EncoderSample, MotorState, PlantState, ReferenceSample,
+};
+use serde::Serialize;
+
+/// One control period of a run (one CSV row).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Row {
+    /// Time, s.
+    pub t_s: f64,
+    /// Reference knee angle, degrees.
+    pub ref_knee_deg: f64,
+    /// Measured knee angle (encoder), degrees.
+    pub knee_deg: f64,
+    /// True knee angle (simulation), degrees; NaN without plant-sim.
+    pub true_knee_deg: f64,
+    /// Tracking error measured − reference, degrees.
+    pub error_deg: f64,
+    /// Reference rod length, mm.
+    pub ref_rod_mm: f64,
+    /// Measured rod length, mm.
+    pub rod_mm: f64,
+    /// True rod length, mm; NaN without plant-sim.
+    pub true_rod_mm: f64,
+    /// Motor speed at the sample instant, rpm.
+    pub motor_rpm: f64,
+    /// Speed command, rpm.
+    pub cmd_rpm: f64,
+    /// Cap-side pressure, bar.
+    pub p1_bar: f64,
+    /// Rod-side pressure, bar.
+    pub p2_bar: f64,
+    /// Sliding variable, mm/s².
+    pub s_mm_s2: f64,
+    /// 1 when the command saturated.
+    pub saturated: u32,
+}
+
+const HEADER: &str = "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated";
+
+impl Row {
+    /// Builds the row of one tick from the samples of that tick.
+    pub fn from_samples(
+        t_s: f64,
+        enc: &EncoderSample,
+        r: &ReferenceSample,
+        st: &ControllerStatus,
+        motor: Option<&MotorState>,
+        plant: Option<&PlantState>,
+    ) -> Self {
+        Self {
+            t_s,
+            ref_knee_deg: r.knee_deg,
+            knee_deg: enc.knee_deg,
+            true_knee_deg: plant.map_or(f64::NAN, |p| p.knee_deg),
+            error_deg: enc.knee_deg - r.knee_deg,
+            ref_rod_mm: r.rod_mm,
+            rod_mm: enc.rod_mm,
+            true_rod_mm: plant.map_or(f64::NAN, |p| p.rod_mm),
+            motor_rpm: motor.map_or(f64::NAN, |m| m.speed_start_rpm),
+            cmd_rpm: st.speed_cmd_rpm,
+            p1_bar: plant.map_or(f64::NAN, |p| p.p1_bar),
+            p2_bar: plant.map_or(f64::NAN, |p| p.p2_bar),
+            s_mm_s2: st.s,
+            saturated: st.saturated,
+        }
+    }
+}
+
+/// Writes rows as CSV with a header naming every column with its unit.
+pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
+    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
+    writeln!(f, "{HEADER}")?;
+    for r in rows {
+        writeln!(
+            f,
+            "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{}",
+            r.t_s,
+            r.ref_knee_deg,
+            r.knee_deg,
+            r.true_knee_deg,
+            r.error_deg,
+            r.ref_rod_mm,
+            r.rod_mm,
+            r.true_rod_mm,
+            r.motor_rpm,
+            r.cmd_rpm,
+            r.p1_bar,
+            r.p2_bar,
+            r.s_mm_s2,
+            r.saturated
+        )?;
+    }
+    f.flush()
+}
+
+/// The summary of a run (`--summary FILE` writes it as JSON).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Profile name.
+    pub profile: String,
+    /// `smc`, `pid` or `open-loop`.
+    pub controller: String,
+    /// `lockstep`, `real-time` or `batch`.
+    pub mode: String,
+    /// Control rate, Hz.
+    pub rate_hz: u64,
+    /// Simulated (or real) time covered, s.
+    pub duration_s: f64,
+    /// Rows recorded.
+    pub samples: usize,
+    /// Start of the error window, s.
+    pub error_window_start_s: f64,
+    /// Max |measured − reference| knee angle over t ≥ error_window_start_s, degrees.
+    pub max_abs_error_deg: f64,
+    /// RMS of the same, degrees.
+    pub rms_error_deg: f64,
+    /// Max |true − reference| knee angle (simulation), degrees.
+    pub max_abs_true_error_deg: f64,
+    /// RMS of the same, degrees.
+    pub rms_true_error_deg: f64,
+    /// Fraction of periods with a saturated command.
+    pub saturated_fraction: f64,
+    /// Deadline misses over all services.
+    pub deadline_misses: u64,
+    /// Commands the motor guard rejected.
+    pub rejected_commands: u64,
+    /// Wall-clock time of the run, s.
+    pub wall_s: f64,
+    /// Simulated seconds per wall second.
+    pub sim_speed: f64,
+}
+
+/// Error statistics of `rows` over t ≥ `from_s`: (max |e|, RMS e) of measured and true error.
+pub fn error_stats(rows: &[Row], from_s: f64) -> (f64, f64, f64, f64) {
+    let mut n = 0usize;
+    let (mut max, mut sq, mut tmax, mut tsq) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+    for r in rows.iter().filter(|r| r.t_s >= from_s - 1e-9) {
+        n += 1;
+        max = max.max(r.error_deg.abs());
+        sq += r.error_deg * r.error_deg;
+        let te = r.true_knee_deg - r.ref_knee_deg;
+        if te.is_finite() {
+            tmax = tmax.max(te.abs());
+            tsq += te * te;
+        }
+    }
+    if n == 0 {
+        return (f64::NAN, f64::NAN, f64::NAN, f64::NAN);
+    }
+    let n = n as f64;
+    (max, (sq / n).sqrt(), tmax, (tsq / n).sqrt())
+}
+
+impl Summary {
+    /// The summary table printed at the end of a run.
+    pub fn table(&self) -> String {
+        let mut s = String::new();
+        let mut line = |k: &str, v: String| s.push_str(&format!("  {k:<24} {v}\n"));
+        line("profile", self.profile.clone());
+        line("controller", self.controller.clone());
+        line("mode", format!("{} at {} Hz", self.mode, self.rate_hz));
+        line("duration", format!("{:.2} s ({} samples)", self.duration_s, self.samples));
+        line(
+            &format!("max |error| t≥{}s", self.error_window_start_s),
+            format!("{:.4} deg (true {:.4} deg)", self.max_abs_error_deg, self.max_abs_true_error_deg),
+        );
+        line(
+            "rms error",
+            format!("{:.4} deg (true {:.4} deg)", self.rms_error_deg, self.rms_true_error_deg),
+        );
+        line("saturated", format!("{:.1} % of periods", self.saturated_fraction * 100.0));
+        line("deadline misses", self.deadline_misses.to_string());
+        line("rejected commands", self.rejected_commands.to_string());
+        line(
+            "wall time",
+            format!("{:.2} s ({:.1}x real time)", self.wall_s, self.sim_speed),
+        );
+        s
+    }
+}
+
+/// Inputs of [`Summary::new`] that do not come from the rows.
+#[derive(Debug, Clone, Default)]
+pub struct RunFacts {
+    /// `lockstep`, `real-time` or `batch`.
+    pub mode: String,
+    /// Deadline misses over all services.
+    pub deadline_misses: u64,
+    /// Commands the motor guard rejected.
+    pub rejected_commands: u64,
+    /// Wall-clock time, s.
+    pub wall_s: f64,
+}
+
+impl Summary {
+    /// Summarises `rows` of a run of `profile`.
+    pub fn new(profile: &polyknee_common::profile::Profile, rows: &[Row], facts: RunFacts) -> Self {
+        let from = profile.run.settle_s;
+        let (max, rms, tmax, trms) = error_stats(rows, from);
+        let duration_s = rows.last().map_or(0.0, |r| r.t_s);
+        let sat = rows.iter().filter(|r| r.saturated != 0).count();
+        Self {
+            profile: profile.name.clone(),
+            controller: match profile.controller.kind {
+                polyknee_common::control::ControllerKind::Smc => "smc",
+                polyknee_common::control::ControllerKind::Pid => "pid",
+                polyknee_common::control::ControllerKind::OpenLoop => "open-loop",
+            }
+            .into(),
+            mode: facts.mode,
+            rate_hz: profile.run.rate_hz,
+            duration_s,
+            samples: rows.len(),
+            error_window_start_s: from,
+            max_abs_error_deg: max,
+            rms_error_deg: rms,
+            max_abs_true_error_deg: tmax,
+            rms_true_error_deg: trms,
+            saturated_fraction: if rows.is_empty() {
+                0.0
+            } else {
+                sat as f64 / rows.len() as f64
+            },
+            deadline_misses: facts.deadline_misses,
+            rejected_commands: facts.rejected_commands,
+            wall_s: facts.wall_s,
+            sim_speed: if facts.wall_s > 0.0 {
+                duration_s / facts.wall_s
+            } else {
+                0.0
+            },
+        }
+    }
+}

@@ -1,0 +1,390 @@
+//! `polyknee run`: start the graph in order, record every tick, stop cleanly, report.
+
+use std::collections::{BTreeMap, HashMap};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use polyknee_common::clock::now_ns;
+use polyknee_common::ipc::{self, Domain, Sub};
+use polyknee_common::msg::{
+    ControllerStatus, EncoderSample, Header, Health, MotorState, PlantState, ReferenceSample,
+    RunControl, ServiceId, run_command, service_state,
+};
+use polyknee_common::profile::Profile;
+use polyknee_common::topics;
+
+use crate::graph::{self, ServiceProcess};
+use crate::record::{Row, RunFacts, Summary};
+
+/// What `polyknee run` was asked to do.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Validated profile (with `--duration`, `--lockstep` and `--set` applied).
+    pub profile: Profile,
+    /// Where the services' logs and the resolved profile go.
+    pub work_dir: PathBuf,
+    /// Print progress to stderr.
+    pub progress: bool,
+}
+
+/// What a finished run produced.
+#[derive(Debug, Clone)]
+pub struct RunOutcome {
+    /// One row per control period.
+    pub rows: Vec<Row>,
+    /// The summary.
+    pub summary: Summary,
+    /// Supervisor event log (start, ready, stop, forced stops).
+    pub events: Vec<String>,
+}
+
+struct Recorder {
+    enc: BTreeMap<u64, EncoderSample>,
+    reference: BTreeMap<u64, ReferenceSample>,
+    status: BTreeMap<u64, ControllerStatus>,
+    motor: BTreeMap<u64, MotorState>,
+    plant: BTreeMap<u64, PlantState>,
+    rows: Vec<Row>,
+    next_tick: u64,
+    period_s: f64,
+}
+
+fn latest_le<T: Copy>(m: &BTreeMap<u64, T>, k: u64) -> Option<T> {
+    m.range(..=k).next_back().map(|(_, v)| *v)
+}
+
+impl Recorder {
+    /// Turns every tick up to `upto` into a row (ticks without encoder, reference or status
+    /// sample are skipped: nothing was controlled there).
+    fn finalize(&mut self, upto: u64) {
+        while self.next_tick <= upto {
+            let k = self.next_tick;
+            if let (Some(e), Some(r), Some(s)) =
+                (self.enc.get(&k), self.reference.get(&k), self.status.get(&k))
+            {
+                let m = latest_le(&self.motor, k);
+                let p = latest_le(&self.plant, k);
+                self.rows.push(Row::from_samples(
+                    k as f64 * self.period_s,
+                    e,
+                    r,
+                    s,
+                    m.as_ref(),
+                    p.as_ref(),
+                ));
+            }
+            self.next_tick += 1;
+        }
+        let keep = upto.saturating_sub(64);
+        for m in [&mut self.enc] {
+            *m = m.split_off(&keep);
+        }
+        self.reference = self.reference.split_off(&keep);
+        self.status = self.status.split_off(&keep);
+        self.motor = self.motor.split_off(&keep);
+        self.plant = self.plant.split_off(&keep);
+    }
+}
+
+struct Taps {
+    enc: Sub<EncoderSample>,
+    reference: Sub<ReferenceSample>,
+    status: Sub<ControllerStatus>,
+    motor: Sub<MotorState>,
+    plant: Sub<PlantState>,
+    health: Sub<Health>,
+}
+
+impl Taps {
+    fn drain(&self, rec: &mut Recorder, health: &mut HashMap<u32, Health>) -> Result<(), String> {
+        let e = |e: ipc::IpcError| e.to_string();
+        // order matters for lockstep: the chain publishes encoder → reference → status → motor
+        // → plant, so draining in the reverse order can never see tick k of a later stage
+        // without tick k of the earlier ones
+        self.plant.drain(|s| {
+            rec.plant.insert(s.header.tick, s);
+        }).map_err(e)?;
+        self.motor.drain(|s| {
+            rec.motor.insert(s.header.tick, s);
+        }).map_err(e)?;
+        self.status.drain(|s| {
+            rec.status.insert(s.header.tick, s);
+        }).map_err(e)?;
+        self.reference.drain(|s| {
+            rec.reference.insert(s.header.tick, s);
+        }).map_err(e)?;
+        self.enc.drain(|s| {
+            rec.enc.insert(s.header.tick, s);
+        }).map_err(e)?;
+        self.health.drain(|h| {
+            health.insert(h.service, h);
+        }).map_err(e)?;
+        Ok(())
+    }
+}
+
+fn control(command: u32, lockstep: bool, start_ns: u64, end_tick: u64, ack: u64) -> RunControl {
+    RunControl {
+        header: Header::default(),
+        command,
+        lockstep: u32::from(lockstep),
+        start_ns,
+        end_tick,
+        ack_tick: ack,
+    }
+}
+
+/// Runs the graph of `opts.profile`; returns rows and summary. Nothing is left running and the
+/// domain's shared memory is removed, also on error and on Ctrl-C.
+pub fn run(opts: &RunOptions) -> Result<RunOutcome, String> {
+    let profile = &opts.profile;
+    polyknee_common::signals::install();
+    ipc::init_iceoryx_logging();
+    let domain = Domain::from_env_or(&profile.run.domain).map_err(|e| e.to_string())?;
+    let cleaned = domain.cleanup_dead_nodes();
+    let mut events = Vec::new();
+    if !cleaned.is_empty() {
+        events.push(format!("cleaned stale resources of dead nodes: {}", cleaned.join(", ")));
+    }
+    if let Some(alive) = alive_nodes(&domain) {
+        return Err(format!(
+            "domain `{}` is in use by running processes ({alive}); stop them, or run in another domain with --domain NAME or {}",
+            domain.prefix,
+            ipc::DOMAIN_ENV
+        ));
+    }
+    std::fs::create_dir_all(&opts.work_dir)
+        .map_err(|e| format!("cannot create `{}`: {e}", opts.work_dir.display()))?;
+    let resolved = opts.work_dir.join("profile.resolved.toml");
+    profile
+        .write(&resolved)
+        .map_err(|e| format!("cannot write `{}`: {e}", resolved.display()))?;
+
+    let mut procs: Vec<ServiceProcess> = Vec::new();
+    let result = run_inner(opts, &domain, &resolved, &mut procs, &mut events);
+    // stop everything, whatever happened
+    let grace = if result.is_ok() { Duration::from_secs(3) } else { Duration::ZERO };
+    let notes = graph::stop_all(&mut procs, grace);
+    events.extend(notes);
+    let cleaned = domain.cleanup_dead_nodes();
+    if !cleaned.is_empty() {
+        events.push(format!("cleaned after stop: {}", cleaned.join(", ")));
+    }
+    let outcome = result;
+    // the supervisor's own ports are dropped inside run_inner; remove what is left
+    let removed = domain.remove_files();
+    if removed > 0 {
+        events.push(format!("removed {removed} shared-memory files of domain `{}`", domain.prefix));
+    }
+    outcome.map(|(rows, summary)| RunOutcome {
+        rows,
+        summary,
+        events,
+    })
+}
+
+fn alive_nodes(domain: &Domain) -> Option<String> {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+    let mut names = Vec::new();
+    let _ = Node::<ipc::Service>::list(&domain.config, |state| {
+        if let NodeState::Alive(v) = state {
+            let name = v
+                .details()
+                .as_ref()
+                .map(|d| d.name().to_string())
+                .unwrap_or_else(|| "unnamed".into());
+            names.push(name);
+        }
+        CallbackProgression::Continue
+    });
+    if names.is_empty() {
+        None
+    } else {
+        Some(names.join(", "))
+    }
+}
+
+fn graph_of(profile: &Profile) -> Vec<ServiceId> {
+    ServiceId::ALL
+        .into_iter()
+        .filter(|s| *s != ServiceId::PlantSim || profile.services.plant_sim)
+        .collect()
+}
+
+fn run_inner(
+    opts: &RunOptions,
+    domain: &Domain,
+    resolved: &std::path::Path,
+    procs: &mut Vec<ServiceProcess>,
+    events: &mut Vec<String>,
+) -> Result<(Vec<Row>, Summary), String> {
+    let profile = &opts.profile;
+    let lockstep = profile.run.lockstep;
+    let e = |e: ipc::IpcError| e.to_string();
+    let node = domain.node("polyknee-supervisor").map_err(e)?;
+    let buf = topics::RECORDER_BUFFER;
+    let taps = Taps {
+        enc: domain.subscriber(&node, &topics::ENCODER, buf).map_err(e)?,
+        reference: domain.subscriber(&node, &topics::REFERENCE, buf).map_err(e)?,
+        status: domain.subscriber(&node, &topics::CONTROLLER_STATUS, buf).map_err(e)?,
+        motor: domain.subscriber(&node, &topics::MOTOR_STATE, buf).map_err(e)?,
+        plant: domain.subscriber(&node, &topics::PLANT_STATE, buf).map_err(e)?,
+        health: domain.subscriber(&node, &topics::HEALTH, 256).map_err(e)?,
+    };
+    let mut run_ctl = domain.publisher(&node, &topics::RUN_CONTROL).map_err(e)?;
+    let end_tick = profile.run.end_tick();
+    run_ctl.publish(control(run_command::WAIT, lockstep, 0, end_tick, 0)).map_err(e)?;
+
+    let mut rec = Recorder {
+        enc: BTreeMap::new(),
+        reference: BTreeMap::new(),
+        status: BTreeMap::new(),
+        motor: BTreeMap::new(),
+        plant: BTreeMap::new(),
+        rows: Vec::new(),
+        next_tick: 0,
+        period_s: profile.run.period_s(),
+    };
+    let mut health: HashMap<u32, Health> = HashMap::new();
+    let t_wall = Instant::now();
+
+    // ordered start: each service must be READY before the next starts
+    for id in graph_of(profile) {
+        procs.push(graph::spawn(id, resolved, &domain.prefix, &opts.work_dir)?);
+        let t0 = Instant::now();
+        loop {
+            taps.drain(&mut rec, &mut health)?;
+            if health
+                .get(&(id as u32))
+                .is_some_and(|h| h.state == service_state::READY)
+            {
+                events.push(format!("{} ready after {:.0} ms", id.name(), t0.elapsed().as_secs_f64() * 1e3));
+                break;
+            }
+            if let Some(p) = procs.last_mut()
+                && let Some(status) = p.exited()
+            {
+                return Err(format!(
+                    "{} exited during start-up ({status}); its log `{}` ends with:\n{}",
+                    id.name(),
+                    p.log.display(),
+                    p.log_tail(8)
+                ));
+            }
+            if t0.elapsed() > Duration::from_secs(20) {
+                return Err(format!("{} did not become ready within 20 s; see `{}`", id.name(), opts.work_dir.display()));
+            }
+            if polyknee_common::signals::stop_requested() {
+                return Err("interrupted during start-up".into());
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    let start_ns = now_ns() + 20_000_000;
+    run_ctl
+        .publish(control(run_command::START, lockstep, start_ns, end_tick, 0))
+        .map_err(e)?;
+    events.push(format!(
+        "started {} ({}, {} Hz, {} s)",
+        profile.name,
+        if lockstep { "lockstep" } else { "real time" },
+        profile.run.rate_hz,
+        profile.run.duration_s
+    ));
+    let t_run = Instant::now();
+    let mut last_ack = 0u64;
+    let mut last_progress = Instant::now();
+    let mut interrupted = false;
+    loop {
+        taps.drain(&mut rec, &mut health)?;
+        let done = if lockstep {
+            // tick k is complete once the motor (last in the chain) has answered it
+            if let Some((&k, _)) = rec.motor.iter().next_back() {
+                rec.finalize(k.min(end_tick));
+            }
+            rec.next_tick > end_tick
+        } else {
+            if let Some((&k, _)) = rec.enc.iter().next_back() {
+                rec.finalize(k.saturating_sub(5));
+            }
+            now_ns() >= start_ns + (profile.run.duration_s * 1e9) as u64
+        };
+        let ack = rec.next_tick.saturating_sub(1);
+        if lockstep && ack >= last_ack + 32 {
+            run_ctl
+                .publish(control(run_command::START, lockstep, start_ns, end_tick, ack))
+                .map_err(e)?;
+            last_ack = ack;
+        }
+        if opts.progress && last_progress.elapsed() > Duration::from_millis(250) {
+            last_progress = Instant::now();
+            let t = rec.rows.last().map_or(0.0, |r| r.t_s);
+            let err = rec.rows.last().map_or(0.0, |r| r.error_deg);
+            eprint!(
+                "\r  t = {t:7.2} s / {:.1} s   knee error {err:+.3} deg   wall {:.1} s   ",
+                profile.run.duration_s,
+                t_run.elapsed().as_secs_f64()
+            );
+            let _ = std::io::stderr().flush();
+        }
+        if done {
+            break;
+        }
+        if polyknee_common::signals::stop_requested() {
+            interrupted = true;
+            events.push("interrupted (Ctrl-C): stopping".into());
+            break;
+        }
+        for p in procs.iter_mut() {
+            if let Some(status) = p.exited() {
+                return Err(format!(
+                    "{} died during the run ({status}); its log `{}` ends with:\n{}",
+                    p.id.name(),
+                    p.log.display(),
+                    p.log_tail(8)
+                ));
+            }
+        }
+        std::thread::sleep(Duration::from_micros(if lockstep { 200 } else { 2000 }));
+    }
+    if opts.progress {
+        eprintln!();
+    }
+    let wall_s = t_run.elapsed().as_secs_f64();
+    run_ctl
+        .publish(control(run_command::STOP, lockstep, start_ns, end_tick, rec.next_tick))
+        .map_err(e)?;
+    events.push(format!("stop sent after {:.2} s", t_wall.elapsed().as_secs_f64()));
+    // let the services see STOP and leave on their own
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(3) && procs.iter_mut().any(|p| p.exited().is_none()) {
+        let _ = taps.drain(&mut rec, &mut health);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let _ = taps.drain(&mut rec, &mut health);
+    if !lockstep {
+        rec.finalize(rec.enc.keys().next_back().copied().unwrap_or(0));
+    }
+    let deadline_misses = health.values().map(|h| h.deadline_misses).sum();
+    let rejected_commands = health
+        .get(&(ServiceId::Motor as u32))
+        .map_or(0, |h| h.faults);
+    let mut rows = std::mem::take(&mut rec.rows);
+    if !lockstep {
+        let limit = profile.run.duration_s + 1e-9;
+        rows.retain(|r| r.t_s <= limit);
+    }
+    let facts = RunFacts {
+        mode: if lockstep { "lockstep" } else { "real-time" }.into(),
+        deadline_misses,
+        rejected_commands,
+        wall_s,
+    };
+    let summary = Summary::new(profile, &rows, facts);
+    if interrupted {
+        events.push(format!("recorded {} rows before the interrupt", rows.len()));
+    }
+    Ok((rows, summary))
+}
