@@ -5,31 +5,40 @@
 //! and the law's internals ([`ControlOutput`]) out. It holds one law ([`ControllerKind`]) and a
 //! [`RodObserver`] that gives x, ẋ, ẍ from the quantised rod length and the command sent.
 //! No I/O; the period is fixed at construction, time advances one period per `step`.
+//! Sign convention: positive rpm extends the rod (rod length grows).
 //!
-//! ## The control-oriented model (a deliberate departure from eq. 26's coefficients)
+//! ## The control-oriented model: a deliberate departure from eq. 26's coefficients
 //! The paper writes the plant as x‴ = f(x, ẋ, ẍ) + b·u (eq. 23/26) with
 //! a1 = 4βₑĀ²/(mVₜ) + K/m ≈ 7.9·10⁶ s⁻² and b = 4βₑĀDₘ/(mVₜs̃ᵣ): those coefficients describe
-//! the ≈ 400 Hz hydraulic mode (oil compliance against the moved mass). A 500 Hz loop samples
+//! the ≈ 450 Hz hydraulic mode (oil compliance against the moved mass). A 500 Hz loop samples
 //! below that mode's Nyquist rate and cannot cancel it; the literal law is ill-conditioned
-//! (û/b̂ differences of 10⁶-size terms). What the controller does see is the motor drive's
-//! velocity loop (≈ 20 Hz, ζ ≈ 0.8), the pump's flow-to-speed gain and the leakage. We keep the
-//! structure of eq. 23–27 exactly and use those dynamics ([`ControlModel`]):
-//! x‴ = −a1·ẋ − a2·ẍ + b·u with a1 = ω_m² (1/s²), a2 = 2ζω_m (1/s), b = G·ω_m²
-//! (mm/s³ per rpm), G the rod-speed gain (mm/s per rpm), G_ext = Dₘ/(6·60·A1) when extending
-//! and G_ret = Dₘ/(6·60·A2) when retracting. The hydraulic mode is left to the plant's own
-//! damping and to the robustness margin; b ∝ 1/m over the mass range as in eq. 26 gives
-//! β = √(1.8/1.4) and b̂ = √(b_min·b_max). This choice is dimensionally consistent and is
-//! stated in the project notes.
+//! (u would cancel a1·ẋ ≈ 2.4·10⁸ mm/s³ at 31 mm/s from sampled, quantised estimates). What
+//! the controller does see is the motor drive's velocity loop (≈ 20 Hz, ζ ≈ 0.8), the pump's
+//! flow-to-speed gain and the leakage. We keep the structure of eq. 23–27 and use those
+//! dynamics ([`ControlModel`]): x‴ = −a1·ẋ − a2·ẍ + b·u with a1 = ω_m² (1/s²),
+//! a2 = 2ζω_m (1/s), b = G·ω_m² (mm/s³ per rpm), G the rod-speed gain (mm/s per rpm),
+//! G_ext = Dₘ/(6·60·A1) when extending, G_ret = Dₘ/(6·60·A2) when retracting. The hydraulic
+//! mode is left to the plant's damping and the robustness margin; b ∝ 1/m over the mass range
+//! as in eq. 26 gives β = √(1.8/1.4) and b̂ = √(b_min·b_max). The choice is dimensionally
+//! consistent; it belongs in the project notes as a stated departure from the paper.
 //!
 //! Corrections of the printed equations (DESIGN §7): û = −f̂ + x_d‴ − 2λë − λ²ė (one
-//! derivative higher than printed), β = √(b_max/b_min) ≥ 1.
+//! derivative higher than printed), β = √(b_max/b_min) ≥ 1. One addition: f̂ uses the
+//! motor-driven rod speed ẋ − d̂ (d̂ the observer's leakage bias, [`SmcConfig::bias_compensation`]).
 //!
 //! ## Defaults and what they achieve
 //! Tuned on the test plant of `control/closed_loop_tests.rs` (2nd-order 20 Hz ζ 0.8 motor,
 //! 60 000 rpm/s, ±5000 rpm, A1/A2 gains with 3 % leakage loss, rod quantised to 0.15 mm, ZOH)
-//! on the paper's 0.1 Hz sine 139.05 → 38.9 mm: see [`SmcConfig`], [`PidConfig`],
-//! [`ObserverConfig`] for the values; the tests assert the SMC's max |error| ≤ 0.25 mm over
-//! 10–30 s at 500 Hz and 1 kHz.
+//! on the paper's 0.1 Hz sine 139.05 → 38.9 mm, errors of the true rod over 10–30 s:
+//! - SMC λ = 30 1/s, Φ = 300 mm/s², η = 20 000 mm/s³, F = 10 000 mm/s³ + 0.1·a2·|ẍ|,
+//!   observer 3 Hz: max 0.028 mm, RMS 0.013 mm at 500 Hz and at 1 kHz (literal f̂ without
+//!   the bias: max 0.069 mm, RMS 0.052 mm);
+//! - PID Kp = 1500 rpm/mm, Ki = 3000 rpm/(mm·s), Kd = 5 rpm/(mm/s), 20 Hz derivative filter,
+//!   feedforward on: max 0.043 mm, RMS 0.019 mm.
+//!
+//! Retuning: the boundary layer closes s-dynamics ṡ ≈ −(k/Φ)·s; keep k/Φ·T ≲ 0.5 at the peak
+//! k ≈ β(F + η) + (β − 1)·a1·|ẋ|max (Φ = 100 mm/s² with η = 50 000 mm/s³ chatters at 500 Hz).
+//! The steady error is ≈ s/λ², so Φ/λ² sets the error the b-uncertainty leaves.
 //!
 //! ## Inputs that are not numbers
 //! A non-finite measurement or reference gives a hold: speed 0 rpm, `hold = true`. The
@@ -83,7 +92,14 @@ pub struct ControllerConfig {
 impl ControllerConfig {
     /// Checks every field of every subsection (`{prefix}.smc.…`, `{prefix}.pid.…`, …).
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
-        check_range(prefix, "speed_rpm", self.speed_rpm, -100_000.0, 100_000.0, "rpm")?;
+        check_range(
+            prefix,
+            "speed_rpm",
+            self.speed_rpm,
+            -100_000.0,
+            100_000.0,
+            "rpm",
+        )?;
         self.smc.validate(&key(prefix, "smc"))?;
         self.pid.validate(&key(prefix, "pid"))?;
         self.observer.validate(&key(prefix, "observer"))
@@ -106,7 +122,10 @@ pub struct RodReference {
 impl RodReference {
     /// A reference at rest at `rod_mm`.
     pub fn at_rest(rod_mm: f64) -> Self {
-        Self { rod_mm, ..Self::default() }
+        Self {
+            rod_mm,
+            ..Self::default()
+        }
     }
 
     /// Whether all four values are finite.
@@ -163,7 +182,11 @@ impl Controller {
     /// Validates `cfg` (keys `controller.…`), `model` (keys `controller.model.…`) and
     /// `period_s` (10 µs..=100 ms) and builds the controller; the observer starts at the first
     /// finite measurement (or at [`Controller::reset`]).
-    pub fn new(cfg: &ControllerConfig, model: &ControlModel, period_s: f64) -> Result<Self, ConfigError> {
+    pub fn new(
+        cfg: &ControllerConfig,
+        model: &ControlModel,
+        period_s: f64,
+    ) -> Result<Self, ConfigError> {
         cfg.validate("controller")?;
         model.validate("controller.model")?;
         check_range("controller", "period_s", period_s, 1e-5, 0.1, "s")?;
@@ -176,13 +199,22 @@ impl Controller {
                         "controller",
                         "speed_rpm",
                         format!("{} rpm", cfg.speed_rpm),
-                        &format!("-{0}..={0} rpm (the model's max_speed_rpm)", model.max_speed_rpm),
+                        &format!(
+                            "-{0}..={0} rpm (the model's max_speed_rpm)",
+                            model.max_speed_rpm
+                        ),
                     ));
                 }
-                Law::OpenLoop { speed_rpm: cfg.speed_rpm }
+                Law::OpenLoop {
+                    speed_rpm: cfg.speed_rpm,
+                }
             }
         };
-        Ok(Self { kind: cfg.kind, law, observer: RodObserver::new(&cfg.observer, model, period_s) })
+        Ok(Self {
+            kind: cfg.kind,
+            law,
+            observer: RodObserver::new(&cfg.observer, model, period_s),
+        })
     }
 
     /// The law that runs.
@@ -255,83 +287,4 @@ impl Controller {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn controller(kind: ControllerKind) -> Controller {
-        let cfg = ControllerConfig { kind, speed_rpm: 1200.0, ..ControllerConfig::default() };
-        Controller::new(&cfg, &ControlModel::default(), 0.002).unwrap()
-    }
-
-    #[test]
-    fn open_loop_returns_speed_rpm() {
-        let mut c = controller(ControllerKind::OpenLoop);
-        assert_eq!(c.kind(), ControllerKind::OpenLoop);
-        for k in 0..10 {
-            let out = c.step(50.0 + k as f64, &RodReference::at_rest(10.0));
-            assert_eq!(out.speed_rpm, 1200.0);
-            assert!(!out.hold && !out.saturated);
-        }
-        let cfg = ControllerConfig { kind: ControllerKind::OpenLoop, speed_rpm: 6000.0, ..Default::default() };
-        let e = Controller::new(&cfg, &ControlModel::default(), 0.002).unwrap_err();
-        assert_eq!(e.key, "controller.speed_rpm");
-    }
-
-    #[test]
-    fn non_finite_inputs_hold_without_corrupting_state() {
-        for kind in [ControllerKind::Smc, ControllerKind::Pid, ControllerKind::OpenLoop] {
-            let mut c = controller(kind);
-            let r = RodReference::at_rest(60.0);
-            c.step(50.0, &r);
-            c.step(50.0, &r);
-            let bad = [
-                (f64::NAN, r),
-                (f64::INFINITY, r),
-                (50.0, RodReference { rod_mm_s3: f64::NAN, ..r }),
-                (50.0, RodReference { rod_mm: f64::NEG_INFINITY, ..r }),
-            ];
-            for (y, rr) in bad {
-                let out = c.step(y, &rr);
-                assert!(out.hold, "{kind:?}");
-                assert_eq!(out.speed_rpm, 0.0);
-                assert!(out.rod_est_mm.is_finite() && out.rod_est_mm_s.is_finite());
-            }
-            let out = c.step(50.0, &r);
-            assert!(!out.hold);
-            assert!(out.speed_rpm.is_finite() && out.rod_est_mm.is_finite());
-            if kind != ControllerKind::OpenLoop {
-                assert!(out.speed_rpm > 0.0, "{kind:?}: 10 mm below the reference must extend");
-            }
-        }
-    }
-
-    #[test]
-    fn hold_before_the_first_sample() {
-        let mut c = controller(ControllerKind::Smc);
-        let out = c.step(f64::NAN, &RodReference::at_rest(60.0));
-        assert!(out.hold && out.speed_rpm == 0.0 && out.rod_est_mm.is_nan());
-        let out = c.step(60.0, &RodReference::at_rest(60.0));
-        assert!(!out.hold && out.rod_est_mm == 60.0 && out.speed_rpm == 0.0);
-    }
-
-    #[test]
-    fn config_serde_names_and_validation() {
-        let cfg: ControllerConfig = toml::from_str("kind = \"open-loop\"\nspeed_rpm = 100.0").unwrap();
-        assert_eq!(cfg.kind, ControllerKind::OpenLoop);
-        assert_eq!(cfg.smc, SmcConfig::default());
-        let cfg: ControllerConfig = toml::from_str("kind = \"pid\"\n[smc]\nlambda_per_s = 12.0").unwrap();
-        assert_eq!(cfg.kind, ControllerKind::Pid);
-        assert_eq!(cfg.smc.lambda_per_s, 12.0);
-        assert!(toml::from_str::<ControllerConfig>("kind = \"smc\"\nbogus = 1").is_err());
-        let bad = ControllerConfig {
-            observer: ObserverConfig { bandwidth_hz: -1.0, ..Default::default() },
-            ..Default::default()
-        };
-        assert_eq!(bad.validate("controller").unwrap_err().key, "controller.observer.bandwidth_hz");
-        let e = Controller::new(&ControllerConfig::default(), &ControlModel::default(), 0.0).unwrap_err();
-        assert_eq!(e.key, "controller.period_s");
-        let bad_model = ControlModel { max_speed_rpm: 0.0, ..Default::default() };
-        let e = Controller::new(&ControllerConfig::default(), &bad_model, 0.002).unwrap_err();
-        assert_eq!(e.key, "controller.model.max_speed_rpm");
-    }
-}
+mod tests;

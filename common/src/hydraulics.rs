@@ -7,20 +7,18 @@
 //!
 //! # Circuit
 //! ```text
-//!                x → (rod extends for x↑, chamber 1 fills)
-//!       ┌──────────────────┬──────────────────────┐
-//!       │ chamber 1 (cap)  ║ chamber 2 (annulus)  ╞══════ rod ── shank (m, B, K, F_L)
-//!       │ A1, V1⁰ + A1·x   ║ A2, V2⁰ + A2·(S − x) │
-//!       └───┬──────────────┴─────────────────┬────┘
-//!    line 1 │                                │ line 2
-//!   ┌───────┼───────┬───────┐       ┌────────┼───────┬───────┐
-//!   │       │       │       │       │        │       │       │
-//!  RV1     CV1    POCV1     │       │      POCV2    CV2     RV2
-//!  35 bar   ▲       ▲ ◄┄┄┄┄ pilot p2 ┄┄┐  ┌┄ ▲       ▲      35 bar
-//!   ▼       │       │       │       │  └┄┄┄┄ pilot p1      ▼
-//!   R       R       R       └──[ P ]┘        R       R       R
-//!                              ║ 6:1 ══ M (motor, rpm > 0 → pump delivers into line 1)
-//!                              └ case drain C_em → R
+//!                 x → (x↑: rod extends, chamber 1 fills)
+//!      ┌─────────────────┬────────────────────┐
+//!      │ 1: cap, A1      ║ 2: annulus, A2     ╞═══ rod ── shank (m, B, K, F_L)
+//!      │ V1⁰ + A1·x      ║ V2⁰ + A2·(S − x)   │
+//!      └──┬──────────────┴─────────────────┬──┘
+//!  line 1 │ p1                          p2 │ line 2
+//!         ├──────────── [ P ] ─────────────┤   P: pump 0.8 cc/rev ══ 6:1 ══ M (motor);
+//!         │        case drain C_em → R     │      n > 0 moves oil from line 2 into line 1
+//!         ├── RV1 ──▶ R          R ◀── RV2 ┤   RV: relief valve, 35 bar
+//!         ├── CV1 ◀── R          R ──▶ CV2 ┤   CV: make-up check valve
+//!         └── POCV1 ◀▶ R        R ◀▶ POCV2 ┘   POCV: pilot-operated check valve
+//!              ▲ pilot: p2       ▲ pilot: p1
 //! ```
 //! - `P`: pump, eq. 12, with cross-port leakage `C_im` and case-drain leakage `C_em`.
 //! - `R`: one low-pressure reservoir (accumulator) at `reservoir_bar`; it is large: its
@@ -33,20 +31,26 @@
 //!   ways. They are what lets the unequal-area cylinder work in a closed circuit: extending,
 //!   line 1 is high, POCV2 opens and the pump's suction draws the missing (A1 − A2)·ẋ from R;
 //!   retracting, line 2 is high, POCV1 opens and the surplus (A1 − A2)·|ẋ| the cap side
-//!   expels goes back to R (without it, line 1 can only vent over RV1 at 35 bar, which needs
-//!   p2 = 35·A1/A2 = 47 bar > 35: retraction stalls on the relief valves).
+//!   expels goes back to R. Without them the cap side can only empty into the pump, the rod
+//!   retracts at Q/A1 and line 2 spills the surplus (A1 − A2)/A1 of the pump flow over RV2:
+//!   the actuator then always runs at the relief pressure (about 35 bar in line 2 and
+//!   35·A2/A1 ≈ 26 bar in line 1, tested).
 //! - `RV1`, `RV2`: 3.5 MPa relief valves (Table 3, maximum allowable pressure), line → R.
 //!
 //! All valves are smooth conductances ([`valves`]): C¹ in pressure, stiff but bounded so that
 //! the fixed-step RK4 stays stable; [`HydraulicsConfig::validate`] checks the stability numbers.
 //! Pressures are gauge, bar at the interface; the lowest possible pressure is absolute zero
-//! (−1.01325 bar gauge): below 1 bar absolute the effective bulk modulus falls smoothly to 0
-//! (released air and vapour), and the state is clamped at the floor.
+//! (−1.01325 bar gauge): below 1 bar absolute the effective bulk modulus falls smoothly to
+//! 0.1 % of β (released air and vapour; the line still refills when oil flows back), and the
+//! state is clamped at the floor.
 //!
-//! With a charged reservoir and no external load, the reservoir pressure on the rod area,
-//! `p_R·(A1 − A2)` (15.7 N at 2 bar), is an assisting load on extension: the rod side then
-//! meters the motion and the rod extends at `Q/A2`, not `Q/A1`; under a resistive load
-//! `F_L > p_R·(A1 − A2)` the cap side is driven and `ẋ = Q/A1` (see the tests).
+//! Which chamber meters the motion depends on the load. Under a resistive load the driven
+//! chamber is the pressurised one: `ẋ = Q/A1` extending, `ẋ = −Q/A2` retracting, less
+//! leakage. With no external load the reservoir pressure on the rod area, `p_R·(A1 − A2)`
+//! (15.7 N at 2 bar), pushes the rod out: extending, both lines then sit at suction, both
+//! make-up checks pass oil, and the speed floats between `Q/A1` and `Q/A2` (43.7 mm/s at
+//! 5000 rpm with the defaults, against 35.4 and 47.2); at rest the same force makes the rod
+//! creep out by leakage (≈ 0.03 mm/s, tested).
 //!
 //! # Equations (SI inside, see [`units`])
 //! - Eq. 12 (pump), `q = D·n_m/(60·i)`: `Q1 = q + C_im(p2 − p1) − C_em(p1 − p_R)` into line 1,
@@ -69,6 +73,7 @@
 //! the stiffest mode is ≈ 1.5 kHz (ω·h ≈ 0.19). The valve stiffness `β·h·ΣG/V⁰` is ≈ 1.0
 //! (RK4's real-axis limit is 2.79).
 
+mod config;
 pub mod motor;
 mod plant;
 pub mod units;
@@ -78,8 +83,6 @@ pub mod valves;
 mod tests;
 #[cfg(test)]
 mod tests_plant;
-
-mod config;
 
 pub use config::HydraulicsConfig;
 pub use motor::{MotorConfig, MotorModel};

@@ -85,10 +85,7 @@ impl Domain {
         if !ok {
             return Err(IpcError::BadDomain(prefix.to_string()));
         }
-        let root = format!(
-            "{}/polyknee-iox2/{prefix}/",
-            std::env::temp_dir().display()
-        );
+        let root = format!("{}/polyknee-iox2/{prefix}/", std::env::temp_dir().display());
         let mut config = Config::default();
         config.global.prefix =
             FileName::new(prefix.as_bytes()).map_err(|_| IpcError::BadDomain(prefix.into()))?;
@@ -394,6 +391,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
             }
         });
         w
+    }
+
+    /// Blocks until a notification arrives or `timeout` passes (and consumes it).
+    pub fn wait_timeout(&self, timeout: std::time::Duration) {
+        let _ = self.listener.timed_wait(|_| {}, timeout);
     }
 
     /// Takes every queued sample, oldest first.

@@ -10,12 +10,12 @@
 //! - [`profile`]: TOML profiles → typed, validated configuration with `--set` overrides;
 //! - [`msg`] and [`topics`]: the fixed-size messages and one contract per topic;
 //! - [`ipc`]: the only module that touches iceoryx2 (nodes, domains, ports, waiting);
-//! - [`batch`]: all cores closed in one loop, no processes (tests, sweeps, convergence).
+//! - [`service`]: what every service shell shares (arguments, start protocol, heartbeat).
 //!
-//! Where to start: [`profile::Profile`], then [`batch::run_batch`].
+//! Where to start: [`profile::Profile`], then [`topics`] and [`ipc`]. The batch runner (all
+//! cores in one loop) is `polyknee_supervisor::batch`.
 #![warn(missing_docs)]
 
-pub mod batch;
 pub mod clock;
 pub mod control;
 pub mod hydraulics;

@@ -1,1 +1,525 @@
-//! placeholder
+//! Profiles: TOML → typed, validated configuration, with `--set a.b=value` overrides.
+//!
+//! A profile describes one process graph and its hardware: which backend each service uses,
+//! the control rate, the linkage, the EHA, the motor, the controller and the reference. Every
+//! key is checked: an unknown key, a value of the wrong type or out of its range gives a
+//! [`ProfileError`] that names the key, the value and what is allowed — and nothing starts.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::control::{ControlModel, ControllerConfig, rod_gain_mm_s_per_rpm};
+use crate::hydraulics::{HydraulicsConfig, MotorConfig};
+use crate::kinematics::{FourBar, LinkageConfig};
+use crate::trajectory::PlannerConfig;
+use crate::validate::{ConfigError, check_range, check_range_u64};
+
+/// The default profile (`profiles/sim.toml`): the paper's experiment in full simulation.
+pub const DEFAULT_PROFILE_TOML: &str = include_str!("../../profiles/sim.toml");
+
+/// A complete, validated profile.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Profile {
+    /// Short name shown in logs and summaries.
+    pub name: String,
+    /// One line on what the profile is for.
+    pub description: String,
+    /// Rate, duration, mode and domain.
+    pub run: RunConfig,
+    /// Which backend each service uses.
+    pub services: ServicesConfig,
+    /// Encoder device parameters.
+    pub encoder: EncoderConfig,
+    /// Safety limits of the motor service.
+    pub safety: SafetyConfig,
+    /// Four-bar linkage (eq. 1–7).
+    pub kinematics: LinkageConfig,
+    /// EHA and leg (eq. 12–17).
+    pub hydraulics: HydraulicsConfig,
+    /// Motor and drive speed response.
+    pub motor: MotorConfig,
+    /// Control law and gains.
+    pub controller: ControllerConfig,
+    /// Reference trajectory.
+    pub planner: PlannerConfig,
+}
+
+/// `[run]`: timing and domain.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// iceoryx2 domain (prefix); `POLYKNEE_DOMAIN` overrides it.
+    pub domain: String,
+    /// Control rate, Hz (500 as in the paper, 1000 selectable).
+    pub rate_hz: u64,
+    /// Run length, s.
+    pub duration_s: f64,
+    /// Deterministic lockstep instead of real time.
+    pub lockstep: bool,
+    /// Seed of every pseudo-random source (encoder noise).
+    pub seed: u64,
+    /// Start of the error statistics window, s (the paper's transient is excluded).
+    pub settle_s: f64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            domain: "polyknee".into(),
+            rate_hz: 500,
+            duration_s: 30.0,
+            lockstep: false,
+            seed: 1,
+            settle_s: 10.0,
+        }
+    }
+}
+
+impl RunConfig {
+    /// Control period, ns.
+    pub fn period_ns(&self) -> u64 {
+        1_000_000_000 / self.rate_hz.max(1)
+    }
+    /// Control period, s.
+    pub fn period_s(&self) -> f64 {
+        self.period_ns() as f64 * 1e-9
+    }
+    /// Last tick of the run.
+    pub fn end_tick(&self) -> u64 {
+        (self.duration_s / self.period_s()).round() as u64
+    }
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        check_range_u64(p, "rate_hz", self.rate_hz, 100, 2000, "Hz")?;
+        if 1_000_000_000 % self.rate_hz != 0 {
+            return Err(crate::validate::relation_error(
+                p,
+                "rate_hz",
+                format!("{} Hz", self.rate_hz),
+                "a rate that divides 1 s into whole nanoseconds (e.g. 500 or 1000 Hz)",
+            ));
+        }
+        check_range(p, "duration_s", self.duration_s, 0.01, 86_400.0, "s")?;
+        check_range(p, "settle_s", self.settle_s, 0.0, 86_400.0, "s")?;
+        crate::ipc::Domain::new(&self.domain).map_err(|_| {
+            crate::validate::relation_error(
+                p,
+                "domain",
+                format!("{:?}", self.domain),
+                "1–64 characters from [A-Za-z0-9_-]",
+            )
+        })?;
+        Ok(())
+    }
+}
+
+/// Encoder backends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum EncoderBackend {
+    /// Quantises the simulated plant's linkage angle (model level).
+    #[default]
+    Sim,
+}
+
+/// Motor backends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum MotorBackend {
+    /// The model-level motor of `[motor]`.
+    #[default]
+    Sim,
+}
+
+/// `[services]`: the process graph.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServicesConfig {
+    /// Encoder backend.
+    pub encoder: EncoderBackend,
+    /// Motor backend.
+    pub motor: MotorBackend,
+    /// Run the plant simulation process.
+    pub plant_sim: bool,
+}
+
+impl Default for ServicesConfig {
+    fn default() -> Self {
+        Self {
+            encoder: EncoderBackend::Sim,
+            motor: MotorBackend::Sim,
+            plant_sim: true,
+        }
+    }
+}
+
+/// `[encoder]`: the AMT203-V as the encoder service sees it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EncoderConfig {
+    /// Counts per turn (AMT203-V: 12 bits = 4096).
+    pub counts_per_turn: u64,
+    /// Standard deviation of simulated noise, counts (0 = none).
+    pub noise_counts: f64,
+}
+
+impl Default for EncoderConfig {
+    fn default() -> Self {
+        Self {
+            counts_per_turn: 4096,
+            noise_counts: 0.0,
+        }
+    }
+}
+
+impl EncoderConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        check_range_u64(p, "counts_per_turn", self.counts_per_turn, 256, 1 << 20, "counts")?;
+        check_range(p, "noise_counts", self.noise_counts, 0.0, 50.0, "counts")
+    }
+}
+
+/// `[safety]`: the motor service's guard.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SafetyConfig {
+    /// A command older than this many control periods is stale: the motor holds.
+    pub command_deadline_periods: u64,
+    /// Largest accepted speed command, rpm (beyond it: hold and count).
+    pub max_command_rpm: f64,
+}
+
+impl Default for SafetyConfig {
+    fn default() -> Self {
+        Self {
+            command_deadline_periods: 3,
+            max_command_rpm: 5000.0,
+        }
+    }
+}
+
+impl SafetyConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        check_range_u64(
+            p,
+            "command_deadline_periods",
+            self.command_deadline_periods,
+            1,
+            100,
+            "periods",
+        )?;
+        check_range(p, "max_command_rpm", self.max_command_rpm, 0.0, 10_000.0, "rpm")
+    }
+}
+
+/// Why a profile could not be used; the message names the source, key, value and fix.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum ProfileError {
+    /// The file could not be read.
+    #[error("cannot read profile `{path}`: {reason}; pass an existing file to --profile")]
+    Read {
+        /// Path given.
+        path: String,
+        /// OS error.
+        reason: String,
+    },
+    /// The file is not valid TOML.
+    #[error("{source_name}: not valid TOML: {reason}")]
+    Syntax {
+        /// File name or `--set`.
+        source_name: String,
+        /// Parser message.
+        reason: String,
+    },
+    /// A key that no section has.
+    #[error("{source_name}: unknown key `{key}`; allowed here: {allowed}")]
+    UnknownKey {
+        /// File name or `--set`.
+        source_name: String,
+        /// Full dotted key.
+        key: String,
+        /// Keys allowed at that level.
+        allowed: String,
+    },
+    /// A value of the wrong type.
+    #[error("{source_name}: `{key}` = {value} has the wrong type; expected {expected}")]
+    WrongType {
+        /// File name or `--set`.
+        source_name: String,
+        /// Full dotted key.
+        key: String,
+        /// Value given.
+        value: String,
+        /// Expected type (and example).
+        expected: String,
+    },
+    /// A malformed `--set` argument.
+    #[error("--set `{0}`: expected KEY=VALUE, e.g. --set controller.kind=pid")]
+    BadOverride(String),
+    /// A value out of its range.
+    #[error("{source_name}: {error}")]
+    Invalid {
+        /// File name.
+        source_name: String,
+        /// The range error.
+        error: ConfigError,
+    },
+    /// Anything serde reported that the checks above did not catch.
+    #[error("{source_name}: {reason}")]
+    Other {
+        /// File name.
+        source_name: String,
+        /// Message.
+        reason: String,
+    },
+}
+
+impl Profile {
+    /// Loads `path` (or the built-in default profile when `None`), applies `overrides`
+    /// (`a.b=value`, TOML literals; bare words are strings) and validates everything.
+    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Self, ProfileError> {
+        let (text, source_name) = match path {
+            Some(p) => (
+                std::fs::read_to_string(p).map_err(|e| ProfileError::Read {
+                    path: p.display().to_string(),
+                    reason: e.to_string(),
+                })?,
+                p.display().to_string(),
+            ),
+            None => (DEFAULT_PROFILE_TOML.to_string(), "profiles/sim.toml (built in)".into()),
+        };
+        Self::from_toml_str(&text, &source_name, overrides)
+    }
+
+    /// As [`Profile::load`], from TOML text; `source_name` is used in error messages.
+    pub fn from_toml_str(
+        text: &str,
+        source_name: &str,
+        overrides: &[String],
+    ) -> Result<Self, ProfileError> {
+        let mut value: toml::Value = toml::from_str(text).map_err(|e| ProfileError::Syntax {
+            source_name: source_name.into(),
+            reason: e.to_string(),
+        })?;
+        let schema = toml::Value::try_from(Profile::default()).map_err(|e| ProfileError::Other {
+            source_name: "built-in schema".into(),
+            reason: e.to_string(),
+        })?;
+        check_keys(&value, &schema, "", source_name)?;
+        for o in overrides {
+            apply_override(&mut value, o)?;
+            check_keys(&value, &schema, "", &format!("--set {o}"))?;
+        }
+        let profile: Profile = value.try_into().map_err(|e: toml::de::Error| ProfileError::Other {
+            source_name: source_name.into(),
+            reason: e.message().to_string(),
+        })?;
+        profile.validate().map_err(|error| ProfileError::Invalid {
+            source_name: source_name.into(),
+            error,
+        })?;
+        Ok(profile)
+    }
+
+    /// Checks every section's ranges and that the linkage closes.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.run.validate("run")?;
+        self.encoder.validate("encoder")?;
+        self.safety.validate("safety")?;
+        self.kinematics.validate("kinematics")?;
+        self.hydraulics.validate("hydraulics")?;
+        self.motor.validate("motor")?;
+        self.controller.validate("controller")?;
+        self.planner.validate("planner")?;
+        self.control_model()
+            .validate("controller (model from hydraulics and motor)")?;
+        FourBar::new(&self.kinematics).map_err(|e| ConfigError {
+            key: "kinematics".into(),
+            value: format!("{e}"),
+            allowed: "a closed Grashof double-rocker over the knee range 0..=90 deg".into(),
+        })?;
+        Ok(())
+    }
+
+    /// The controller's nominal model, from the hardware this profile describes: rod-speed gains
+    /// from the pump displacement, gear and cylinder areas, the drive's speed response, the speed
+    /// limit (the smaller of the motor's and the guard's) and the mass range of `controller.smc`.
+    pub fn control_model(&self) -> ControlModel {
+        let h = &self.hydraulics;
+        let disp_mm3 = h.displacement_cc_per_rev * 1000.0;
+        ControlModel {
+            gain_extend_mm_s_per_rpm: rod_gain_mm_s_per_rpm(disp_mm3, h.gear_ratio, h.cap_area_mm2()),
+            gain_retract_mm_s_per_rpm: rod_gain_mm_s_per_rpm(
+                disp_mm3,
+                h.gear_ratio,
+                h.annulus_area_mm2(),
+            ),
+            motor_response_hz: self.motor.response_hz,
+            motor_damping: self.motor.damping,
+            max_speed_rpm: self.motor.max_speed_rpm.min(self.safety.max_command_rpm),
+            max_accel_rpm_s: self.motor.max_accel_rpm_per_s,
+            mass_nominal_kg: h.mass_kg,
+            mass_min_kg: self.controller.smc.mass_min_kg,
+            mass_max_kg: self.controller.smc.mass_max_kg,
+        }
+    }
+
+    /// The profile as TOML (what the supervisor hands to its services).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Writes the resolved profile to `path`.
+    pub fn write(&self, path: &Path) -> std::io::Result<PathBuf> {
+        std::fs::write(path, self.to_toml())?;
+        Ok(path.to_path_buf())
+    }
+}
+
+fn type_name(v: &toml::Value) -> &'static str {
+    match v {
+        toml::Value::String(_) => "a string",
+        toml::Value::Integer(_) => "an integer",
+        toml::Value::Float(_) => "a number",
+        toml::Value::Boolean(_) => "true or false",
+        toml::Value::Datetime(_) => "a date",
+        toml::Value::Array(_) => "an array",
+        toml::Value::Table(_) => "a table",
+    }
+}
+
+/// Walks the user's tree against the defaults' tree: unknown keys and wrong types are errors.
+fn check_keys(
+    v: &toml::Value,
+    schema: &toml::Value,
+    path: &str,
+    source_name: &str,
+) -> Result<(), ProfileError> {
+    match (v, schema) {
+        (toml::Value::Table(t), toml::Value::Table(s)) => {
+            for (k, sub) in t {
+                let key = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                match s.get(k) {
+                    Some(ss) => check_keys(sub, ss, &key, source_name)?,
+                    None => {
+                        let allowed: Vec<&str> = s.keys().map(|k| k.as_str()).collect();
+                        return Err(ProfileError::UnknownKey {
+                            source_name: source_name.into(),
+                            key,
+                            allowed: allowed.join(", "),
+                        });
+                    }
+                }
+            }
+            Ok(())
+        }
+        (toml::Value::Integer(_), toml::Value::Float(_))
+        | (toml::Value::Float(_), toml::Value::Float(_))
+        | (toml::Value::Integer(_), toml::Value::Integer(_))
+        | (toml::Value::String(_), toml::Value::String(_))
+        | (toml::Value::Boolean(_), toml::Value::Boolean(_))
+        | (toml::Value::Array(_), toml::Value::Array(_)) => Ok(()),
+        (other, s) => Err(ProfileError::WrongType {
+            source_name: source_name.into(),
+            key: path.to_string(),
+            value: other.to_string(),
+            expected: match s {
+                toml::Value::String(d) => format!("a string such as {d:?}"),
+                _ => format!("{} such as {s}", type_name(s)),
+            },
+        }),
+    }
+}
+
+fn apply_override(root: &mut toml::Value, o: &str) -> Result<(), ProfileError> {
+    let (key, raw) = o
+        .split_once('=')
+        .ok_or_else(|| ProfileError::BadOverride(o.to_string()))?;
+    let key = key.trim();
+    if key.is_empty() || key.split('.').any(|p| p.is_empty()) {
+        return Err(ProfileError::BadOverride(o.to_string()));
+    }
+    let raw = raw.trim();
+    let value = toml::from_str::<toml::Table>(&format!("v = {raw}"))
+        .ok()
+        .and_then(|mut t| t.remove("v"))
+        .unwrap_or_else(|| toml::Value::String(raw.to_string()));
+    let mut cur = root;
+    let parts: Vec<&str> = key.split('.').collect();
+    for p in &parts[..parts.len() - 1] {
+        let table = cur
+            .as_table_mut()
+            .ok_or_else(|| ProfileError::BadOverride(o.to_string()))?;
+        cur = table
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    }
+    let table = cur
+        .as_table_mut()
+        .ok_or_else(|| ProfileError::BadOverride(o.to_string()))?;
+    let last = parts[parts.len() - 1];
+    // A float field given as an integer (`lambda_per_s=20`) stays a number.
+    table.insert(last.to_string(), value);
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_profile_loads_and_is_the_paper_experiment() {
+        let p = Profile::load(None, &[]).expect("built-in profile");
+        assert_eq!(p.run.rate_hz, 500);
+        assert_eq!(p.planner.min_knee_deg, 10.0);
+        assert_eq!(p.planner.max_knee_deg, 70.0);
+    }
+
+    #[test]
+    fn unknown_key_is_named_with_its_path() {
+        let e = Profile::from_toml_str("[controller]\nlamda = 3\n", "x.toml", &[]).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("unknown key `controller.lamda`"), "{msg}");
+        assert!(msg.contains("x.toml"), "{msg}");
+    }
+
+    #[test]
+    fn out_of_range_value_names_key_value_and_range() {
+        let e = Profile::from_toml_str("[run]\nrate_hz = 5\n", "x.toml", &[]).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("`run.rate_hz`") && msg.contains("5 Hz") && msg.contains("100..=2000"), "{msg}");
+    }
+
+    #[test]
+    fn overrides_apply_and_are_checked() {
+        let p = Profile::from_toml_str("", "x", &["controller.kind=pid".into(), "run.rate_hz=1000".into()]).unwrap();
+        assert_eq!(p.run.rate_hz, 1000);
+        assert_eq!(p.controller.kind, crate::control::ControllerKind::Pid);
+        let e = Profile::from_toml_str("", "x", &["run.rate_hz=fast".into()]).unwrap_err();
+        assert!(e.to_string().contains("`run.rate_hz`"), "{e}");
+        assert!(matches!(
+            Profile::from_toml_str("", "x", &["nonsense".into()]),
+            Err(ProfileError::BadOverride(_))
+        ));
+        let e = Profile::from_toml_str("", "x", &["controller.kind=fuzzy".into()]).unwrap_err();
+        assert!(e.to_string().contains("fuzzy"), "{e}");
+    }
+
+    #[test]
+    fn nan_is_rejected() {
+        let e = Profile::from_toml_str("[run]\nduration_s = nan\n", "x", &[]).unwrap_err();
+        assert!(e.to_string().contains("`run.duration_s`"), "{e}");
+    }
+
+    #[test]
+    fn resolved_profile_round_trips() {
+        let p = Profile::load(None, &[]).unwrap();
+        let q = Profile::from_toml_str(&p.to_toml(), "resolved", &[]).unwrap();
+        assert_eq!(p, q);
+    }
+}

@@ -1,1 +1,224 @@
-//! placeholder
+//! What every service shell shares: arguments, profile, domain, health and the start protocol.
+//!
+//! Start protocol: a service opens its ports, then publishes `READY` on `polyknee/health`
+//! until the supervisor publishes `START` on `polyknee/run/control` (with history, so a
+//! restarted service joins a running graph at once). While running it sends a heartbeat at
+//! most every 100 ms; on `STOP` or SIGINT/SIGTERM it leaves its loop.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use iceoryx2::prelude::*;
+
+use crate::clock::now_ns;
+use crate::ipc::{Domain, IpcError, Pub, Sub};
+use crate::msg::{Header, Health, RunControl, ServiceId, run_command, service_state};
+use crate::profile::{Profile, ProfileError};
+use crate::topics;
+
+/// Command-line arguments every service binary takes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServiceArgs {
+    /// Profile file (TOML); the built-in default profile when omitted.
+    #[arg(long)]
+    pub profile: Option<PathBuf>,
+    /// Override a profile value: `--set controller.kind=pid` (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+/// Why a service could not start or stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// Bad profile.
+    #[error(transparent)]
+    Profile(#[from] ProfileError),
+    /// IPC failure.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A model could not be built from the profile.
+    #[error("{0}")]
+    Model(String),
+}
+
+/// Counters every service reports in its heartbeat.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct Counters {
+    /// Input deadline misses.
+    pub deadline_misses: u64,
+    /// Samples published.
+    pub published: u64,
+    /// Rejected or faulty inputs.
+    pub faults: u64,
+}
+
+/// Profile, domain, node and the health/run-control ports of one service process.
+pub struct ServiceContext {
+    /// Validated profile.
+    pub profile: Profile,
+    /// iceoryx2 domain.
+    pub domain: Domain,
+    /// This process's node.
+    pub node: Node<ipc::Service>,
+    /// Which service this is.
+    pub id: ServiceId,
+    /// Counters for the heartbeat.
+    pub counters: Counters,
+    health: Pub<Health>,
+    run: std::rc::Rc<Sub<RunControl>>,
+    last_run: Option<RunControl>,
+    last_health_ns: u64,
+}
+
+impl ServiceContext {
+    /// Loads the profile, joins the domain and opens health and run control.
+    pub fn open(id: ServiceId, args: &ServiceArgs) -> Result<Self, ServiceError> {
+        crate::signals::install();
+        crate::ipc::init_iceoryx_logging();
+        let profile = Profile::load(args.profile.as_deref(), &args.set)?;
+        let domain = Domain::from_env_or(&profile.run.domain)?;
+        let node = domain.node(&format!("polyknee-{}", id.name()))?;
+        let health = domain.publisher(&node, &topics::HEALTH)?;
+        let run = std::rc::Rc::new(domain.subscriber(&node, &topics::RUN_CONTROL, 4)?);
+        Ok(Self {
+            profile,
+            domain,
+            node,
+            id,
+            counters: Counters::default(),
+            health,
+            run,
+            last_run: None,
+            last_health_ns: 0,
+        })
+    }
+
+    /// Publishes a heartbeat now.
+    pub fn send_health(&mut self, tick: u64, state: u32) {
+        let h = Health {
+            header: Header {
+                tick,
+                ..Header::default()
+            },
+            service: self.id as u32,
+            state,
+            pid: std::process::id(),
+            reserved: 0,
+            deadline_misses: self.counters.deadline_misses,
+            published: self.counters.published,
+            faults: self.counters.faults,
+        };
+        if let Err(e) = self.health.publish(h) {
+            tracing::warn!("{}: heartbeat not sent: {e}", self.id.name());
+        }
+        self.last_health_ns = now_ns();
+    }
+
+    /// Publishes a heartbeat if the last one is older than 100 ms.
+    pub fn heartbeat(&mut self, tick: u64, state: u32) {
+        self.heartbeat_every(tick, state, 100_000_000);
+    }
+
+    fn heartbeat_every(&mut self, tick: u64, state: u32, every_ns: u64) {
+        if self.last_health_ns == 0 || now_ns().saturating_sub(self.last_health_ns) >= every_ns {
+            self.send_health(tick, state);
+        }
+    }
+
+    /// The newest run-control message (drains the queue).
+    pub fn poll_run(&mut self) -> Option<RunControl> {
+        match self.run.latest() {
+            Ok(Some(r)) => self.last_run = Some(r),
+            Ok(None) => {}
+            Err(e) => tracing::warn!("{}: run control: {e}", self.id.name()),
+        }
+        self.last_run
+    }
+
+    /// True when the supervisor said STOP or a signal arrived.
+    pub fn should_stop(&mut self) -> bool {
+        crate::signals::stop_requested()
+            || self
+                .poll_run()
+                .is_some_and(|r| r.command == run_command::STOP)
+    }
+
+    /// The run-control subscriber (to attach its listener to a WaitSet).
+    pub fn run_control(&self) -> std::rc::Rc<Sub<RunControl>> {
+        self.run.clone()
+    }
+
+    /// Announces READY until START arrives; `None` when asked to stop first. Logs, once a
+    /// second, what it is waiting for.
+    pub fn wait_for_start(&mut self) -> Result<Option<RunControl>, ServiceError> {
+        let t0 = now_ns();
+        let mut last_note = t0;
+        loop {
+            self.heartbeat_every(0, service_state::READY, 50_000_000);
+            if let Some(r) = self.poll_run() {
+                match r.command {
+                    run_command::START => return Ok(Some(r)),
+                    run_command::STOP => return Ok(None),
+                    _ => {}
+                }
+            }
+            if now_ns() - last_note > 1_000_000_000 {
+                last_note = now_ns();
+                tracing::info!(
+                    "{}: ready, waiting for the start command on `{}` in domain `{}` (is `polyknee run` running?)",
+                    self.id.name(),
+                    topics::RUN_CONTROL.name,
+                    self.domain.prefix
+                );
+            }
+            if crate::signals::stop_requested() {
+                return Ok(None);
+            }
+            self.run.wait_timeout(Duration::from_millis(10));
+        }
+    }
+}
+
+/// Sets up `tracing` for a service binary: `RUST_LOG` or `info`, iceoryx2's own log at warn.
+pub fn init_tracing() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,iceoryx2_bb_loggers=warn"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
+#[derive(clap::Parser)]
+struct ServiceCli {
+    #[command(flatten)]
+    args: ServiceArgs,
+}
+
+/// The whole `main` of a service binary: parse arguments, set up logging, run, map the
+/// result to an exit code (errors are logged with the service's name).
+pub fn service_main(
+    name: &'static str,
+    about: &'static str,
+    run: impl FnOnce(&ServiceArgs) -> Result<(), ServiceError>,
+) -> std::process::ExitCode {
+    use clap::{CommandFactory, FromArgMatches};
+    init_tracing();
+    let cmd = ServiceCli::command()
+        .name(String::leak(format!("polyknee-{name}")) as &str)
+        .about(about)
+        .version(env!("CARGO_PKG_VERSION"));
+    let parsed = match ServiceCli::from_arg_matches(&cmd.get_matches()) {
+        Ok(c) => c,
+        Err(e) => e.exit(),
+    };
+    match run(&parsed.args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{name}: {e}");
+            eprintln!("polyknee-{name}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

@@ -90,13 +90,55 @@ impl ControlModel {
     /// Checks every field's range and `mass_min_kg <= mass_nominal_kg <= mass_max_kg`.
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
         let g = "mm/s per rpm";
-        check_range(prefix, "gain_extend_mm_s_per_rpm", self.gain_extend_mm_s_per_rpm, 1e-6, 1.0, g)?;
-        check_range(prefix, "gain_retract_mm_s_per_rpm", self.gain_retract_mm_s_per_rpm, 1e-6, 1.0, g)?;
-        check_range(prefix, "motor_response_hz", self.motor_response_hz, 0.1, 1000.0, "Hz")?;
+        check_range(
+            prefix,
+            "gain_extend_mm_s_per_rpm",
+            self.gain_extend_mm_s_per_rpm,
+            1e-6,
+            1.0,
+            g,
+        )?;
+        check_range(
+            prefix,
+            "gain_retract_mm_s_per_rpm",
+            self.gain_retract_mm_s_per_rpm,
+            1e-6,
+            1.0,
+            g,
+        )?;
+        check_range(
+            prefix,
+            "motor_response_hz",
+            self.motor_response_hz,
+            0.1,
+            1000.0,
+            "Hz",
+        )?;
         check_range(prefix, "motor_damping", self.motor_damping, 0.05, 5.0, "")?;
-        check_range(prefix, "max_speed_rpm", self.max_speed_rpm, 1.0, 100_000.0, "rpm")?;
-        check_range(prefix, "max_accel_rpm_s", self.max_accel_rpm_s, 1.0, 1e8, "rpm/s")?;
-        check_range(prefix, "mass_nominal_kg", self.mass_nominal_kg, 0.01, 1000.0, "kg")?;
+        check_range(
+            prefix,
+            "max_speed_rpm",
+            self.max_speed_rpm,
+            1.0,
+            100_000.0,
+            "rpm",
+        )?;
+        check_range(
+            prefix,
+            "max_accel_rpm_s",
+            self.max_accel_rpm_s,
+            1.0,
+            1e8,
+            "rpm/s",
+        )?;
+        check_range(
+            prefix,
+            "mass_nominal_kg",
+            self.mass_nominal_kg,
+            0.01,
+            1000.0,
+            "kg",
+        )?;
         check_range(prefix, "mass_min_kg", self.mass_min_kg, 0.01, 1000.0, "kg")?;
         check_range(prefix, "mass_max_kg", self.mass_max_kg, 0.01, 1000.0, "kg")?;
         if !(self.mass_min_kg <= self.mass_nominal_kg && self.mass_nominal_kg <= self.mass_max_kg) {
@@ -212,10 +254,16 @@ mod tests {
 
     #[test]
     fn validate_rejects_bad_values() {
-        let m = ControlModel { motor_response_hz: f64::NAN, ..ControlModel::default() };
+        let m = ControlModel {
+            motor_response_hz: f64::NAN,
+            ..ControlModel::default()
+        };
         let e = m.validate("controller.model").unwrap_err();
         assert_eq!(e.key, "controller.model.motor_response_hz");
-        let m = ControlModel { mass_nominal_kg: 2.0, ..ControlModel::default() };
+        let m = ControlModel {
+            mass_nominal_kg: 2.0,
+            ..ControlModel::default()
+        };
         assert_eq!(m.validate("m").unwrap_err().key, "m.mass_nominal_kg");
     }
 }

@@ -43,10 +43,38 @@ impl Default for PidConfig {
 impl PidConfig {
     /// Checks every field's range.
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
-        check_range(prefix, "kp_rpm_per_mm", self.kp_rpm_per_mm, 0.0, 1e6, "rpm/mm")?;
-        check_range(prefix, "ki_rpm_per_mm_s", self.ki_rpm_per_mm_s, 0.0, 1e7, "rpm/(mm·s)")?;
-        check_range(prefix, "kd_rpm_per_mm_s", self.kd_rpm_per_mm_s, 0.0, 1e5, "rpm/(mm/s)")?;
-        check_range(prefix, "derivative_filter_hz", self.derivative_filter_hz, 0.1, 1000.0, "Hz")
+        check_range(
+            prefix,
+            "kp_rpm_per_mm",
+            self.kp_rpm_per_mm,
+            0.0,
+            1e6,
+            "rpm/mm",
+        )?;
+        check_range(
+            prefix,
+            "ki_rpm_per_mm_s",
+            self.ki_rpm_per_mm_s,
+            0.0,
+            1e7,
+            "rpm/(mm·s)",
+        )?;
+        check_range(
+            prefix,
+            "kd_rpm_per_mm_s",
+            self.kd_rpm_per_mm_s,
+            0.0,
+            1e5,
+            "rpm/(mm/s)",
+        )?;
+        check_range(
+            prefix,
+            "derivative_filter_hz",
+            self.derivative_filter_hz,
+            0.1,
+            1000.0,
+            "Hz",
+        )
     }
 }
 
@@ -132,8 +160,8 @@ impl Pid {
             + self.cfg.kp_rpm_per_mm * e
             + self.cfg.kd_rpm_per_mm_s * (r.rod_mm_s - self.rod_filtered_mm_s);
         let max = self.model.max_speed_rpm;
-        let candidate = (self.integral_rpm + self.cfg.ki_rpm_per_mm_s * e * self.period_s)
-            .clamp(-max, max);
+        let candidate =
+            (self.integral_rpm + self.cfg.ki_rpm_per_mm_s * e * self.period_s).clamp(-max, max);
         let trial = pd + candidate;
         // clamping anti-windup: freeze the integrator while saturated and e pushes outwards
         let winding = trial.abs() > max && e * trial > 0.0;
@@ -158,21 +186,36 @@ mod tests {
     use super::*;
 
     fn still(rod_mm: f64) -> RodReference {
-        RodReference { rod_mm, rod_mm_s: 0.0, rod_mm_s2: 0.0, rod_mm_s3: 0.0 }
+        RodReference {
+            rod_mm,
+            rod_mm_s: 0.0,
+            rod_mm_s2: 0.0,
+            rod_mm_s3: 0.0,
+        }
     }
 
     #[test]
     fn proportional_sign_and_feedforward() {
-        let cfg = PidConfig { ki_rpm_per_mm_s: 0.0, kd_rpm_per_mm_s: 0.0, ..PidConfig::default() };
+        let cfg = PidConfig {
+            ki_rpm_per_mm_s: 0.0,
+            kd_rpm_per_mm_s: 0.0,
+            ..PidConfig::default()
+        };
         let model = ControlModel::default();
         let mut pid = Pid::new(&cfg, &model, 0.002);
         pid.reset(50.0);
         let t = pid.control(50.0, &still(51.0));
-        assert!((t.speed_rpm - cfg.kp_rpm_per_mm).abs() < 1e-9, "below the reference: extend");
+        assert!(
+            (t.speed_rpm - cfg.kp_rpm_per_mm).abs() < 1e-9,
+            "below the reference: extend"
+        );
         // feedforward: 7.0736 mm/s needs 1000 rpm extending, 7.0736 mm/s retracting 750 rpm
         let mut pid = Pid::new(&cfg, &model, 0.002);
         pid.reset(50.0);
-        let r = RodReference { rod_mm_s: -7.0736, ..still(50.0) };
+        let r = RodReference {
+            rod_mm_s: -7.0736,
+            ..still(50.0)
+        };
         assert!((pid.control(50.0, &r).speed_rpm + 750.0).abs() < 0.1);
     }
 
@@ -211,7 +254,12 @@ mod tests {
 
     #[test]
     fn derivative_filters_quantisation_steps() {
-        let cfg = PidConfig { kp_rpm_per_mm: 0.0, ki_rpm_per_mm_s: 0.0, feedforward: false, ..PidConfig::default() };
+        let cfg = PidConfig {
+            kp_rpm_per_mm: 0.0,
+            ki_rpm_per_mm_s: 0.0,
+            feedforward: false,
+            ..PidConfig::default()
+        };
         let mut pid = Pid::new(&cfg, &ControlModel::default(), 0.002);
         pid.reset(10.0);
         let t = pid.control(10.15, &still(10.15));
@@ -228,7 +276,13 @@ mod tests {
 
     #[test]
     fn validate_names_the_key() {
-        let c = PidConfig { derivative_filter_hz: f64::INFINITY, ..PidConfig::default() };
-        assert_eq!(c.validate("controller.pid").unwrap_err().key, "controller.pid.derivative_filter_hz");
+        let c = PidConfig {
+            derivative_filter_hz: f64::INFINITY,
+            ..PidConfig::default()
+        };
+        assert_eq!(
+            c.validate("controller.pid").unwrap_err().key,
+            "controller.pid.derivative_filter_hz"
+        );
     }
 }

@@ -1,7 +1,11 @@
 //! Sliding mode control, eq. 19–27, on the model of [`super::model`].
 //!
 //! - s = ë + 2λė + λ²e, e = x − x_d (eq. 20), mm/s².
-//! - f̂ = −a1·ẋ − a2·ẍ (eq. 26 structure), mm/s³.
+//! - f̂ = −a1·ẋ − a2·ẍ (eq. 26 structure), mm/s³. With `bias_compensation`, ẋ in f̂ is the
+//!   motor-driven part ẋ − d̂ = G·ω̂ (d̂ from the observer): leakage is flow the pump does not
+//!   deliver, so the motor speed that keeps the rod moving is G⁻¹(ẋ − d), not G⁻¹ẋ. Without it
+//!   (the paper's literal form) a 3 % leakage needs a 4 % correction from k·sat(s/Φ), i.e. a
+//!   steady s ≠ 0 and a tracking error ∝ Φ/λ².
 //! - û = −f̂ + x_d‴ − 2λë − λ²ė, mm/s³ (DESIGN §7: one derivative higher than printed, so
 //!   that ṡ = f + b·u − x_d‴ + 2λë + λ²ė vanishes for u = û/b̂ on the model).
 //! - k = β(F + η) + |β − 1|·|û| (eq. 25), β = √(b_max/b_min) ≥ 1 (DESIGN §7), mm/s³.
@@ -34,6 +38,12 @@ pub struct SmcConfig {
     pub a2_uncertainty: f64,
     /// Extra relative uncertainty of b beyond the mass range (fraction; 0 = mass range only).
     pub gain_uncertainty: f64,
+    /// Use the observer's rod-speed bias in f̂ (ẋ − d̂ instead of ẋ); `false` is eq. 26 literal.
+    pub bias_compensation: bool,
+    /// Smallest moved mass the design covers, kg (Table 2: 1.4 kg); gives b_max.
+    pub mass_min_kg: f64,
+    /// Largest moved mass the design covers, kg (Table 2: 1.8 kg); gives b_min.
+    pub mass_max_kg: f64,
 }
 
 impl Default for SmcConfig {
@@ -46,6 +56,9 @@ impl Default for SmcConfig {
             a1_uncertainty: 0.0,
             a2_uncertainty: 0.1,
             gain_uncertainty: 0.0,
+            bias_compensation: true,
+            mass_min_kg: 1.4,
+            mass_max_kg: 1.8,
         }
     }
 }
@@ -54,12 +67,35 @@ impl SmcConfig {
     /// Checks every field's range.
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
         check_range(prefix, "lambda_per_s", self.lambda_per_s, 0.1, 200.0, "1/s")?;
-        check_range(prefix, "boundary_layer_mm_s2", self.boundary_layer_mm_s2, 1e-3, 1e7, "mm/s²")?;
+        check_range(
+            prefix,
+            "boundary_layer_mm_s2",
+            self.boundary_layer_mm_s2,
+            1e-3,
+            1e7,
+            "mm/s²",
+        )?;
         check_range(prefix, "eta_mm_s3", self.eta_mm_s3, 0.0, 1e9, "mm/s³")?;
-        check_range(prefix, "disturbance_mm_s3", self.disturbance_mm_s3, 0.0, 1e9, "mm/s³")?;
+        check_range(
+            prefix,
+            "disturbance_mm_s3",
+            self.disturbance_mm_s3,
+            0.0,
+            1e9,
+            "mm/s³",
+        )?;
         check_range(prefix, "a1_uncertainty", self.a1_uncertainty, 0.0, 10.0, "")?;
         check_range(prefix, "a2_uncertainty", self.a2_uncertainty, 0.0, 10.0, "")?;
-        check_range(prefix, "gain_uncertainty", self.gain_uncertainty, 0.0, 0.9, "")
+        check_range(
+            prefix,
+            "gain_uncertainty",
+            self.gain_uncertainty,
+            0.0,
+            0.9,
+            "",
+        )?;
+        check_range(prefix, "mass_min_kg", self.mass_min_kg, 0.1, 100.0, "kg")?;
+        check_range(prefix, "mass_max_kg", self.mass_max_kg, self.mass_min_kg, 100.0, "kg")
     }
 }
 
@@ -138,7 +174,12 @@ impl Smc {
         let e_d = est.rod_mm_s - r.rod_mm_s;
         let e_dd = est.rod_mm_s2 - r.rod_mm_s2;
         let s = e_dd + 2.0 * lambda * e_d + lambda * lambda * e;
-        let f_hat = -self.a1 * est.rod_mm_s - self.a2 * est.rod_mm_s2;
+        let driven_mm_s = if self.cfg.bias_compensation && est.bias_mm_s.is_finite() {
+            est.rod_mm_s - est.bias_mm_s
+        } else {
+            est.rod_mm_s
+        };
+        let f_hat = -self.a1 * driven_mm_s - self.a2 * est.rod_mm_s2;
         let u_hat = -f_hat + r.rod_mm_s3 - 2.0 * lambda * e_dd - lambda * lambda * e_d;
         let f_bound = self.cfg.disturbance_mm_s3
             + self.cfg.a1_uncertainty * self.a1 * est.rod_mm_s.abs()
@@ -165,11 +206,21 @@ mod tests {
     use super::*;
 
     fn at(rod_mm: f64, rod_mm_s: f64, rod_mm_s2: f64) -> RodEstimate {
-        RodEstimate { rod_mm, rod_mm_s, rod_mm_s2 }
+        RodEstimate {
+            rod_mm,
+            rod_mm_s,
+            rod_mm_s2,
+            bias_mm_s: 0.0,
+        }
     }
 
     fn reference(rod_mm: f64, rod_mm_s: f64) -> RodReference {
-        RodReference { rod_mm, rod_mm_s, rod_mm_s2: 0.0, rod_mm_s3: 0.0 }
+        RodReference {
+            rod_mm,
+            rod_mm_s,
+            rod_mm_s2: 0.0,
+            rod_mm_s3: 0.0,
+        }
     }
 
     #[test]
@@ -194,14 +245,20 @@ mod tests {
 
     #[test]
     fn s_and_u_hat_have_the_documented_units_and_signs() {
-        let cfg = SmcConfig { lambda_per_s: 10.0, ..SmcConfig::default() };
+        let cfg = SmcConfig {
+            lambda_per_s: 10.0,
+            ..SmcConfig::default()
+        };
         let model = ControlModel::default();
         let smc = Smc::new(&cfg, &model);
         // 1 mm above the reference, at rest: s = λ²e = 100 mm/s², û = 0
         let t = smc.control(&at(51.0, 0.0, 0.0), &reference(50.0, 0.0));
         assert!((t.s - 100.0).abs() < 1e-12);
         assert_eq!(t.u_hat, 0.0);
-        assert!(t.speed_rpm < 0.0, "above the reference the rod must retract");
+        assert!(
+            t.speed_rpm < 0.0,
+            "above the reference the rod must retract"
+        );
         // moving at 7.07 mm/s on a reference moving the same: û = a1·ẋ, the speed that holds it
         let v = 1000.0 * model.gain_extend_mm_s_per_rpm;
         let t = smc.control(&at(50.0, v, 0.0), &reference(50.0, v));
@@ -212,19 +269,51 @@ mod tests {
         // û/b̂ is the holding speed up to the mass-range geometric mean m_nom/m̂
         assert!((t.speed_rpm - 1000.0 * 1.587 / 1.6).abs() < 1.0);
         // x_d‴ enters û one to one (mm/s³)
-        let r = RodReference { rod_mm_s3: 7.0, ..reference(50.0, 0.0) };
+        let r = RodReference {
+            rod_mm_s3: 7.0,
+            ..reference(50.0, 0.0)
+        };
         assert!((smc.control(&at(50.0, 0.0, 0.0), &r).u_hat - 7.0).abs() < 1e-12);
     }
 
     #[test]
     fn output_saturates_and_says_so() {
         let smc = Smc::new(&SmcConfig::default(), &ControlModel::default());
-        let t = smc.control(&at(0.0, 0.0, 0.0), &reference(100.0, 0.0));
+        // far below the reference and already extending at 35 mm/s (≈ 4950 rpm)
+        let t = smc.control(&at(0.0, 35.0, 0.0), &reference(100.0, 0.0));
         assert!(t.saturated);
         assert_eq!(t.speed_rpm, 5000.0);
         assert!(t.unsaturated_rpm > 5000.0);
-        let t = smc.control(&at(100.0, 0.0, 0.0), &reference(0.0, 0.0));
+        let t = smc.control(&at(100.0, -45.0, 0.0), &reference(0.0, 0.0));
+        assert!(t.saturated);
         assert_eq!(t.speed_rpm, -5000.0);
+        // at rest, a large error asks for k/b̂ first (jerk-limited reaching, eq. 22)
+        let t = smc.control(&at(0.0, 0.0, 0.0), &reference(100.0, 0.0));
+        assert!((t.speed_rpm - t.k / smc.b_hat(Direction::Extend)).abs() < 1e-9);
+        assert!(!t.saturated);
+    }
+
+    #[test]
+    fn bias_compensation_removes_the_bias_from_f_hat() {
+        let model = ControlModel::default();
+        let smc = Smc::new(&SmcConfig::default(), &model);
+        let literal = Smc::new(
+            &SmcConfig {
+                bias_compensation: false,
+                ..SmcConfig::default()
+            },
+            &model,
+        );
+        let est = RodEstimate {
+            rod_mm: 50.0,
+            rod_mm_s: 10.0,
+            rod_mm_s2: 0.0,
+            bias_mm_s: -0.3,
+        };
+        let r = reference(50.0, 10.0);
+        // û = a1·(ẋ − d̂): the motor must run for 10.3 mm/s of pump flow
+        assert!((smc.control(&est, &r).u_hat - model.a1_per_s2() * 10.3).abs() < 1e-6);
+        assert!((literal.control(&est, &r).u_hat - model.a1_per_s2() * 10.0).abs() < 1e-6);
     }
 
     #[test]
@@ -237,7 +326,10 @@ mod tests {
 
     #[test]
     fn validate_names_the_key() {
-        let c = SmcConfig { lambda_per_s: -3.0, ..SmcConfig::default() };
+        let c = SmcConfig {
+            lambda_per_s: -3.0,
+            ..SmcConfig::default()
+        };
         let e = c.validate("controller.smc").unwrap_err();
         assert_eq!(e.key, "controller.smc.lambda_per_s");
         assert_eq!(e.value, "-3 1/s");

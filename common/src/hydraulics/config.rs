@@ -1,8 +1,8 @@
 //! [`HydraulicsConfig`]: the `hydraulics` section of a profile (cylinder, pump, valves, leg).
 
 use super::units::{
-    bar_to_pa, mm_to_m, mm2_to_m2, mm3_s_bar_to_si, mm3_to_m3, ms_to_s,
-    n_per_mm_to_n_per_m, us_to_s,
+    bar_to_pa, mm_to_m, mm2_to_m2, mm3_s_bar_to_si, mm3_to_m3, ms_to_s, n_per_mm_to_n_per_m,
+    us_to_s,
 };
 use crate::validate::{ConfigError, check_range, relation_error};
 
@@ -87,7 +87,8 @@ pub struct HydraulicsConfig {
     pub end_stop_damping_ratio: f64,
     /// Integration step, µs (20 µs, see the module doc).
     pub step_us: f64,
-    /// Rod position to start from, mm (139.05 mm: knee at 10°, §5).
+    /// Rod position to start from, mm (139.05 mm: knee at 10°, §5). For callers that build the
+    /// plant from a profile; [`super::EhaPlant::new`] takes the start position explicitly.
     pub initial_rod_mm: f64,
     /// Motor speeds handed to the plant are clamped to ± this, rpm (10,000: a guard above the
     /// drive's 5000 rpm so that a wild input cannot make the relief valves overflow).
@@ -188,8 +189,53 @@ impl HydraulicsConfig {
     /// `prefix` is the dotted section name (e.g. `"hydraulics"`).
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
         let p = prefix;
-        check_range(p, "bore_mm", self.bore_mm, 2.0, 500.0, "mm")?;
-        check_range(p, "rod_diameter_mm", self.rod_diameter_mm, 0.5, 400.0, "mm")?;
+        let g = "mm³/s/bar";
+        #[rustfmt::skip]
+        let ranges: [(&str, f64, f64, f64, &str); 32] = [
+            ("bore_mm", self.bore_mm, 2.0, 500.0, "mm"),
+            ("rod_diameter_mm", self.rod_diameter_mm, 0.5, 400.0, "mm"),
+            ("stroke_mm", self.stroke_mm, 1.0, 2000.0, "mm"),
+            ("dead_volume_cap_mm3", self.dead_volume_cap_mm3, 100.0, 1e7, "mm³"),
+            ("dead_volume_rod_mm3", self.dead_volume_rod_mm3, 100.0, 1e7, "mm³"),
+            ("displacement_cc_per_rev", self.displacement_cc_per_rev, 0.01, 100.0, "cc/rev"),
+            ("gear_ratio", self.gear_ratio, 0.1, 100.0, ""),
+            ("bulk_modulus_bar", self.bulk_modulus_bar, 500.0, 25_000.0, "bar"),
+            ("pump_internal_leak_mm3_s_bar", self.pump_internal_leak_mm3_s_bar, 0.0, 1e4, g),
+            ("pump_external_leak_mm3_s_bar", self.pump_external_leak_mm3_s_bar, 0.0, 1e4, g),
+            ("cylinder_internal_leak_mm3_s_bar", self.cylinder_internal_leak_mm3_s_bar, 0.0, 1e4, g),
+            ("cylinder_external_leak_mm3_s_bar", self.cylinder_external_leak_mm3_s_bar, 0.0, 1e4, g),
+            ("reservoir_bar", self.reservoir_bar, 0.0, 20.0, "bar"),
+            ("relief_bar", self.relief_bar, 1.0, 700.0, "bar"),
+            ("relief_conductance_mm3_s_bar", self.relief_conductance_mm3_s_bar, 100.0, 1e6, g),
+            ("makeup_crack_bar", self.makeup_crack_bar, 0.0, 5.0, "bar"),
+            ("makeup_conductance_mm3_s_bar", self.makeup_conductance_mm3_s_bar, 100.0, 1e6, g),
+            ("pilot_crack_bar", self.pilot_crack_bar, 0.0, 100.0, "bar"),
+            ("pilot_band_bar", self.pilot_band_bar, 0.1, 100.0, "bar"),
+            ("pilot_conductance_mm3_s_bar", self.pilot_conductance_mm3_s_bar, 0.0, 1e6, g),
+            ("pilot_time_constant_ms", self.pilot_time_constant_ms, 0.1, 1000.0, "ms"),
+            ("valve_smoothing_bar", self.valve_smoothing_bar, 0.01, 5.0, "bar"),
+            ("mass_kg", self.mass_kg, 0.01, 1000.0, "kg"),
+            ("damping_n_s_per_m", self.damping_n_s_per_m, 0.0, 1e6, "N/(m/s)"),
+            ("spring_n_per_m", self.spring_n_per_m, 0.0, 1e7, "N/m"),
+            ("load_force_n", self.load_force_n, -1e5, 1e5, "N"),
+            ("coulomb_friction_n", self.coulomb_friction_n, 0.0, 1e4, "N"),
+            ("friction_smoothing_mm_s", self.friction_smoothing_mm_s, 0.01, 100.0, "mm/s"),
+            ("end_stop_stiffness_n_per_mm", self.end_stop_stiffness_n_per_mm, 10.0, 1e7, "N/mm"),
+            ("end_stop_damping_ratio", self.end_stop_damping_ratio, 0.0, 2.0, ""),
+            ("step_us", self.step_us, 0.1, 1000.0, "µs"),
+            ("motor_speed_clamp_rpm", self.motor_speed_clamp_rpm, 1.0, 1e5, "rpm"),
+        ];
+        for (name, value, min, max, unit) in ranges {
+            check_range(p, name, value, min, max, unit)?;
+        }
+        check_range(
+            p,
+            "initial_rod_mm",
+            self.initial_rod_mm,
+            0.0,
+            self.stroke_mm,
+            "mm",
+        )?;
         if self.rod_diameter_mm >= 0.95 * self.bore_mm {
             return Err(relation_error(
                 p,
@@ -198,23 +244,6 @@ impl HydraulicsConfig {
                 "below 0.95 × bore_mm (the annulus must have an area)",
             ));
         }
-        check_range(p, "stroke_mm", self.stroke_mm, 1.0, 2000.0, "mm")?;
-        check_range(p, "dead_volume_cap_mm3", self.dead_volume_cap_mm3, 100.0, 1e7, "mm³")?;
-        check_range(p, "dead_volume_rod_mm3", self.dead_volume_rod_mm3, 100.0, 1e7, "mm³")?;
-        let disp = self.displacement_cc_per_rev;
-        check_range(p, "displacement_cc_per_rev", disp, 0.01, 100.0, "cc/rev")?;
-        check_range(p, "gear_ratio", self.gear_ratio, 0.1, 100.0, "")?;
-        check_range(p, "bulk_modulus_bar", self.bulk_modulus_bar, 500.0, 25_000.0, "bar")?;
-        for (name, v) in [
-            ("pump_internal_leak_mm3_s_bar", self.pump_internal_leak_mm3_s_bar),
-            ("pump_external_leak_mm3_s_bar", self.pump_external_leak_mm3_s_bar),
-            ("cylinder_internal_leak_mm3_s_bar", self.cylinder_internal_leak_mm3_s_bar),
-            ("cylinder_external_leak_mm3_s_bar", self.cylinder_external_leak_mm3_s_bar),
-        ] {
-            check_range(p, name, v, 0.0, 10_000.0, "mm³/s/bar")?;
-        }
-        check_range(p, "reservoir_bar", self.reservoir_bar, 0.0, 20.0, "bar")?;
-        check_range(p, "relief_bar", self.relief_bar, 1.0, 700.0, "bar")?;
         let pilot_full = self.reservoir_bar + self.pilot_crack_bar + self.pilot_band_bar;
         if self.relief_bar <= pilot_full {
             return Err(relation_error(
@@ -224,26 +253,6 @@ impl HydraulicsConfig {
                 "above reservoir_bar + pilot_crack_bar + pilot_band_bar",
             ));
         }
-        let g_range = (100.0, 1e6, "mm³/s/bar");
-        check_range(p, "relief_conductance_mm3_s_bar", self.relief_conductance_mm3_s_bar, g_range.0, g_range.1, g_range.2)?;
-        check_range(p, "makeup_crack_bar", self.makeup_crack_bar, 0.0, 5.0, "bar")?;
-        check_range(p, "makeup_conductance_mm3_s_bar", self.makeup_conductance_mm3_s_bar, g_range.0, g_range.1, g_range.2)?;
-        check_range(p, "pilot_crack_bar", self.pilot_crack_bar, 0.0, 100.0, "bar")?;
-        check_range(p, "pilot_band_bar", self.pilot_band_bar, 0.1, 100.0, "bar")?;
-        check_range(p, "pilot_conductance_mm3_s_bar", self.pilot_conductance_mm3_s_bar, 0.0, g_range.1, g_range.2)?;
-        check_range(p, "pilot_time_constant_ms", self.pilot_time_constant_ms, 0.1, 1000.0, "ms")?;
-        check_range(p, "valve_smoothing_bar", self.valve_smoothing_bar, 0.01, 5.0, "bar")?;
-        check_range(p, "mass_kg", self.mass_kg, 0.01, 1000.0, "kg")?;
-        check_range(p, "damping_n_s_per_m", self.damping_n_s_per_m, 0.0, 1e6, "N/(m/s)")?;
-        check_range(p, "spring_n_per_m", self.spring_n_per_m, 0.0, 1e7, "N/m")?;
-        check_range(p, "load_force_n", self.load_force_n, -1e5, 1e5, "N")?;
-        check_range(p, "coulomb_friction_n", self.coulomb_friction_n, 0.0, 1e4, "N")?;
-        check_range(p, "friction_smoothing_mm_s", self.friction_smoothing_mm_s, 0.01, 100.0, "mm/s")?;
-        check_range(p, "end_stop_stiffness_n_per_mm", self.end_stop_stiffness_n_per_mm, 10.0, 1e7, "N/mm")?;
-        check_range(p, "end_stop_damping_ratio", self.end_stop_damping_ratio, 0.0, 2.0, "")?;
-        check_range(p, "step_us", self.step_us, 0.1, 1000.0, "µs")?;
-        check_range(p, "initial_rod_mm", self.initial_rod_mm, 0.0, self.stroke_mm, "mm")?;
-        check_range(p, "motor_speed_clamp_rpm", self.motor_speed_clamp_rpm, 1.0, 100_000.0, "rpm")?;
         self.validate_step(p)
     }
 
@@ -256,13 +265,13 @@ impl HydraulicsConfig {
             + self.cylinder_internal_leak_mm3_s_bar
             + self.cylinder_external_leak_mm3_s_bar;
         let g_line = self.pilot_conductance_mm3_s_bar
-            + self.makeup_conductance_mm3_s_bar.max(self.relief_conductance_mm3_s_bar)
+            + self
+                .makeup_conductance_mm3_s_bar
+                .max(self.relief_conductance_mm3_s_bar)
             + leaks;
         let v_min = mm3_to_m3(self.dead_volume_cap_mm3.min(self.dead_volume_rod_mm3));
         let valve = beta * h * mm3_s_bar_to_si(g_line) / v_min;
-        let step = |what: &str| {
-            relation_error(p, "step_us", format!("{} µs", self.step_us), what)
-        };
+        let step = |what: &str| relation_error(p, "step_us", format!("{} µs", self.step_us), what);
         if valve > MAX_VALVE_STIFFNESS {
             return Err(step(
                 "small enough that bulk_modulus·step·(valve conductances)/dead_volume ≤ 2; \

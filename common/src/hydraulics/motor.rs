@@ -16,6 +16,9 @@
 
 use crate::validate::{ConfigError, check_range};
 
+/// Substeps are never shorter than this, s (1 µs: a guard against an endless loop).
+const MIN_SUBSTEP_S: f64 = 1.0e-6;
+
 /// Motor and drive speed-loop model parameters (section `motor`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -45,7 +48,14 @@ impl Default for MotorConfig {
 impl MotorConfig {
     /// Checks every field's range; `prefix` is the dotted section name (e.g. `"motor"`).
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
-        check_range(prefix, "max_speed_rpm", self.max_speed_rpm, 1.0, 20_000.0, "rpm")?;
+        check_range(
+            prefix,
+            "max_speed_rpm",
+            self.max_speed_rpm,
+            1.0,
+            20_000.0,
+            "rpm",
+        )?;
         check_range(
             prefix,
             "max_accel_rpm_per_s",
@@ -89,7 +99,7 @@ impl MotorModel {
     }
 
     /// Advances by `dt_s` seconds with the command held, in substeps of at most `substep_s`
-    /// (and never more than `1/(10·ωn)`). `command_rpm` NaN or ±∞ is treated as 0 rpm (hold);
+    /// (and never more than `1/(10·ωn)` nor less than 1 µs). `command_rpm` NaN or ±∞ is treated as 0 rpm (hold);
     /// finite commands are clamped to `±max_speed_rpm`. `dt_s` non-finite or ≤ 0 does nothing;
     /// `dt_s` above 10 s is clamped to 10 s (a guard against an endless loop).
     pub fn advance(&mut self, command_rpm: f64, dt_s: f64, substep_s: f64) {
@@ -104,7 +114,7 @@ impl MotorModel {
         };
         let h_cap = 0.1 / self.omega_n;
         let h_max = if substep_s.is_finite() && substep_s > 0.0 {
-            substep_s.min(h_cap)
+            substep_s.clamp(MIN_SUBSTEP_S, h_cap)
         } else {
             h_cap
         };
@@ -173,7 +183,10 @@ mod tests {
             let cmd = if k < 300 { 9000.0 } else { -9000.0 };
             m.advance(cmd, DT, SUB);
             let n = m.speed_rpm();
-            assert!(n.abs() <= cfg.max_speed_rpm, "speed {n} rpm above the limit");
+            assert!(
+                n.abs() <= cfg.max_speed_rpm,
+                "speed {n} rpm above the limit"
+            );
             let rate = (n - prev).abs() / DT;
             assert!(
                 rate <= cfg.max_accel_rpm_per_s * (1.0 + 1e-9),

@@ -11,6 +11,9 @@ use crate::validate::{ConfigError, check_range};
 /// Below this absolute pressure the effective bulk modulus falls smoothly to zero (released
 /// air and vapour), Pa absolute (1 bar).
 const AERATION_KNEE_PA: f64 = 1.0e5;
+/// Lowest effective bulk modulus, as a fraction of β: at the cavitation floor the chamber is
+/// compliant but still refills (a vapour cavity collapses when oil flows back in).
+const BETA_MIN_FRACTION: f64 = 1.0e-3;
 /// One call to [`EhaPlant::advance`] covers at most this long, s (a guard against hangs).
 const MAX_ADVANCE_S: f64 = 10.0;
 
@@ -137,11 +140,12 @@ impl Params {
         }
     }
 
-    /// Effective bulk modulus, Pa: β above 1 bar absolute, falling smoothly (C¹) to 0 at
-    /// absolute zero, so a line cannot be sucked below the cavitation floor.
+    /// Effective bulk modulus, Pa: β above 1 bar absolute, falling smoothly (C¹) towards 0 at
+    /// absolute zero (released air and vapour), so a line is not sucked below the cavitation
+    /// floor; never below `BETA_MIN_FRACTION·β`, so a cavitated line refills.
     fn beta_eff(&self, p: f64) -> f64 {
         let s = ((p + ATMOSPHERE_PA) / AERATION_KNEE_PA).clamp(0.0, 1.0);
-        self.beta * s * (2.0 - s)
+        self.beta * (s * (2.0 - s)).max(BETA_MIN_FRACTION)
     }
 }
 
@@ -187,7 +191,14 @@ impl EhaPlant {
     /// `initial_rod_mm` outside `0..=stroke_mm` (key `hydraulics.initial_rod_mm`).
     pub fn new(cfg: &HydraulicsConfig, initial_rod_mm: f64) -> Result<Self, ConfigError> {
         cfg.validate("hydraulics")?;
-        check_range("hydraulics", "initial_rod_mm", initial_rod_mm, 0.0, cfg.stroke_mm, "mm")?;
+        check_range(
+            "hydraulics",
+            "initial_rod_mm",
+            initial_rod_mm,
+            0.0,
+            cfg.stroke_mm,
+            "mm",
+        )?;
         let p = Params::new(cfg);
         let x = mm_to_m(initial_rod_mm);
         let force = p.k * x + p.f_load;

@@ -28,7 +28,10 @@ fn chamber_volumes_follow_corrected_eq_14() {
     assert!((v2 - (5000.0 + 235.619 * 150.0)).abs() < 0.1);
     let (v1, v2) = c.chamber_volumes_mm3(150.0);
     assert!((v1 - (5000.0 + 314.159 * 150.0)).abs() < 0.1);
-    assert!((v2 - 5000.0).abs() < 1e-9, "chamber 2 shrinks as the rod extends");
+    assert!(
+        (v2 - 5000.0).abs() < 1e-9,
+        "chamber 2 shrinks as the rod extends"
+    );
 }
 
 #[test]
@@ -64,14 +67,23 @@ fn validation_names_the_field() {
     bad(|c| c.bore_mm = f64::NAN, "hydraulics.bore_mm");
     bad(|c| c.rod_diameter_mm = 20.0, "hydraulics.rod_diameter_mm");
     bad(|c| c.bulk_modulus_bar = -1.0, "hydraulics.bulk_modulus_bar");
-    bad(|c| c.pump_internal_leak_mm3_s_bar = -0.1, "hydraulics.pump_internal_leak_mm3_s_bar");
+    bad(
+        |c| c.pump_internal_leak_mm3_s_bar = -0.1,
+        "hydraulics.pump_internal_leak_mm3_s_bar",
+    );
     bad(|c| c.relief_bar = 5.0, "hydraulics.relief_bar");
     bad(|c| c.mass_kg = 0.0, "hydraulics.mass_kg");
     bad(|c| c.initial_rod_mm = 151.0, "hydraulics.initial_rod_mm");
     // stability of the fixed step: too coarse for the valves, the end stop, the pilot spool
     bad(|c| c.step_us = 100.0, "hydraulics.step_us");
-    bad(|c| c.relief_conductance_mm3_s_bar = 50_000.0, "hydraulics.step_us");
-    bad(|c| c.end_stop_stiffness_n_per_mm = 1e7, "hydraulics.step_us");
+    bad(
+        |c| c.relief_conductance_mm3_s_bar = 50_000.0,
+        "hydraulics.step_us",
+    );
+    bad(
+        |c| c.end_stop_stiffness_n_per_mm = 1e7,
+        "hydraulics.step_us",
+    );
     bad(|c| c.coulomb_friction_n = 1000.0, "hydraulics.step_us");
     // a finer step makes the stiff settings acceptable again
     let mut c = cfg();
@@ -101,7 +113,10 @@ fn new_rejects_bad_start_and_starts_in_equilibrium() {
     }
     let mut bad = cfg();
     bad.stroke_mm = 0.0;
-    assert_eq!(EhaPlant::new(&bad, 0.0).unwrap_err().key, "hydraulics.stroke_mm");
+    assert_eq!(
+        EhaPlant::new(&bad, 0.0).unwrap_err().key,
+        "hydraulics.stroke_mm"
+    );
     // with a spring and a load, the rod starts at rest with the forces balanced
     for load in [-300.0, 0.0, 200.0] {
         let mut c = cfg();

@@ -65,12 +65,17 @@ fn extending_speed_is_pump_flow_over_cap_area_less_leakage() {
     let v = mean_speed(&r, 500, 799);
     let s = r[650];
     let (p1, p2, pr) = (s.p1_bar, s.p2_bar, c.reservoir_bar);
-    assert!(s.pilot_open_1 < 1e-6 && p1 > pr && p1 < c.relief_bar, "line 1 closed: {s:?}");
+    assert!(
+        s.pilot_open_1 < 1e-6 && p1 > pr && p1 < c.relief_bar,
+        "line 1 closed: {s:?}"
+    );
     // eq. 12 and 14 by hand: what reaches chamber 1 is pump flow less every leak out of line 1
     let leak = (c.pump_internal_leak_mm3_s_bar + c.cylinder_internal_leak_mm3_s_bar) * (p1 - p2)
         + (c.pump_external_leak_mm3_s_bar + c.cylinder_external_leak_mm3_s_bar) * (p1 - pr);
     let expected = (ideal_flow(&c, 3000.0) - leak) / c.cap_area_mm2();
-    println!("extend +3000 rpm, 200 N: {v:.4} mm/s (expected {expected:.4}), p1 {p1:.3} p2 {p2:.3} bar");
+    println!(
+        "extend +3000 rpm, 200 N: {v:.4} mm/s (expected {expected:.4}), p1 {p1:.3} p2 {p2:.3} bar"
+    );
     assert!((v - expected).abs() < 0.01 * expected, "{v} vs {expected}");
     assert!(leak > 0.0 && leak < 0.05 * ideal_flow(&c, 3000.0));
 }
@@ -84,19 +89,32 @@ fn retracting_speed_is_pump_flow_over_annulus_less_leakage() {
     let v = mean_speed(&r, 500, 799);
     let s = r[650];
     let (p1, p2, pr) = (s.p1_bar, s.p2_bar, c.reservoir_bar);
-    assert!(s.pilot_open_2 < 1e-6 && p2 > pr && p2 < c.relief_bar, "line 2 closed: {s:?}");
+    assert!(
+        s.pilot_open_2 < 1e-6 && p2 > pr && p2 < c.relief_bar,
+        "line 2 closed: {s:?}"
+    );
     let leak = (c.pump_internal_leak_mm3_s_bar + c.cylinder_internal_leak_mm3_s_bar) * (p2 - p1)
         + (c.pump_external_leak_mm3_s_bar + c.cylinder_external_leak_mm3_s_bar) * (p2 - pr);
     let expected = -(ideal_flow(&c, 3000.0) - leak) / c.annulus_area_mm2();
-    println!("retract −3000 rpm, −200 N: {v:.4} mm/s (expected {expected:.4}), p1 {p1:.3} p2 {p2:.3} bar");
-    assert!((v - expected).abs() < 0.01 * expected.abs(), "{v} vs {expected}");
+    println!(
+        "retract −3000 rpm, −200 N: {v:.4} mm/s (expected {expected:.4}), p1 {p1:.3} p2 {p2:.3} bar"
+    );
+    assert!(
+        (v - expected).abs() < 0.01 * expected.abs(),
+        "{v} vs {expected}"
+    );
 }
 
 #[test]
 fn speeds_at_the_5000_rpm_limit() {
     let c = cfg();
     let q = ideal_flow(&c, 5000.0);
-    let cases = [(200.0, 40.0, 5000.0), (0.0, 40.0, 5000.0), (0.0, 120.0, -5000.0), (-200.0, 120.0, -5000.0)];
+    let cases = [
+        (200.0, 40.0, 5000.0),
+        (0.0, 40.0, 5000.0),
+        (0.0, 120.0, -5000.0),
+        (-200.0, 120.0, -5000.0),
+    ];
     for (load, x0, rpm) in cases {
         let mut plant = plant_with(load, x0, |_| {});
         let r = run(&mut plant, 0.6, |_| rpm);
@@ -121,7 +139,10 @@ fn extension_draws_makeup_flow_for_the_area_difference() {
     let s = r[599];
     let area_diff = c.cap_area_mm2() - c.annulus_area_mm2();
     let needed = area_diff * s.rod_mm_s;
-    println!("extend 5000 rpm: ẋ {:.3} mm/s, make-up {:.1} mm³/s, (A1−A2)ẋ {:.1}", s.rod_mm_s, s.makeup_mm3_s, needed);
+    println!(
+        "extend 5000 rpm: ẋ {:.3} mm/s, make-up {:.1} mm³/s, (A1−A2)ẋ {:.1}",
+        s.rod_mm_s, s.makeup_mm3_s, needed
+    );
     assert!(s.makeup_mm3_s >= needed && s.makeup_mm3_s < needed + 0.02 * needed);
     // volume balance of the circuit: what comes from the reservoir is what the cylinder takes
     let net = s.makeup_mm3_s - s.vent_mm3_s - s.relief_mm3_s - s.leakage_mm3_s;
@@ -138,7 +159,10 @@ fn retraction_vents_the_cap_surplus_and_does_not_run_on_the_relief() {
     let s = r[799];
     let q = ideal_flow(&c, 5000.0);
     let surplus = (c.cap_area_mm2() - c.annulus_area_mm2()) * -v;
-    println!("retract 5000 rpm, no load: {v:.3} mm/s, vent {:.1} mm³/s (surplus {surplus:.1}), p1 {:.2} p2 {:.2}", s.vent_mm3_s, s.p1_bar, s.p2_bar);
+    println!(
+        "retract 5000 rpm, no load: {v:.3} mm/s, vent {:.1} mm³/s (surplus {surplus:.1}), p1 {:.2} p2 {:.2}",
+        s.vent_mm3_s, s.p1_bar, s.p2_bar
+    );
     assert!(-v > 0.97 * q / c.annulus_area_mm2(), "{v}");
     assert!((s.vent_mm3_s - surplus).abs() < 0.03 * surplus);
     assert_eq!(s.relief_mm3_s, 0.0);
@@ -155,7 +179,10 @@ fn without_pilot_checks_retraction_is_throttled_onto_the_relief_valve() {
     let v = mean_speed(&r, 400, 799);
     let s = r[799];
     let q = ideal_flow(&c, 5000.0);
-    println!("retract without POCV: {v:.3} mm/s, relief {:.1} mm³/s, p1 {:.2} p2 {:.2}", s.relief_mm3_s, s.p1_bar, s.p2_bar);
+    println!(
+        "retract without POCV: {v:.3} mm/s, relief {:.1} mm³/s, p1 {:.2} p2 {:.2}",
+        s.relief_mm3_s, s.p1_bar, s.p2_bar
+    );
     assert!(-v < 1.01 * q / c.cap_area_mm2(), "{v}");
     assert!(s.p2_bar > c.relief_bar && s.relief_mm3_s > 0.2 * q);
 }
@@ -163,18 +190,29 @@ fn without_pilot_checks_retraction_is_throttled_onto_the_relief_valve() {
 #[test]
 fn end_stop_holds_within_half_a_mm_and_the_pressure_is_relieved() {
     let c = cfg();
-    for (x0, rpm, stop, load) in [(140.0, 5000.0, 150.0, 200.0), (140.0, 5000.0, 150.0, 0.0), (10.0, -5000.0, 0.0, 0.0)] {
+    for (x0, rpm, stop, load) in [
+        (140.0, 5000.0, 150.0, 200.0),
+        (140.0, 5000.0, 150.0, 0.0),
+        (10.0, -5000.0, 0.0, 0.0),
+    ] {
         let mut plant = plant_with(load, x0, |_| {});
         let r = run_with_motor(&mut plant, 1.0, |_| rpm);
-        let worst = r.iter().map(|s| (s.rod_mm - stop).abs()).filter(|_| true);
         let beyond = r
             .iter()
-            .map(|s| if stop > 0.0 { s.rod_mm - stop } else { -s.rod_mm })
+            .map(|s| {
+                if stop > 0.0 {
+                    s.rod_mm - stop
+                } else {
+                    -s.rod_mm
+                }
+            })
             .fold(f64::MIN, f64::max);
-        let _ = worst;
         let s = r[999];
         let p_high = if rpm > 0.0 { s.p1_bar } else { s.p2_bar };
-        println!("stop {stop}: beyond {beyond:.4} mm, x {:.4}, p {p_high:.3} bar, relief {:.1} mm³/s", s.rod_mm, s.relief_mm3_s);
+        println!(
+            "stop {stop}: beyond {beyond:.4} mm, x {:.4}, p {p_high:.3} bar, relief {:.1} mm³/s",
+            s.rod_mm, s.relief_mm3_s
+        );
         assert!(beyond < 0.5 && (s.rod_mm - stop).abs() < 0.5);
         assert_eq!(s.end_stop, if stop > 0.0 { 1 } else { -1 });
         assert!(p_high > c.relief_bar && p_high < c.relief_bar + 2.0);
@@ -190,13 +228,25 @@ fn pressures_stay_between_the_cavitation_floor_and_the_relief_setting() {
         let mut plant = plant_with(0.0, 75.0, |c| c.reservoir_bar = pr);
         let c = plant.config().clone();
         let r = run_with_motor(&mut plant, 16.0, |t| {
-            if (t / 4.0) as i64 % 2 == 0 { 5000.0 } else { -5000.0 }
+            if (t / 4.0) as i64 % 2 == 0 {
+                5000.0
+            } else {
+                -5000.0
+            }
         });
-        let p_max = r.iter().map(|s| s.p1_bar.max(s.p2_bar)).fold(f64::MIN, f64::max);
-        let p_min = r.iter().map(|s| s.p1_bar.min(s.p2_bar)).fold(f64::MAX, f64::min);
+        let p_max = r
+            .iter()
+            .map(|s| s.p1_bar.max(s.p2_bar))
+            .fold(f64::MIN, f64::max);
+        let p_min = r
+            .iter()
+            .map(|s| s.p1_bar.min(s.p2_bar))
+            .fold(f64::MAX, f64::min);
         let x_max = r.iter().map(|s| s.rod_mm).fold(f64::MIN, f64::max);
         let x_min = r.iter().map(|s| s.rod_mm).fold(f64::MAX, f64::min);
-        println!("reservoir {pr} bar: p in [{p_min:.3}, {p_max:.3}] bar, x in [{x_min:.3}, {x_max:.3}] mm");
+        println!(
+            "reservoir {pr} bar: p in [{p_min:.3}, {p_max:.3}] bar, x in [{x_min:.3}, {x_max:.3}] mm"
+        );
         assert!(p_max < c.relief_bar + 2.0, "{p_max}");
         assert!(p_min >= FLOOR_BAR, "{p_min}");
         assert!(x_max > 149.9 && x_min < 0.1, "both stops reached");
@@ -233,12 +283,39 @@ fn step_20_us_and_10_us_agree_to_1e_4_mm() {
     let mut fine = plant_with(0.0, 75.0, |c| c.step_us = 10.0);
     let a = run(&mut coarse, 1.0, profile);
     let b = run(&mut fine, 1.0, profile);
-    let worst = a.iter().zip(&b).map(|(x, y)| (x.rod_mm - y.rod_mm).abs()).fold(0.0, f64::max);
-    let dp = a.iter().zip(&b).map(|(x, y)| (x.p1_bar - y.p1_bar).abs()).fold(0.0, f64::max);
-    let travel = a.iter().map(|s| s.rod_mm).fold(f64::MIN, f64::max) - a.iter().map(|s| s.rod_mm).fold(f64::MAX, f64::min);
-    println!("20 vs 10 µs: max |Δx| {worst:.3e} mm, max |Δp1| {dp:.3e} bar over {travel:.2} mm of travel");
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x.rod_mm - y.rod_mm).abs())
+        .fold(0.0, f64::max);
+    let dp = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x.p1_bar - y.p1_bar).abs())
+        .fold(0.0, f64::max);
+    let travel = a.iter().map(|s| s.rod_mm).fold(f64::MIN, f64::max)
+        - a.iter().map(|s| s.rod_mm).fold(f64::MAX, f64::min);
+    println!(
+        "20 vs 10 µs: max |Δx| {worst:.3e} mm, max |Δp1| {dp:.3e} bar over {travel:.2} mm of travel"
+    );
     assert!(worst < 1e-4, "{worst}");
     assert!(travel > 10.0);
+}
+
+#[test]
+fn motor_speed_is_interpolated_linearly_inside_a_period() {
+    // one 2 ms period ramping 0 → 4000 rpm is the same as two 1 ms halves via 2000 rpm
+    let mut one = plant_with(0.0, 75.0, |_| {});
+    let mut two = plant_with(0.0, 75.0, |_| {});
+    for _ in 0..50 {
+        one.advance(2e-3, 0.0, 4000.0);
+        two.advance(1e-3, 0.0, 2000.0);
+        two.advance(1e-3, 2000.0, 4000.0);
+    }
+    let (a, b) = (one.snapshot(), two.snapshot());
+    assert!((a.rod_mm - b.rod_mm).abs() < 1e-9, "{a:?} {b:?}");
+    assert!((a.p1_bar - b.p1_bar).abs() < 1e-6 && (a.p2_bar - b.p2_bar).abs() < 1e-6);
+    assert_eq!(a.pump_flow_mm3_s, b.pump_flow_mm3_s);
 }
 
 #[test]
@@ -286,15 +363,5 @@ proptest! {
             prop_assert!(s.rod_mm > -1.0 && s.rod_mm < 151.0, "{s:?}");
             prop_assert!(s.p1_bar >= FLOOR_BAR && s.p2_bar >= FLOOR_BAR);
         }
-    }
-}
-
-#[test]
-fn debug_trace() {
-    let mut plant = plant_with(0.0, 75.0, |c| c.reservoir_bar = 0.0);
-    let r = run_with_motor(&mut plant, 16.0, |t| if (t / 4.0) as i64 % 2 == 0 { 5000.0 } else { -5000.0 });
-    for k in (0..16000).step_by(250) {
-        let s = r[k];
-        println!("t {:.2} x {:.3} v {:.3} p1 {:.3} p2 {:.3} mk {:.0} vent {:.0} rel {:.0} s1 {:.2} s2 {:.2}", k as f64 * 1e-3, s.rod_mm, s.rod_mm_s, s.p1_bar, s.p2_bar, s.makeup_mm3_s, s.vent_mm3_s, s.relief_mm3_s, s.pilot_open_1, s.pilot_open_2);
     }
 }

@@ -65,7 +65,7 @@ impl ControllerCore {
             rod_mm_s3: reference.rod_mm_s3,
         };
         let out = self.controller.step(enc.rod_mm, &r);
-        if !out.speed_rpm.is_finite() {
+        if out.hold || !out.speed_rpm.is_finite() {
             return self.hold(tick, controller_state::HOLD_INVALID);
         }
         (
@@ -84,6 +84,7 @@ impl ControllerCore {
             u_hat: 0.0,
             k: 0.0,
             saturated: false,
+            hold: true,
             rod_est_mm: 0.0,
             rod_est_mm_s: 0.0,
             rod_est_mm_s2: 0.0,

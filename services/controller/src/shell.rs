@@ -28,6 +28,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         return Ok(());
     };
     let lockstep = start.lockstep == 1;
+    let run = ctx.run_control();
     let ws = ipc::waitset()?;
     let attach = |l| {
         ws.attach_notification(l)
@@ -35,7 +36,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     };
     let _g1 = attach(encoder.listener())?;
     let _g2 = attach(reference.listener())?;
-    let _g3 = attach(ctx.run_control().listener())?;
+    let _g3 = attach(run.listener())?;
     let period = Duration::from_nanos(ctx.profile.run.period_ns());
     let deadline = topics::ENCODER.deadline(period);
     let mut latest_enc: Option<EncoderSample> = None;
@@ -45,7 +46,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     loop {
         encoder.consume_events();
         reference.consume_events();
-        ctx.run_control().consume_events();
+        run.consume_events();
         encoder.drain(|s| latest_enc = Some(s))?;
         reference.drain(|r| {
             refs.push_back(r);

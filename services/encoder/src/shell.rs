@@ -66,18 +66,19 @@ fn lockstep(
     plant: &ipc::Sub<PlantState>,
     publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
 ) -> Result<(), ServiceError> {
+    let run = ctx.run_control();
     let ws = ipc::waitset()?;
     let _g = ws
         .attach_notification(plant.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let _r = ws
-        .attach_notification(ctx.run_control().listener())
+        .attach_notification(run.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let mut last_tick = None;
     let mut pending = Vec::new();
     loop {
         plant.consume_events();
-        ctx.run_control().consume_events();
+        run.consume_events();
         plant.drain(|s| pending.push(s))?;
         for s in pending.drain(..) {
             if last_tick.is_some_and(|t| s.header.tick <= t) {

@@ -28,12 +28,13 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         return Ok(());
     };
     let lockstep = start.lockstep == 1;
+    let run = ctx.run_control();
     let ws = ipc::waitset()?;
     let _g1 = ws
         .attach_notification(commands.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let _g2 = ws
-        .attach_notification(ctx.run_control().listener())
+        .attach_notification(run.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let period_ns = ctx.profile.run.period_ns();
     let period_s = ctx.profile.run.period_s();
@@ -45,7 +46,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let mut pending = Vec::new();
     loop {
         commands.consume_events();
-        ctx.run_control().consume_events();
+        run.consume_events();
         commands.drain(|c| pending.push(c))?;
         if lockstep {
             for c in pending.drain(..) {

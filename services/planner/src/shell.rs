@@ -21,19 +21,20 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     if ctx.wait_for_start()?.is_none() {
         return Ok(());
     }
+    let run = ctx.run_control();
     let ws = ipc::waitset()?;
     let _g = ws
         .attach_notification(encoder.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let _r = ws
-        .attach_notification(ctx.run_control().listener())
+        .attach_notification(run.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let deadline = topics::ENCODER.deadline(Duration::from_nanos(ctx.profile.run.period_ns()));
     let mut last_tick: Option<u64> = None;
     let mut ticks = Vec::new();
     loop {
         encoder.consume_events();
-        ctx.run_control().consume_events();
+        run.consume_events();
         encoder.drain(|s| ticks.push(s.header.tick))?;
         for tick in ticks.drain(..) {
             if last_tick.is_some_and(|t| tick <= t) {

@@ -37,12 +37,13 @@ fn lockstep(
     motor: &ipc::Sub<MotorState>,
     publisher: &mut ipc::Pub<polyknee_common::msg::PlantState>,
 ) -> Result<(), ServiceError> {
+    let run = ctx.run_control();
     let ws = ipc::waitset()?;
     let _g1 = ws
         .attach_notification(motor.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let _g2 = ws
-        .attach_notification(ctx.run_control().listener())
+        .attach_notification(run.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let period_s = ctx.profile.run.period_s();
     let end_tick = start.end_tick;
@@ -52,7 +53,7 @@ fn lockstep(
     let mut pending = Vec::new();
     loop {
         motor.consume_events();
-        ctx.run_control().consume_events();
+        run.consume_events();
         motor.drain(|m| pending.push(m))?;
         for m in pending.drain(..) {
             if m.header.tick == tick && tick < end_tick {
