@@ -42,7 +42,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let mut latest_enc: Option<EncoderSample> = None;
     let mut refs: VecDeque<ReferenceSample> = VecDeque::new();
     let mut last_done: Option<u64> = None;
-    let mut last_input_ns = now_ns();
+    // the first sample is due one period after the start time
+    let mut last_input_ns = now_ns().max(start.start_ns + ctx.profile.run.period_ns());
     loop {
         encoder.consume_events();
         reference.consume_events();
@@ -61,8 +62,10 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
                 if let Some(r) = refs.iter().find(|r| r.header.tick == tick).copied() {
                     refs.retain(|r| r.header.tick > tick);
                     let (cmd, st) = core.step(&enc, &r);
-                    command.publish(cmd)?;
+                    // status first: once the motor answers tick k, everything of tick k is out
+                    // (the recorder relies on that order)
                     status.publish(st)?;
+                    command.publish(cmd)?;
                     ctx.counters.published += 1;
                     last_done = Some(tick);
                     last_input_ns = now_ns();

@@ -353,6 +353,8 @@ fn run_inner(
         eprintln!();
     }
     let wall_s = t_run.elapsed().as_secs_f64();
+    // counters as of the end of the run (holds during the shutdown are not misses)
+    let deadline_misses: u64 = health.values().map(|h| h.deadline_misses).sum();
     run_ctl
         .publish(control(run_command::STOP, lockstep, start_ns, end_tick, rec.next_tick))
         .map_err(e)?;
@@ -367,7 +369,6 @@ fn run_inner(
     if !lockstep {
         rec.finalize(rec.enc.keys().next_back().copied().unwrap_or(0));
     }
-    let deadline_misses = health.values().map(|h| h.deadline_misses).sum();
     let rejected_commands = health
         .get(&(ServiceId::Motor as u32))
         .map_or(0, |h| h.faults);
