@@ -7,7 +7,8 @@ use std::time::{Duration, Instant};
 use polyknee_tests::{TestRun, text};
 
 fn num(v: &serde_json::Value, k: &str) -> f64 {
-    v[k].as_f64().unwrap_or_else(|| panic!("summary has no number `{k}`: {v}"))
+    v[k].as_f64()
+        .unwrap_or_else(|| panic!("summary has no number `{k}`: {v}"))
 }
 
 #[test]
@@ -22,7 +23,10 @@ fn smc_tracks_the_paper_sine_in_lockstep() {
     let max = num(&s, "max_abs_error_deg");
     let rms = num(&s, "rms_error_deg");
     eprintln!("SMC lockstep: max {max:.4} deg, rms {rms:.4} deg");
-    assert!(max <= 0.2, "SMC max error {max} deg over t>=10 s exceeds 0.2 deg\n{s}");
+    assert!(
+        max <= 0.2,
+        "SMC max error {max} deg over t>=10 s exceeds 0.2 deg\n{s}"
+    );
     assert!(rms < max);
     assert_eq!(s["deadline_misses"], 0);
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
@@ -36,10 +40,16 @@ fn pid_run_completes_and_is_reported() {
     let s = summary.expect("summary JSON");
     assert_eq!(s["controller"], "pid");
     let max = num(&s, "max_abs_error_deg");
-    eprintln!("PID lockstep: max {max:.4} deg, rms {:.4} deg", num(&s, "rms_error_deg"));
+    eprintln!(
+        "PID lockstep: max {max:.4} deg, rms {:.4} deg",
+        num(&s, "rms_error_deg")
+    );
     assert!(max.is_finite() && max < 10.0, "PID must track at all: {s}");
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(stdout.contains("controller") && stdout.contains("pid"), "{stdout}");
+    assert!(
+        stdout.contains("controller") && stdout.contains("pid"),
+        "{stdout}"
+    );
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }
 
@@ -55,7 +65,11 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
             csv.display().to_string(),
         ]
     };
-    let (a_csv, b_csv, c_csv) = (t.dir.join("a.csv"), t.dir.join("b.csv"), t.dir.join("c.csv"));
+    let (a_csv, b_csv, c_csv) = (
+        t.dir.join("a.csv"),
+        t.dir.join("b.csv"),
+        t.dir.join("c.csv"),
+    );
     let a_args = args(&a_csv);
     let (out_a, sa) = t.run(&a_args.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(out_a.status.success(), "{}", text(&out_a));
@@ -71,11 +85,20 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
     assert_eq!(sa, sb, "summaries differ apart from wall time");
     let a = std::fs::read_to_string(&a_csv).expect("csv a");
     let b = std::fs::read_to_string(&b_csv).expect("csv b");
-    if let Some((i, (la, lb))) = a.lines().zip(b.lines()).enumerate().find(|(_, (x, y))| x != y) {
+    if let Some((i, (la, lb))) = a
+        .lines()
+        .zip(b.lines())
+        .enumerate()
+        .find(|(_, (x, y))| x != y)
+    {
         panic!("runs differ first at row {i}:\n{la}\n{lb}");
     }
     assert_eq!(a.lines().count(), 6002);
-    assert!(a.starts_with("t_s,ref_knee_deg,knee_deg,"), "CSV header: {}", &a[..80]);
+    assert!(
+        a.starts_with("t_s,ref_knee_deg,knee_deg,"),
+        "CSV header: {}",
+        &a[..80]
+    );
     // the batch runner closes the same cores in one process: the same rows
     let out_c = t
         .polyknee()
@@ -85,7 +108,12 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
         .expect("batch");
     assert!(out_c.status.success(), "{}", text(&out_c));
     let c = std::fs::read_to_string(&c_csv).expect("csv c");
-    if let Some((i, (la, lc))) = a.lines().zip(c.lines()).enumerate().find(|(_, (x, y))| x != y) {
+    if let Some((i, (la, lc))) = a
+        .lines()
+        .zip(c.lines())
+        .enumerate()
+        .find(|(_, (x, y))| x != y)
+    {
         panic!("lockstep and batch differ first at row {i}:\n{la}\n{lc}");
     }
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
@@ -95,8 +123,14 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
 fn bad_profiles_fail_clearly_and_start_nothing() {
     let t = TestRun::new("bad");
     let cases = [
-        ("[controller]\nlamda = 3\n", "unknown key `controller.lamda`"),
-        ("[run]\nrate_hz = 5\n", "`run.rate_hz`: 5 Hz is outside 100..=2000 Hz"),
+        (
+            "[controller]\nlamda = 3\n",
+            "unknown key `controller.lamda`",
+        ),
+        (
+            "[run]\nrate_hz = 5\n",
+            "`run.rate_hz`: 5 Hz is outside 100..=2000 Hz",
+        ),
         ("[planner]\nmax_knee_deg = 170\n", "`planner.max_knee_deg`"),
         ("[run]\nduration_s = \"long\"\n", "`run.duration_s`"),
         ("[run\n", "not valid TOML"),
@@ -108,13 +142,24 @@ fn bad_profiles_fail_clearly_and_start_nothing() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "{}", text(&out));
         assert!(err.contains(expect), "expected `{expect}` in:\n{err}");
-        assert!(err.contains(&format!("bad{i}.toml")), "the message names the file:\n{err}");
+        assert!(
+            err.contains(&format!("bad{i}.toml")),
+            "the message names the file:\n{err}"
+        );
         assert!(summary.is_none());
-        assert!(t.leftovers().is_empty(), "a bad profile must start nothing: {:?}", t.leftovers());
+        assert!(
+            t.leftovers().is_empty(),
+            "a bad profile must start nothing: {:?}",
+            t.leftovers()
+        );
     }
     let (out, _) = t.run(&["--set", "controller.kind=fuzzy"]);
     assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("fuzzy"), "{}", text(&out));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("fuzzy"),
+        "{}",
+        text(&out)
+    );
 }
 
 fn wait_for_log(path: &std::path::Path, needle: &str, limit: Duration) -> String {
@@ -139,14 +184,22 @@ fn a_lone_service_waits_and_says_what_for_and_a_second_commander_is_refused() {
         .stdout(Stdio::null())
         .spawn()
         .expect("start controller");
-    let s = wait_for_log(&log1, "waiting for the start command", Duration::from_secs(20));
+    let s = wait_for_log(
+        &log1,
+        "waiting for the start command",
+        Duration::from_secs(20),
+    );
     assert!(
         s.contains("`polyknee/run/control`") && s.contains(&t.domain),
         "a lone service says which topic it waits for:\n{s}"
     );
     let second = t.service("controller").output().expect("second controller");
     let err = String::from_utf8_lossy(&second.stderr);
-    assert!(!second.status.success(), "a second commander must fail: {}", text(&second));
+    assert!(
+        !second.status.success(),
+        "a second commander must fail: {}",
+        text(&second)
+    );
     assert!(
         err.contains("polyknee/motor/command") && err.contains("one commander only"),
         "{err}"

@@ -8,7 +8,11 @@ use std::sync::atomic::{AtomicU32, Ordering};
 /// Directory holding `polyknee` and the `polyknee-*` service binaries (target/<profile>/).
 pub fn bin_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("test executable path");
-    let dir = exe.parent().and_then(Path::parent).expect("target dir").to_path_buf();
+    let dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target dir")
+        .to_path_buf();
     for b in [
         "polyknee",
         "polyknee-encoder",

@@ -175,7 +175,14 @@ impl Default for EncoderConfig {
 
 impl EncoderConfig {
     fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        check_range_u64(p, "counts_per_turn", self.counts_per_turn, 256, 1 << 20, "counts")?;
+        check_range_u64(
+            p,
+            "counts_per_turn",
+            self.counts_per_turn,
+            256,
+            1 << 20,
+            "counts",
+        )?;
         check_range(p, "noise_counts", self.noise_counts, 0.0, 50.0, "counts")
     }
 }
@@ -209,7 +216,14 @@ impl SafetyConfig {
             100,
             "periods",
         )?;
-        check_range(p, "max_command_rpm", self.max_command_rpm, 0.0, 10_000.0, "rpm")
+        check_range(
+            p,
+            "max_command_rpm",
+            self.max_command_rpm,
+            0.0,
+            10_000.0,
+            "rpm",
+        )
     }
 }
 
@@ -287,7 +301,10 @@ impl Profile {
                 })?,
                 p.display().to_string(),
             ),
-            None => (DEFAULT_PROFILE_TOML.to_string(), "profiles/sim.toml (built in)".into()),
+            None => (
+                DEFAULT_PROFILE_TOML.to_string(),
+                "profiles/sim.toml (built in)".into(),
+            ),
         };
         Self::from_toml_str(&text, &source_name, overrides)
     }
@@ -302,19 +319,23 @@ impl Profile {
             source_name: source_name.into(),
             reason: e.to_string(),
         })?;
-        let schema = toml::Value::try_from(Profile::default()).map_err(|e| ProfileError::Other {
-            source_name: "built-in schema".into(),
-            reason: e.to_string(),
-        })?;
+        let schema =
+            toml::Value::try_from(Profile::default()).map_err(|e| ProfileError::Other {
+                source_name: "built-in schema".into(),
+                reason: e.to_string(),
+            })?;
         check_keys(&value, &schema, "", source_name)?;
         for o in overrides {
             apply_override(&mut value, o)?;
             check_keys(&value, &schema, "", &format!("--set {o}"))?;
         }
-        let profile: Profile = value.try_into().map_err(|e: toml::de::Error| ProfileError::Other {
-            source_name: source_name.into(),
-            reason: e.message().to_string(),
-        })?;
+        let profile: Profile =
+            value
+                .try_into()
+                .map_err(|e: toml::de::Error| ProfileError::Other {
+                    source_name: source_name.into(),
+                    reason: e.message().to_string(),
+                })?;
         profile.validate().map_err(|error| ProfileError::Invalid {
             source_name: source_name.into(),
             error,
@@ -349,7 +370,11 @@ impl Profile {
         let h = &self.hydraulics;
         let disp_mm3 = h.displacement_cc_per_rev * 1000.0;
         ControlModel {
-            gain_extend_mm_s_per_rpm: rod_gain_mm_s_per_rpm(disp_mm3, h.gear_ratio, h.cap_area_mm2()),
+            gain_extend_mm_s_per_rpm: rod_gain_mm_s_per_rpm(
+                disp_mm3,
+                h.gear_ratio,
+                h.cap_area_mm2(),
+            ),
             gain_retract_mm_s_per_rpm: rod_gain_mm_s_per_rpm(
                 disp_mm3,
                 h.gear_ratio,
@@ -492,12 +517,20 @@ mod tests {
     fn out_of_range_value_names_key_value_and_range() {
         let e = Profile::from_toml_str("[run]\nrate_hz = 5\n", "x.toml", &[]).unwrap_err();
         let msg = e.to_string();
-        assert!(msg.contains("`run.rate_hz`") && msg.contains("5 Hz") && msg.contains("100..=2000"), "{msg}");
+        assert!(
+            msg.contains("`run.rate_hz`") && msg.contains("5 Hz") && msg.contains("100..=2000"),
+            "{msg}"
+        );
     }
 
     #[test]
     fn overrides_apply_and_are_checked() {
-        let p = Profile::from_toml_str("", "x", &["controller.kind=pid".into(), "run.rate_hz=1000".into()]).unwrap();
+        let p = Profile::from_toml_str(
+            "",
+            "x",
+            &["controller.kind=pid".into(), "run.rate_hz=1000".into()],
+        )
+        .unwrap();
         assert_eq!(p.run.rate_hz, 1000);
         assert_eq!(p.controller.kind, crate::control::ControllerKind::Pid);
         let e = Profile::from_toml_str("", "x", &["run.rate_hz=fast".into()]).unwrap_err();

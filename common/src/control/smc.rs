@@ -95,7 +95,14 @@ impl SmcConfig {
             "",
         )?;
         check_range(prefix, "mass_min_kg", self.mass_min_kg, 0.1, 100.0, "kg")?;
-        check_range(prefix, "mass_max_kg", self.mass_max_kg, self.mass_min_kg, 100.0, "kg")
+        check_range(
+            prefix,
+            "mass_max_kg",
+            self.mass_max_kg,
+            self.mass_min_kg,
+            100.0,
+            "kg",
+        )
     }
 }
 

@@ -5,7 +5,9 @@ use std::time::Duration;
 
 use polyknee_common::clock::now_ns;
 use polyknee_common::ipc;
-use polyknee_common::msg::{EncoderSample, ReferenceSample, ServiceId, controller_state, service_state};
+use polyknee_common::msg::{
+    EncoderSample, ReferenceSample, ServiceId, controller_state, service_state,
+};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::topics;
 
@@ -23,7 +25,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         .domain
         .subscriber(&ctx.node, &topics::REFERENCE, topics::CONTROL_BUFFER)?;
     let mut command = ctx.domain.publisher(&ctx.node, &topics::MOTOR_COMMAND)?;
-    let mut status = ctx.domain.publisher(&ctx.node, &topics::CONTROLLER_STATUS)?;
+    let mut status = ctx
+        .domain
+        .publisher(&ctx.node, &topics::CONTROLLER_STATUS)?;
     let Some(start) = ctx.wait_for_start()? else {
         return Ok(());
     };
@@ -58,18 +62,16 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         if let Some(enc) = latest_enc {
             let tick = enc.header.tick;
             let fresh = last_done.is_none_or(|t| tick > t);
-            if fresh {
-                if let Some(r) = refs.iter().find(|r| r.header.tick == tick).copied() {
-                    refs.retain(|r| r.header.tick > tick);
-                    let (cmd, st) = core.step(&enc, &r);
-                    // status first: once the motor answers tick k, everything of tick k is out
-                    // (the recorder relies on that order)
-                    status.publish(st)?;
-                    command.publish(cmd)?;
-                    ctx.counters.published += 1;
-                    last_done = Some(tick);
-                    last_input_ns = now_ns();
-                }
+            if fresh && let Some(r) = refs.iter().find(|r| r.header.tick == tick).copied() {
+                refs.retain(|r| r.header.tick > tick);
+                let (cmd, st) = core.step(&enc, &r);
+                // status first: once the motor answers tick k, everything of tick k is out
+                // (the recorder relies on that order)
+                status.publish(st)?;
+                command.publish(cmd)?;
+                ctx.counters.published += 1;
+                last_done = Some(tick);
+                last_input_ns = now_ns();
             }
         }
         if !lockstep && now_ns().saturating_sub(last_input_ns) > deadline.as_nanos() as u64 {
@@ -83,7 +85,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             last_input_ns = now_ns();
         }
         ctx.heartbeat(last_done.unwrap_or(0), service_state::RUNNING);
-        let timeout = if lockstep { Duration::from_millis(100) } else { deadline };
+        let timeout = if lockstep {
+            Duration::from_millis(100)
+        } else {
+            deadline
+        };
         if ctx.should_stop() || !ipc::wait(&ws, timeout)? {
             break;
         }

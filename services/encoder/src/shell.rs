@@ -34,12 +34,23 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     if start.lockstep == 1 {
         lockstep(&mut ctx, &mut core, &mut backend, &plant, &mut publisher)
     } else {
-        real_time(&mut ctx, &start, &mut core, &mut backend, &plant, &mut publisher)
+        real_time(
+            &mut ctx,
+            &start,
+            &mut core,
+            &mut backend,
+            &plant,
+            &mut publisher,
+        )
     }
 }
 
 fn mode_name(r: &RunControl) -> &'static str {
-    if r.lockstep == 1 { "lockstep" } else { "real time" }
+    if r.lockstep == 1 {
+        "lockstep"
+    } else {
+        "real time"
+    }
 }
 
 fn sample(

@@ -70,7 +70,10 @@ impl MotorGuard {
             },
             None => {
                 self.rejected += 1;
-                tracing::warn!("motor: rejected command with unknown mode {}: holding", cmd.mode);
+                tracing::warn!(
+                    "motor: rejected command with unknown mode {}: holding",
+                    cmd.mode
+                );
                 hold
             }
         }
@@ -84,7 +87,10 @@ mod tests {
     #[test]
     fn bad_commands_become_holds_and_are_counted() {
         let mut g = MotorGuard::new(5000.0);
-        assert_eq!(g.check(Some(&MotorCommand::run(1, 1200.0))).speed_rpm, 1200.0);
+        assert_eq!(
+            g.check(Some(&MotorCommand::run(1, 1200.0))).speed_rpm,
+            1200.0
+        );
         for bad in [f64::NAN, f64::INFINITY, -5000.1, 1e9] {
             let out = g.check(Some(&MotorCommand::run(1, bad)));
             assert_eq!(out.speed_rpm, 0.0);

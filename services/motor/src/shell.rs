@@ -20,9 +20,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let substep_s = ctx.profile.hydraulics.step_us * 1e-6;
     let backend = SimMotor::new(&ctx.profile.motor, substep_s);
     let mut core = MotorCore::new(backend, ctx.profile.safety.max_command_rpm);
-    let commands = ctx
-        .domain
-        .subscriber(&ctx.node, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER)?;
+    let commands =
+        ctx.domain
+            .subscriber(&ctx.node, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER)?;
     let mut state = ctx.domain.publisher(&ctx.node, &topics::MOTOR_STATE)?;
     let Some(start) = ctx.wait_for_start()? else {
         return Ok(());
@@ -59,7 +59,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
                 ctx.counters.published += 1;
             }
         } else {
-            if let Some(c) = pending.drain(..).last() {
+            if let Some(c) = pending.drain(..).next_back() {
                 latest = Some(c);
                 latest_ns = now_ns();
                 last_tick = Some(c.header.tick);

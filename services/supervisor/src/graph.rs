@@ -105,7 +105,10 @@ pub fn stop_all(procs: &mut [ServiceProcess], grace: Duration) -> Vec<String> {
     }
     for p in procs.iter_mut() {
         if p.exited().is_none() {
-            notes.push(format!("{}: did not stop in {grace:?}, sent SIGTERM", p.id.name()));
+            notes.push(format!(
+                "{}: did not stop in {grace:?}, sent SIGTERM",
+                p.id.name()
+            ));
             p.signal(libc::SIGTERM);
         }
     }

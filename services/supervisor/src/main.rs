@@ -8,7 +8,11 @@ use polyknee_common::profile::Profile;
 use polyknee_supervisor::record::{RunFacts, Summary, write_csv};
 
 #[derive(Parser)]
-#[command(name = "polyknee", version, about = "Control stack for the polycentric knee exoskeleton with an EHA")]
+#[command(
+    name = "polyknee",
+    version,
+    about = "Control stack for the polycentric knee exoskeleton with an EHA"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Option<Cmd>,
@@ -80,11 +84,16 @@ fn load(args: &RunArgs) -> Result<Profile, String> {
     Profile::load(path.as_deref(), &sets).map_err(|e| e.to_string())
 }
 
-fn outputs(args: &RunArgs, rows: &[polyknee_supervisor::record::Row], summary: &Summary) -> Result<(), String> {
+fn outputs(
+    args: &RunArgs,
+    rows: &[polyknee_supervisor::record::Row],
+    summary: &Summary,
+) -> Result<(), String> {
     println!("{}", summary.table());
     if let Some(p) = &args.summary {
         let json = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
-        std::fs::write(p, json + "\n").map_err(|e| format!("cannot write `{}`: {e}", p.display()))?;
+        std::fs::write(p, json + "\n")
+            .map_err(|e| format!("cannot write `{}`: {e}", p.display()))?;
         println!("summary written to {}", p.display());
     }
     if let Some(p) = &args.csv {

@@ -165,16 +165,28 @@ impl Summary {
         line("profile", self.profile.clone());
         line("controller", self.controller.clone());
         line("mode", format!("{} at {} Hz", self.mode, self.rate_hz));
-        line("duration", format!("{:.2} s ({} samples)", self.duration_s, self.samples));
+        line(
+            "duration",
+            format!("{:.2} s ({} samples)", self.duration_s, self.samples),
+        );
         line(
             &format!("max |error| t≥{}s", self.error_window_start_s),
-            format!("{:.4} deg (true {:.4} deg)", self.max_abs_error_deg, self.max_abs_true_error_deg),
+            format!(
+                "{:.4} deg (true {:.4} deg)",
+                self.max_abs_error_deg, self.max_abs_true_error_deg
+            ),
         );
         line(
             "rms error",
-            format!("{:.4} deg (true {:.4} deg)", self.rms_error_deg, self.rms_true_error_deg),
+            format!(
+                "{:.4} deg (true {:.4} deg)",
+                self.rms_error_deg, self.rms_true_error_deg
+            ),
         );
-        line("saturated", format!("{:.1} % of periods", self.saturated_fraction * 100.0));
+        line(
+            "saturated",
+            format!("{:.1} % of periods", self.saturated_fraction * 100.0),
+        );
         line("deadline misses", self.deadline_misses.to_string());
         line("rejected commands", self.rejected_commands.to_string());
         line(

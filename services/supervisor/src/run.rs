@@ -60,9 +60,11 @@ impl Recorder {
     fn finalize(&mut self, upto: u64) {
         while self.next_tick <= upto {
             let k = self.next_tick;
-            if let (Some(e), Some(r), Some(s)) =
-                (self.enc.get(&k), self.reference.get(&k), self.status.get(&k))
-            {
+            if let (Some(e), Some(r), Some(s)) = (
+                self.enc.get(&k),
+                self.reference.get(&k),
+                self.status.get(&k),
+            ) {
                 let m = latest_le(&self.motor, k);
                 let p = latest_le(&self.plant, k);
                 self.rows.push(Row::from_samples(
@@ -77,9 +79,7 @@ impl Recorder {
             self.next_tick += 1;
         }
         let keep = upto.saturating_sub(64);
-        for m in [&mut self.enc] {
-            *m = m.split_off(&keep);
-        }
+        self.enc = self.enc.split_off(&keep);
         self.reference = self.reference.split_off(&keep);
         self.status = self.status.split_off(&keep);
         self.motor = self.motor.split_off(&keep);
@@ -102,24 +102,36 @@ impl Taps {
         // order matters for lockstep: the chain publishes encoder → reference → status → motor
         // → plant, so draining in the reverse order can never see tick k of a later stage
         // without tick k of the earlier ones
-        self.plant.drain(|s| {
-            rec.plant.insert(s.header.tick, s);
-        }).map_err(e)?;
-        self.motor.drain(|s| {
-            rec.motor.insert(s.header.tick, s);
-        }).map_err(e)?;
-        self.status.drain(|s| {
-            rec.status.insert(s.header.tick, s);
-        }).map_err(e)?;
-        self.reference.drain(|s| {
-            rec.reference.insert(s.header.tick, s);
-        }).map_err(e)?;
-        self.enc.drain(|s| {
-            rec.enc.insert(s.header.tick, s);
-        }).map_err(e)?;
-        self.health.drain(|h| {
-            health.insert(h.service, h);
-        }).map_err(e)?;
+        self.plant
+            .drain(|s| {
+                rec.plant.insert(s.header.tick, s);
+            })
+            .map_err(e)?;
+        self.motor
+            .drain(|s| {
+                rec.motor.insert(s.header.tick, s);
+            })
+            .map_err(e)?;
+        self.status
+            .drain(|s| {
+                rec.status.insert(s.header.tick, s);
+            })
+            .map_err(e)?;
+        self.reference
+            .drain(|s| {
+                rec.reference.insert(s.header.tick, s);
+            })
+            .map_err(e)?;
+        self.enc
+            .drain(|s| {
+                rec.enc.insert(s.header.tick, s);
+            })
+            .map_err(e)?;
+        self.health
+            .drain(|h| {
+                health.insert(h.service, h);
+            })
+            .map_err(e)?;
         Ok(())
     }
 }
@@ -145,7 +157,10 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, String> {
     let cleaned = domain.cleanup_dead_nodes();
     let mut events = Vec::new();
     if !cleaned.is_empty() {
-        events.push(format!("cleaned stale resources of dead nodes: {}", cleaned.join(", ")));
+        events.push(format!(
+            "cleaned stale resources of dead nodes: {}",
+            cleaned.join(", ")
+        ));
     }
     if let Some(alive) = alive_nodes(&domain) {
         return Err(format!(
@@ -164,7 +179,11 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, String> {
     let mut procs: Vec<ServiceProcess> = Vec::new();
     let result = run_inner(opts, &domain, &resolved, &mut procs, &mut events);
     // stop everything, whatever happened
-    let grace = if result.is_ok() { Duration::from_secs(3) } else { Duration::ZERO };
+    let grace = if result.is_ok() {
+        Duration::from_secs(3)
+    } else {
+        Duration::ZERO
+    };
     let notes = graph::stop_all(&mut procs, grace);
     events.extend(notes);
     let cleaned = domain.cleanup_dead_nodes();
@@ -175,7 +194,10 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, String> {
     // the supervisor's own ports are dropped inside run_inner; remove what is left
     let removed = domain.remove_files();
     if removed > 0 {
-        events.push(format!("removed {removed} shared-memory files of domain `{}`", domain.prefix));
+        events.push(format!(
+            "removed {removed} shared-memory files of domain `{}`",
+            domain.prefix
+        ));
     }
     outcome.map(|(rows, summary)| RunOutcome {
         rows,
@@ -227,15 +249,25 @@ fn run_inner(
     let buf = topics::RECORDER_BUFFER;
     let taps = Taps {
         enc: domain.subscriber(&node, &topics::ENCODER, buf).map_err(e)?,
-        reference: domain.subscriber(&node, &topics::REFERENCE, buf).map_err(e)?,
-        status: domain.subscriber(&node, &topics::CONTROLLER_STATUS, buf).map_err(e)?,
-        motor: domain.subscriber(&node, &topics::MOTOR_STATE, buf).map_err(e)?,
-        plant: domain.subscriber(&node, &topics::PLANT_STATE, buf).map_err(e)?,
+        reference: domain
+            .subscriber(&node, &topics::REFERENCE, buf)
+            .map_err(e)?,
+        status: domain
+            .subscriber(&node, &topics::CONTROLLER_STATUS, buf)
+            .map_err(e)?,
+        motor: domain
+            .subscriber(&node, &topics::MOTOR_STATE, buf)
+            .map_err(e)?,
+        plant: domain
+            .subscriber(&node, &topics::PLANT_STATE, buf)
+            .map_err(e)?,
         health: domain.subscriber(&node, &topics::HEALTH, 256).map_err(e)?,
     };
     let mut run_ctl = domain.publisher(&node, &topics::RUN_CONTROL).map_err(e)?;
     let end_tick = profile.run.end_tick();
-    run_ctl.publish(control(run_command::WAIT, lockstep, 0, end_tick, 0)).map_err(e)?;
+    run_ctl
+        .publish(control(run_command::WAIT, lockstep, 0, end_tick, 0))
+        .map_err(e)?;
 
     let mut rec = Recorder {
         enc: BTreeMap::new(),
@@ -260,7 +292,11 @@ fn run_inner(
                 .get(&(id as u32))
                 .is_some_and(|h| h.state == service_state::READY)
             {
-                events.push(format!("{} ready after {:.0} ms", id.name(), t0.elapsed().as_secs_f64() * 1e3));
+                events.push(format!(
+                    "{} ready after {:.0} ms",
+                    id.name(),
+                    t0.elapsed().as_secs_f64() * 1e3
+                ));
                 break;
             }
             if let Some(p) = procs.last_mut()
@@ -274,7 +310,11 @@ fn run_inner(
                 ));
             }
             if t0.elapsed() > Duration::from_secs(20) {
-                return Err(format!("{} did not become ready within 20 s; see `{}`", id.name(), opts.work_dir.display()));
+                return Err(format!(
+                    "{} did not become ready within 20 s; see `{}`",
+                    id.name(),
+                    opts.work_dir.display()
+                ));
             }
             if polyknee_common::signals::stop_requested() {
                 return Err("interrupted during start-up".into());
@@ -314,7 +354,13 @@ fn run_inner(
         let ack = rec.next_tick.saturating_sub(1);
         if lockstep && ack >= last_ack + 32 {
             run_ctl
-                .publish(control(run_command::START, lockstep, start_ns, end_tick, ack))
+                .publish(control(
+                    run_command::START,
+                    lockstep,
+                    start_ns,
+                    end_tick,
+                    ack,
+                ))
                 .map_err(e)?;
             last_ack = ack;
         }
@@ -356,9 +402,18 @@ fn run_inner(
     // counters as of the end of the run (holds during the shutdown are not misses)
     let deadline_misses: u64 = health.values().map(|h| h.deadline_misses).sum();
     run_ctl
-        .publish(control(run_command::STOP, lockstep, start_ns, end_tick, rec.next_tick))
+        .publish(control(
+            run_command::STOP,
+            lockstep,
+            start_ns,
+            end_tick,
+            rec.next_tick,
+        ))
         .map_err(e)?;
-    events.push(format!("stop sent after {:.2} s", t_wall.elapsed().as_secs_f64()));
+    events.push(format!(
+        "stop sent after {:.2} s",
+        t_wall.elapsed().as_secs_f64()
+    ));
     // let the services see STOP and leave on their own
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(3) && procs.iter_mut().any(|p| p.exited().is_none()) {
