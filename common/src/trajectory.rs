@@ -57,7 +57,8 @@ pub struct PlannerConfig {
     pub max_knee_deg: f64,
     /// Sine frequency, Hz. Paper §5: 0.1 Hz.
     pub freq_hz: f64,
-    /// Duration of one gait cycle, s. 10 s: the actuator's bandwidth is 0.21 Hz (§5).
+    /// Duration of one gait cycle, s. Default 20 s: peak knee speed ≈19 deg/s, like the paper's
+    /// 0.1 Hz sine; at 10 s (≈38 deg/s) the 5000 rpm motor saturates (bandwidth 0.21 Hz, §5).
     pub gait_period_s: f64,
     /// Chirp start frequency, Hz.
     pub chirp_start_hz: f64,
@@ -78,7 +79,7 @@ impl Default for PlannerConfig {
             min_knee_deg: 10.0,
             max_knee_deg: 70.0,
             freq_hz: 0.1,
-            gait_period_s: 10.0,
+            gait_period_s: 20.0,
             chirp_start_hz: 0.05,
             chirp_end_hz: 0.5,
             chirp_duration_s: 120.0,

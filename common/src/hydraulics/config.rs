@@ -75,7 +75,10 @@ pub struct HydraulicsConfig {
     pub damping_n_s_per_m: f64,
     /// Spring K of eq. 16 about x = 0, N/m (the paper prints none: 0).
     pub spring_n_per_m: f64,
-    /// External force F_L of eq. 16, N, positive opposing extension (0).
+    /// External force F_L of eq. 16, N, positive opposing extension. Default 50 N: the shank's
+    /// weight (1.6 kg, ~0.2 m lever) on the rod's ~30 mm lever, lumped into a constant. Without
+    /// any load the 2 bar charge pressure on the area difference (15.7 N) extends the unloaded
+    /// rod faster than the pump delivers (both lines on make-up): not pump-controlled.
     pub load_force_n: f64,
     /// Coulomb (seal) friction, N (0: the paper's model has none).
     pub coulomb_friction_n: f64,
@@ -123,7 +126,7 @@ impl Default for HydraulicsConfig {
             mass_kg: 1.6,
             damping_n_s_per_m: 0.05,
             spring_n_per_m: 0.0,
-            load_force_n: 0.0,
+            load_force_n: 50.0,
             coulomb_friction_n: 0.0,
             friction_smoothing_mm_s: 1.0,
             end_stop_stiffness_n_per_mm: 100_000.0,

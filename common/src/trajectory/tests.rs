@@ -125,7 +125,13 @@ fn gait_stays_in_the_band_and_fills_it() {
 
 #[test]
 fn gait_starts_at_rest_and_joins_the_cycle_smoothly() {
-    let tr = traj(TrajectoryKind::Gait);
+    // a 10 s cycle (the default is 20 s, slow enough for the 5000 rpm actuator)
+    let tr = Trajectory::new(&PlannerConfig {
+        kind: TrajectoryKind::Gait,
+        gait_period_s: 10.0,
+        ..PlannerConfig::default()
+    })
+    .unwrap();
     let p = tr.sample(0.0);
     assert_eq!(knee4(&p)[1..], [0.0; 3]);
     // Heel strike: (5.16 − 3.93)/(60.62 − 3.93)·60 + 10 deg.

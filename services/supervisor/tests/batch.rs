@@ -1,0 +1,98 @@
+//! The five cores closed in one process (no IPC): tracking, convergence, rates.
+
+use polyknee_common::profile::Profile;
+use polyknee_supervisor::batch::run_batch;
+use polyknee_supervisor::record::{RunFacts, Summary};
+
+fn summary(sets: &[&str]) -> Summary {
+    let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+    let p = Profile::load(None, &sets).expect("profile");
+    let rows = run_batch(&p).expect("batch run");
+    Summary::new(&p, &rows, RunFacts::default())
+}
+
+#[test]
+fn halving_the_integration_step_changes_the_tracking_result_by_less_than_a_millidegree() {
+    // With the 12-bit encoder the loop is discontinuous (a 1e-12 mm difference can flip a count
+    // and move the command), so the integrator's convergence is shown on the same closed loop
+    // with a 20-bit encoder; the 12-bit RMS figure is checked too.
+    let fine = "encoder.counts_per_turn=1048576";
+    let a = summary(&["hydraulics.step_us=20", fine]);
+    let b = summary(&["hydraulics.step_us=10", fine]);
+    let d_max = (a.max_abs_true_error_deg - b.max_abs_true_error_deg).abs();
+    let d_rms = (a.rms_true_error_deg - b.rms_true_error_deg).abs();
+    eprintln!(
+        "20-bit encoder: step 20 us max {:.6} rms {:.6} deg; 10 us max {:.6} rms {:.6} deg; |d max| {d_max:.2e} deg, |d rms| {d_rms:.2e} deg",
+        a.max_abs_true_error_deg,
+        a.rms_true_error_deg,
+        b.max_abs_true_error_deg,
+        b.rms_true_error_deg
+    );
+    assert!(d_max < 1e-3, "max error changed by {d_max} deg");
+    assert!(d_rms < 1e-3, "rms error changed by {d_rms} deg");
+    let a = summary(&["hydraulics.step_us=20"]);
+    let b = summary(&["hydraulics.step_us=10"]);
+    let d_rms = (a.rms_true_error_deg - b.rms_true_error_deg).abs();
+    let d_max = (a.max_abs_true_error_deg - b.max_abs_true_error_deg).abs();
+    eprintln!("12-bit encoder: |d rms| {d_rms:.2e} deg, |d max| {d_max:.2e} deg (count flips)");
+    assert!(d_rms < 1e-3, "12-bit rms error changed by {d_rms} deg");
+}
+
+#[test]
+fn smc_tracks_at_500_hz_and_1_khz_and_beats_pid() {
+    let smc = summary(&[]);
+    let smc_1k = summary(&["run.rate_hz=1000"]);
+    let pid = summary(&["controller.kind=pid"]);
+    eprintln!(
+        "batch: SMC 500 Hz max {:.4} rms {:.4}; SMC 1 kHz max {:.4} rms {:.4}; PID 500 Hz max {:.4} rms {:.4} (deg)",
+        smc.max_abs_error_deg,
+        smc.rms_error_deg,
+        smc_1k.max_abs_error_deg,
+        smc_1k.rms_error_deg,
+        pid.max_abs_error_deg,
+        pid.rms_error_deg
+    );
+    assert!(smc.max_abs_error_deg <= 0.2, "{smc:?}");
+    assert!(smc_1k.max_abs_error_deg <= 0.2, "{smc_1k:?}");
+    assert_eq!(smc_1k.samples, 30_001);
+    assert!(pid.max_abs_error_deg > smc.max_abs_error_deg, "{pid:?}");
+    assert!(pid.rms_error_deg > smc.rms_error_deg, "{pid:?}");
+}
+
+#[test]
+fn open_loop_moves_at_the_commanded_speed() {
+    // +1000 rpm extends the rod: 800 mm³/rev / 6 / 60 s per rpm over A1 ≈ 7.07 mm/s
+    let p = Profile::load(
+        None,
+        &[
+            "controller.kind=open-loop".into(),
+            "controller.speed_rpm=1000".into(),
+            "run.duration_s=1".into(),
+        ],
+    )
+    .expect("profile");
+    let rows = run_batch(&p).expect("run");
+    let (a, b) = (&rows[250], &rows[500]);
+    let speed = (b.true_rod_mm - a.true_rod_mm) / (b.t_s - a.t_s);
+    assert!((speed - 7.07).abs() < 0.5, "rod speed {speed} mm/s");
+    assert!(rows.iter().all(|r| r.cmd_rpm == 1000.0));
+}
+
+#[test]
+fn gait_chirp_and_step_references_run() {
+    for kind in ["gait", "chirp", "step"] {
+        let s = summary(&[&format!("planner.kind={kind}"), "run.duration_s=20"]);
+        eprintln!(
+            "{kind}: max {:.3} deg rms {:.3} deg, saturated {:.1} %",
+            s.max_abs_error_deg,
+            s.rms_error_deg,
+            s.saturated_fraction * 100.0
+        );
+        assert_eq!(s.samples, 10_001);
+        assert!(s.max_abs_error_deg.is_finite(), "{kind}: {s:?}");
+        if kind != "chirp" {
+            // the chirp sweeps past the actuator's bandwidth on purpose
+            assert!(s.max_abs_error_deg < 1.0, "{kind}: {s:?}");
+        }
+    }
+}
