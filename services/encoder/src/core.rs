@@ -65,3 +65,51 @@ impl EncoderCore {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use polyknee_common::kinematics::knee_deg_from_rod_mm;
+
+    #[test]
+    fn counts_go_through_the_linkage_and_eq_10() {
+        let p = Profile::default();
+        let mut core = EncoderCore::new(&p).unwrap();
+        let fb = FourBar::new(&p.kinematics).unwrap();
+        // the encoder angle of a 40 deg knee, quantised to 12 bits
+        let enc_deg = fb.encoder_deg_from_knee_deg(40.0).unwrap();
+        let counts = (enc_deg / 360.0 * 4096.0).floor() as u32;
+        let s = core.convert(7, Some(counts));
+        assert_eq!(s.status, encoder_status::OK);
+        assert_eq!(s.header.tick, 7);
+        assert_eq!(s.counts, counts);
+        // within one count of the knee (dθp/dθ4 < 3, one count = 0.088 deg of θ4)
+        assert!((s.knee_deg - 40.0).abs() < 0.27, "{}", s.knee_deg);
+        assert!((knee_deg_from_rod_mm(s.rod_mm) - s.knee_deg).abs() < 1e-6);
+    }
+
+    #[test]
+    fn missing_and_out_of_range_readings_are_flagged_not_guessed() {
+        let p = Profile::default();
+        let mut core = EncoderCore::new(&p).unwrap();
+        let first = core.convert(0, None);
+        assert_eq!(
+            first.status & encoder_status::NO_READING,
+            encoder_status::NO_READING
+        );
+        let fb = FourBar::new(&p.kinematics).unwrap();
+        let good = (fb.encoder_deg_from_knee_deg(30.0).unwrap() / 360.0 * 4096.0) as u32;
+        let ok = core.convert(1, Some(good));
+        assert_eq!(ok.status, encoder_status::OK);
+        // a count far outside the linkage's range (opposite side of the turn)
+        let bad = core.convert(2, Some((good + 2048) % 4096));
+        assert_ne!(bad.status & encoder_status::OUT_OF_RANGE, 0);
+        assert_eq!(
+            bad.knee_deg, ok.knee_deg,
+            "keeps the last good angle, flagged"
+        );
+        let stale = core.convert(3, None);
+        assert_ne!(stale.status & encoder_status::NO_READING, 0);
+        assert_eq!(stale.header.tick, 3);
+    }
+}

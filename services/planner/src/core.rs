@@ -42,3 +42,21 @@ impl PlannerCore {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reference_of_tick_k_is_the_trajectory_at_k_periods() {
+        let p = Profile::default();
+        let core = PlannerCore::new(&p).unwrap();
+        let r0 = core.reference(0);
+        assert_eq!(r0.header.tick, 0);
+        assert!((r0.knee_deg - 10.0).abs() < 1e-12 && r0.knee_deg_s == 0.0);
+        let r = core.reference(2500); // 5 s at 500 Hz: the sine's maximum
+        assert!((r.t_s - 5.0).abs() < 1e-12);
+        assert!((r.knee_deg - 70.0).abs() < 1e-9);
+        assert!((r.rod_mm - 38.92).abs() < 0.01, "{}", r.rod_mm);
+    }
+}

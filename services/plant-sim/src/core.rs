@@ -65,3 +65,46 @@ impl PlantSimCore {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn starts_at_rest_at_the_reference_start_and_holds_at_zero_speed() {
+        let p = Profile::default();
+        let mut core = PlantSimCore::new(&p).unwrap();
+        let s0 = core.state(0);
+        assert!((s0.knee_deg - 10.0).abs() < 1e-6, "{}", s0.knee_deg);
+        assert!((s0.rod_mm - 139.05).abs() < 0.01, "{}", s0.rod_mm);
+        for _ in 0..500 {
+            core.advance(0.002, 0.0, 0.0);
+        }
+        let s1 = core.state(500);
+        assert!(
+            (s1.rod_mm - s0.rod_mm).abs() < 0.1,
+            "hydraulic lock: {} → {}",
+            s0.rod_mm,
+            s1.rod_mm
+        );
+        assert_eq!(s1.header.tick, 500);
+    }
+
+    #[test]
+    fn positive_motor_speed_extends_the_rod_and_flexion_falls() {
+        let p = Profile::default();
+        let mut core = PlantSimCore::new(&p).unwrap();
+        let s0 = core.state(0);
+        for _ in 0..250 {
+            core.advance(0.002, 2000.0, 2000.0);
+        }
+        let s1 = core.state(250);
+        assert!(
+            s1.rod_mm < s0.rod_mm + 15.0 && s1.rod_mm > s0.rod_mm + 5.0,
+            "{}",
+            s1.rod_mm
+        );
+        assert!(s1.knee_deg < s0.knee_deg);
+        assert!(s1.p1_bar > s1.p2_bar);
+    }
+}

@@ -150,6 +150,12 @@ fn cmd_clean(domain: Option<String>) -> Result<(), String> {
     };
     let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
     let dead = d.cleanup_dead_nodes();
+    if let Some(alive) = polyknee_supervisor::run::alive_nodes(&d) {
+        return Err(format!(
+            "domain `{prefix}` has running processes ({alive}); cleaned {} dead node(s) only; stop the run first to remove the rest",
+            dead.len()
+        ));
+    }
     let files = d.files();
     let n = d.remove_files();
     println!(

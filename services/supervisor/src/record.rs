@@ -128,6 +128,9 @@ pub struct Summary {
     pub saturated_fraction: f64,
     /// Deadline misses over all services.
     pub deadline_misses: u64,
+    /// Deadline misses per service (encoder: periods overrun; controller: encoder silent past
+    /// its deadline; motor: command older than `safety.command_deadline_periods`).
+    pub deadline_misses_by_service: std::collections::BTreeMap<String, u64>,
     /// Commands the motor guard rejected.
     pub rejected_commands: u64,
     /// Wall-clock time of the run, s.
@@ -187,7 +190,18 @@ impl Summary {
             "saturated",
             format!("{:.1} % of periods", self.saturated_fraction * 100.0),
         );
-        line("deadline misses", self.deadline_misses.to_string());
+        let by: Vec<String> = self
+            .deadline_misses_by_service
+            .iter()
+            .filter(|(_, n)| **n > 0)
+            .map(|(k, n)| format!("{k} {n}"))
+            .collect();
+        let by = if by.is_empty() {
+            String::new()
+        } else {
+            format!(" ({})", by.join(", "))
+        };
+        line("deadline misses", format!("{}{by}", self.deadline_misses));
         line("rejected commands", self.rejected_commands.to_string());
         line(
             "wall time",
@@ -202,8 +216,8 @@ impl Summary {
 pub struct RunFacts {
     /// `lockstep`, `real-time` or `batch`.
     pub mode: String,
-    /// Deadline misses over all services.
-    pub deadline_misses: u64,
+    /// Deadline misses per service.
+    pub deadline_misses_by_service: std::collections::BTreeMap<String, u64>,
     /// Commands the motor guard rejected.
     pub rejected_commands: u64,
     /// Wall-clock time, s.
@@ -239,7 +253,8 @@ impl Summary {
             } else {
                 sat as f64 / rows.len() as f64
             },
-            deadline_misses: facts.deadline_misses,
+            deadline_misses: facts.deadline_misses_by_service.values().sum(),
+            deadline_misses_by_service: facts.deadline_misses_by_service,
             rejected_commands: facts.rejected_commands,
             wall_s: facts.wall_s,
             sim_speed: if facts.wall_s > 0.0 {

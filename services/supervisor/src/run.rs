@@ -206,7 +206,8 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, String> {
     })
 }
 
-fn alive_nodes(domain: &Domain) -> Option<String> {
+/// Names of the live nodes of `domain`, if any.
+pub fn alive_nodes(domain: &Domain) -> Option<String> {
     use iceoryx2::node::NodeView;
     use iceoryx2::prelude::*;
     let mut names = Vec::new();
@@ -400,7 +401,12 @@ fn run_inner(
     }
     let wall_s = t_run.elapsed().as_secs_f64();
     // counters as of the end of the run (holds during the shutdown are not misses)
-    let deadline_misses: u64 = health.values().map(|h| h.deadline_misses).sum();
+    let deadline_misses_by_service: std::collections::BTreeMap<String, u64> = health
+        .values()
+        .filter_map(|h| {
+            ServiceId::from_u32(h.service).map(|id| (id.name().to_string(), h.deadline_misses))
+        })
+        .collect();
     run_ctl
         .publish(control(
             run_command::STOP,
@@ -434,7 +440,7 @@ fn run_inner(
     }
     let facts = RunFacts {
         mode: if lockstep { "lockstep" } else { "real-time" }.into(),
-        deadline_misses,
+        deadline_misses_by_service,
         rejected_commands,
         wall_s,
     };
