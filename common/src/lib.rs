@@ -16,6 +16,8 @@
 //! cores in one loop) is `polyknee_supervisor::batch`.
 #![warn(missing_docs)]
 
+pub mod amt203;
+pub mod canopen;
 pub mod clock;
 pub mod control;
 pub mod hydraulics;

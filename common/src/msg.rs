@@ -178,7 +178,7 @@ pub struct MotorState {
 /// `polyknee/plant/state`: the simulated EHA and leg (ground truth, simulation only).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("polyknee::PlantState/v1")]
+#[type_name("polyknee::PlantState/v2")]
 pub struct PlantState {
     /// Header; `tick` is the tick at which this state holds.
     pub header: Header,
@@ -204,8 +204,26 @@ pub struct PlantState {
     pub relief_mm3_s: f64,
     /// End-stop contact: −1 at 0 mm, +1 at full stroke, 0 free.
     pub end_stop: i32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// CiA 402 state of the simulated EPOS4 (a [`sim_drive`] code; 0 = no simulated drive).
+    pub drive_state: u32,
+    /// Motor speed driving the pump, rpm (the simulated drive's, when there is one).
+    pub motor_rpm: f64,
+}
+
+/// Codes of [`PlantState::drive_state`] for the simulated EPOS4 (CiA 402 states).
+pub mod sim_drive {
+    /// No simulated drive in this graph (model-level motor).
+    pub const NONE: u32 = 0;
+    /// Switch on disabled / not ready (power stage off).
+    pub const DISABLED: u32 = 1;
+    /// Ready to switch on / switched on.
+    pub const READY: u32 = 2;
+    /// Operation enabled: following the velocity command.
+    pub const OPERATION_ENABLED: u32 = 3;
+    /// Quick stop active (e.g. host heartbeat lost).
+    pub const QUICK_STOP: u32 = 4;
+    /// Fault reaction or fault.
+    pub const FAULT: u32 = 5;
 }
 
 /// Controller states reported in [`ControllerStatus::state`].

@@ -12,6 +12,7 @@ pub struct PlantSimCore {
     plant: EhaPlant,
     fourbar: FourBar,
     last_encoder_deg: f64,
+    motor_rpm: f64,
 }
 
 impl PlantSimCore {
@@ -29,6 +30,7 @@ impl PlantSimCore {
             plant,
             fourbar,
             last_encoder_deg,
+            motor_rpm: 0.0,
         })
     }
 
@@ -36,6 +38,7 @@ impl PlantSimCore {
     /// `speed_end_rpm`.
     pub fn advance(&mut self, dt_s: f64, speed_start_rpm: f64, speed_end_rpm: f64) {
         self.plant.advance(dt_s, speed_start_rpm, speed_end_rpm);
+        self.motor_rpm = speed_end_rpm;
     }
 
     /// The true state, stamped with `tick`.
@@ -61,7 +64,8 @@ impl PlantSimCore {
             makeup_mm3_s: s.makeup_mm3_s,
             relief_mm3_s: s.relief_mm3_s,
             end_stop: i32::from(s.end_stop),
-            reserved: 0,
+            drive_state: polyknee_common::msg::sim_drive::NONE,
+            motor_rpm: self.motor_rpm,
         }
     }
 }
