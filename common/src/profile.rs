@@ -44,6 +44,14 @@ pub struct Profile {
     pub controller: ControllerConfig,
     /// Reference trajectory.
     pub planner: PlannerConfig,
+    /// The CAN bus to the drive (`epos4` motor backend).
+    pub can: CanConfig,
+    /// The EPOS4 as the motor service configures and drives it.
+    pub drive: crate::canopen::host_config::DriveHostConfig,
+    /// The simulated EPOS4 in plant-sim (`services.sim_epos4`).
+    pub sim_drive: crate::canopen::device::DriveDeviceConfig,
+    /// The simulated AMT203-V in plant-sim (`services.sim_amt203`).
+    pub sim_encoder: crate::amt203::Amt203DeviceConfig,
 }
 
 /// `[run]`: timing and domain.
@@ -121,6 +129,8 @@ pub enum EncoderBackend {
     /// Quantises the simulated plant's linkage angle (model level).
     #[default]
     Sim,
+    /// The AMT203-V over SPI (`encoder.link`: the real spidev or the virtual link to plant-sim).
+    Amt203,
 }
 
 /// Motor backends.
@@ -130,6 +140,82 @@ pub enum MotorBackend {
     /// The model-level motor of `[motor]`.
     #[default]
     Sim,
+    /// A Maxon EPOS4 over CANopen (CiA 402, cyclic synchronous velocity) on `[can]`.
+    Epos4,
+}
+
+/// SPI links of the AMT203 backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum SpiLink {
+    /// UDP link to the simulated AMT203 in plant-sim (`encoder.amt203.virtual_addr`).
+    #[default]
+    Virtual,
+    /// Linux spidev (`encoder.amt203.device_path`).
+    Spidev,
+}
+
+/// CAN transports of the EPOS4 backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum CanTransportKind {
+    /// CAN frames over UDP in the cannelloni v2 format (`can.cannelloni`).
+    #[default]
+    Cannelloni,
+    /// The kernel's SocketCAN on `can.interface`.
+    Socketcan,
+}
+
+/// `[can]`: the bus between the motor service and the drive.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CanConfig {
+    /// Transport.
+    pub transport: CanTransportKind,
+    /// SocketCAN interface (`can0`).
+    pub interface: String,
+    /// Bit rate the bus is set up with, bit/s (documentation and bus-load figures; set with `ip link`).
+    pub bitrate_bps: u64,
+    /// The motor service's end of the cannelloni link; plant-sim's simulated drive binds the
+    /// peer address and sends back to the bind address.
+    pub cannelloni: crate::canopen::cannelloni::CannelloniConfig,
+}
+
+impl Default for CanConfig {
+    fn default() -> Self {
+        Self {
+            transport: CanTransportKind::Cannelloni,
+            interface: "can0".into(),
+            bitrate_bps: 1_000_000,
+            cannelloni: crate::canopen::cannelloni::CannelloniConfig {
+                bind_addr: "127.0.0.1:21002".into(),
+                peer_addr: "127.0.0.1:21001".into(),
+            },
+        }
+    }
+}
+
+impl CanConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        check_range_u64(
+            p,
+            "bitrate_bps",
+            self.bitrate_bps,
+            20_000,
+            1_000_000,
+            "bit/s",
+        )?;
+        if self.interface.is_empty() || self.interface.len() > 15 {
+            return Err(crate::validate::relation_error(
+                p,
+                "interface",
+                format!("{:?}", self.interface),
+                "a network interface name of 1–15 characters, e.g. \"can0\"",
+            ));
+        }
+        self.cannelloni
+            .validate(&crate::validate::key(p, "cannelloni"))
+    }
 }
 
 /// `[services]`: the process graph.
@@ -142,6 +228,10 @@ pub struct ServicesConfig {
     pub motor: MotorBackend,
     /// Run the plant simulation process.
     pub plant_sim: bool,
+    /// plant-sim simulates the EPOS4 node on the `[can]` link (for the `epos4` motor backend).
+    pub sim_epos4: bool,
+    /// plant-sim simulates the AMT203-V on the virtual SPI link (for the `amt203` encoder).
+    pub sim_amt203: bool,
 }
 
 impl Default for ServicesConfig {
@@ -150,6 +240,8 @@ impl Default for ServicesConfig {
             encoder: EncoderBackend::Sim,
             motor: MotorBackend::Sim,
             plant_sim: true,
+            sim_epos4: false,
+            sim_amt203: false,
         }
     }
 }
@@ -162,6 +254,13 @@ pub struct EncoderConfig {
     pub counts_per_turn: u64,
     /// Standard deviation of simulated noise, counts (0 = none).
     pub noise_counts: f64,
+    /// SPI link of the `amt203` backend.
+    pub link: SpiLink,
+    /// Fastest physically possible linkage motion, deg/s: a larger step between two readings is
+    /// rejected as implausible and counted.
+    pub max_speed_deg_s: f64,
+    /// The AMT203-V driver (timing, retries, device path, virtual address).
+    pub amt203: crate::amt203::Amt203Config,
 }
 
 impl Default for EncoderConfig {
@@ -169,6 +268,9 @@ impl Default for EncoderConfig {
         Self {
             counts_per_turn: 4096,
             noise_counts: 0.0,
+            link: SpiLink::Virtual,
+            max_speed_deg_s: 400.0,
+            amt203: crate::amt203::Amt203Config::default(),
         }
     }
 }
@@ -183,7 +285,16 @@ impl EncoderConfig {
             1 << 20,
             "counts",
         )?;
-        check_range(p, "noise_counts", self.noise_counts, 0.0, 50.0, "counts")
+        check_range(p, "noise_counts", self.noise_counts, 0.0, 50.0, "counts")?;
+        check_range(
+            p,
+            "max_speed_deg_s",
+            self.max_speed_deg_s,
+            1.0,
+            100_000.0,
+            "deg/s",
+        )?;
+        self.amt203.validate(&crate::validate::key(p, "amt203"))
     }
 }
 
@@ -353,6 +464,21 @@ impl Profile {
         self.motor.validate("motor")?;
         self.controller.validate("controller")?;
         self.planner.validate("planner")?;
+        self.can.validate("can")?;
+        self.drive.validate("drive")?;
+        self.sim_drive.validate("sim_drive")?;
+        self.sim_encoder.validate("sim_encoder")?;
+        if self.services.sim_epos4 && self.sim_drive.node_id != self.drive.node_id {
+            return Err(crate::validate::relation_error(
+                "sim_drive",
+                "node_id",
+                self.sim_drive.node_id.to_string(),
+                &format!(
+                    "the node id the motor service drives (`drive.node_id` = {})",
+                    self.drive.node_id
+                ),
+            ));
+        }
         self.control_model()
             .validate("controller (model from hydraulics and motor)")?;
         FourBar::new(&self.kinematics).map_err(|e| ConfigError {

@@ -151,6 +151,16 @@ impl ServiceContext {
     /// Announces READY until START arrives; `None` when asked to stop first. Logs, once a
     /// second, what it is waiting for.
     pub fn wait_for_start(&mut self) -> Result<Option<RunControl>, ServiceError> {
+        self.wait_for_start_with(Duration::from_millis(10), || Ok(()))
+    }
+
+    /// As [`Self::wait_for_start`], calling `pump` at least every `every` while waiting (a
+    /// device link that must be served, a drive that needs its hold cycles and heartbeat).
+    pub fn wait_for_start_with(
+        &mut self,
+        every: Duration,
+        mut pump: impl FnMut() -> Result<(), ServiceError>,
+    ) -> Result<Option<RunControl>, ServiceError> {
         let t0 = now_ns();
         let mut last_note = t0;
         loop {
@@ -174,7 +184,13 @@ impl ServiceContext {
             if crate::signals::stop_requested() {
                 return Ok(None);
             }
-            self.run.wait_timeout(Duration::from_millis(10));
+            pump()?;
+            if every < Duration::from_millis(10) {
+                // a drive's hold cycle is due every period: sleep in small steps
+                std::thread::sleep(every / 4);
+            } else {
+                self.run.wait_timeout(Duration::from_millis(10));
+            }
         }
     }
 }

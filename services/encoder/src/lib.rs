@@ -11,6 +11,7 @@
 //! - [`shell::run`]: ports, clock, heartbeat.
 #![warn(missing_docs)]
 
+pub mod amt203;
 pub mod backend;
 pub mod core;
 pub mod shell;

@@ -10,6 +10,7 @@ use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::topics;
 
 use crate::backend::{EncoderBackend, SimEncoder};
+
 use crate::core::EncoderCore;
 
 /// Runs the encoder service until STOP or a signal.
@@ -17,12 +18,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let mut ctx = ServiceContext::open(ServiceId::Encoder, args)?;
     let mut core =
         EncoderCore::new(&ctx.profile).map_err(|e| ServiceError::Model(format!("encoder: {e}")))?;
-    let Backend::Sim = ctx.profile.services.encoder;
-    let mut backend = SimEncoder::new(
-        ctx.profile.encoder.counts_per_turn as u32,
-        ctx.profile.encoder.noise_counts,
-        ctx.profile.run.seed,
-    );
+    let mut backend = open_backend(&ctx.profile)?;
     let plant = ctx
         .domain
         .subscriber(&ctx.node, &topics::PLANT_STATE, topics::CONTROL_BUFFER)?;
@@ -45,6 +41,84 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     }
 }
 
+/// The encoder backend of the profile: the model-level simulation, or the AMT203-V over the
+/// virtual link to plant-sim or over spidev.
+pub enum Source {
+    /// Model level: quantises the plant's true angle.
+    Sim(SimEncoder),
+    /// The AMT203-V driver on some SPI link.
+    Device(Box<dyn EncoderBackend>),
+}
+
+impl Source {
+    fn set_truth(&mut self, encoder_deg: f64) {
+        if let Source::Sim(s) = self {
+            s.set_truth(encoder_deg);
+        }
+    }
+    fn read_counts(&mut self) -> Result<u32, crate::backend::EncoderReadError> {
+        match self {
+            Source::Sim(s) => s.read_counts(),
+            Source::Device(d) => d.read_counts(),
+        }
+    }
+}
+
+fn open_backend(p: &polyknee_common::profile::Profile) -> Result<Source, ServiceError> {
+    use crate::amt203::{NoDelay, VirtualSpi};
+    use crate::backend::Amt203Backend;
+    use polyknee_common::profile::SpiLink;
+    let e = &p.encoder;
+    match p.services.encoder {
+        Backend::Sim => Ok(Source::Sim(SimEncoder::new(
+            e.counts_per_turn as u32,
+            e.noise_counts,
+            p.run.seed,
+        ))),
+        Backend::Amt203 => match e.link {
+            SpiLink::Virtual => {
+                let spi = VirtualSpi::from_config(&e.amt203)
+                    .map_err(|err| ServiceError::Model(format!("encoder: {err}")))?;
+                let b = Amt203Backend::new(
+                    spi,
+                    NoDelay,
+                    &e.amt203,
+                    e.max_speed_deg_s,
+                    p.run.period_s(),
+                )
+                .map_err(ServiceError::Model)?;
+                Ok(Source::Device(Box::new(b)))
+            }
+            SpiLink::Spidev => open_spidev(p),
+        },
+    }
+}
+
+#[cfg(feature = "spidev")]
+fn open_spidev(p: &polyknee_common::profile::Profile) -> Result<Source, ServiceError> {
+    use crate::amt203::StdDelay;
+    use crate::backend::Amt203Backend;
+    let e = &p.encoder;
+    let spi = crate::amt203::open_spidev(&e.amt203)
+        .map_err(|err| ServiceError::Model(format!("encoder: {err}")))?;
+    let b = Amt203Backend::new(
+        spi,
+        StdDelay,
+        &e.amt203,
+        e.max_speed_deg_s,
+        p.run.period_s(),
+    )
+    .map_err(ServiceError::Model)?;
+    Ok(Source::Device(Box::new(b)))
+}
+
+#[cfg(not(feature = "spidev"))]
+fn open_spidev(_p: &polyknee_common::profile::Profile) -> Result<Source, ServiceError> {
+    Err(ServiceError::Model(
+        "encoder: this build has no spidev backend; rebuild polyknee-encoder with `--features spidev` (a default feature)".into(),
+    ))
+}
+
 fn mode_name(r: &RunControl) -> &'static str {
     if r.lockstep == 1 {
         "lockstep"
@@ -56,7 +130,7 @@ fn mode_name(r: &RunControl) -> &'static str {
 fn sample(
     tick: u64,
     core: &mut EncoderCore,
-    backend: &mut SimEncoder,
+    backend: &mut Source,
     ctx: &mut ServiceContext,
 ) -> polyknee_common::msg::EncoderSample {
     let counts = match backend.read_counts() {
@@ -73,7 +147,7 @@ fn sample(
 fn lockstep(
     ctx: &mut ServiceContext,
     core: &mut EncoderCore,
-    backend: &mut SimEncoder,
+    backend: &mut Source,
     plant: &ipc::Sub<PlantState>,
     publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
 ) -> Result<(), ServiceError> {
@@ -114,7 +188,7 @@ fn real_time(
     ctx: &mut ServiceContext,
     start: &RunControl,
     core: &mut EncoderCore,
-    backend: &mut SimEncoder,
+    backend: &mut Source,
     plant: &ipc::Sub<PlantState>,
     publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
 ) -> Result<(), ServiceError> {

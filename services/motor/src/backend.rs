@@ -15,8 +15,15 @@ pub struct DriveReport {
 
 /// A motor drive that follows a speed command.
 pub trait MotorBackend {
-    /// Applies `speed_rpm` (enabled) or switches the power stage off for `dt_s` seconds.
-    fn apply(&mut self, speed_rpm: f64, enabled: bool, dt_s: f64) -> DriveReport;
+    /// Applies `speed_rpm` (enabled) or switches the power stage off for the period of `dt_s`
+    /// seconds that starts at `now_ns` (virtual time in lockstep).
+    fn apply(&mut self, now_ns: u64, speed_rpm: f64, enabled: bool, dt_s: f64) -> DriveReport;
+    /// Keeps the drive alive while no run is going (hold cycles, heartbeat); default: nothing.
+    fn idle(&mut self, _now_ns: u64) {}
+    /// Lockstep: each period waits for the drive's answer; default: nothing to change.
+    fn set_lockstep(&mut self, _on: bool) {}
+    /// Leaves the drive safe at the end (disable, stop); default: nothing.
+    fn shutdown(&mut self) {}
 }
 
 /// The model-level motor: the drive's velocity loop, speed and acceleration limits
@@ -38,7 +45,7 @@ impl SimMotor {
 }
 
 impl MotorBackend for SimMotor {
-    fn apply(&mut self, speed_rpm: f64, enabled: bool, dt_s: f64) -> DriveReport {
+    fn apply(&mut self, _now_ns: u64, speed_rpm: f64, enabled: bool, dt_s: f64) -> DriveReport {
         let start = self.model.speed_rpm();
         // disabled: no torque; the EHA's hydraulic lock stops the pump, modelled as a zero command
         let cmd = if enabled { speed_rpm } else { 0.0 };

@@ -22,10 +22,17 @@ impl<B: MotorBackend> MotorCore<B> {
         }
     }
 
-    /// Applies `cmd` (or a hold if `None`: stale) for `dt_s`; the state is stamped with `tick`.
-    pub fn period(&mut self, tick: u64, cmd: Option<&MotorCommand>, dt_s: f64) -> MotorState {
+    /// Applies `cmd` (or a hold if `None`: stale) for the `dt_s` starting at `now_ns`; the state
+    /// is stamped with `tick`.
+    pub fn period(
+        &mut self,
+        tick: u64,
+        now_ns: u64,
+        cmd: Option<&MotorCommand>,
+        dt_s: f64,
+    ) -> MotorState {
         let g = self.guard.check(cmd);
-        let r = self.backend.apply(g.speed_rpm, g.enabled, dt_s);
+        let r = self.backend.apply(now_ns, g.speed_rpm, g.enabled, dt_s);
         MotorState {
             header: Header {
                 tick,
@@ -43,5 +50,20 @@ impl<B: MotorBackend> MotorCore<B> {
             rejected_commands: self.guard.rejected,
             stale_holds: self.guard.stale_holds,
         }
+    }
+
+    /// Lockstep on/off (see [`MotorBackend::set_lockstep`]).
+    pub fn set_lockstep(&mut self, on: bool) {
+        self.backend.set_lockstep(on);
+    }
+
+    /// Leaves the drive safe (see [`MotorBackend::shutdown`]).
+    pub fn shutdown_backend(&mut self) {
+        self.backend.shutdown();
+    }
+
+    /// Keeps the drive alive between runs (see [`MotorBackend::idle`]).
+    pub fn idle(&mut self, now_ns: u64) {
+        self.backend.idle(now_ns);
     }
 }

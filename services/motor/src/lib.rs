@@ -14,5 +14,7 @@
 
 pub mod backend;
 pub mod core;
+pub mod epos4;
 pub mod guard;
 pub mod shell;
+pub mod socketcan;

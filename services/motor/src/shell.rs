@@ -6,28 +6,91 @@ use std::time::Duration;
 use polyknee_common::clock::now_ns;
 use polyknee_common::ipc;
 use polyknee_common::msg::{MotorCommand, ServiceId, service_state};
-use polyknee_common::profile::MotorBackend as Backend;
+use polyknee_common::profile::{CanTransportKind, MotorBackend as Backend};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::topics;
 
-use crate::backend::SimMotor;
+use crate::backend::{MotorBackend, SimMotor};
 use crate::core::MotorCore;
 
 /// Runs the motor service until STOP or a signal; leaves the drive holding.
 pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
-    let mut ctx = ServiceContext::open(ServiceId::Motor, args)?;
-    let Backend::Sim = ctx.profile.services.motor;
-    let substep_s = ctx.profile.hydraulics.step_us * 1e-6;
-    let backend = SimMotor::new(&ctx.profile.motor, substep_s);
-    let mut core = MotorCore::new(backend, ctx.profile.safety.max_command_rpm);
+    let ctx = ServiceContext::open(ServiceId::Motor, args)?;
+    // ports first: once the drive is enabled its RPDO watchdog wants a cycle every period
     let commands =
         ctx.domain
             .subscriber(&ctx.node, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER)?;
-    let mut state = ctx.domain.publisher(&ctx.node, &topics::MOTOR_STATE)?;
-    let Some(start) = ctx.wait_for_start()? else {
+    let state = ctx.domain.publisher(&ctx.node, &topics::MOTOR_STATE)?;
+    let ports = (commands, state);
+    let p = &ctx.profile;
+    match p.services.motor {
+        Backend::Sim => {
+            let b = SimMotor::new(&p.motor, p.hydraulics.step_us * 1e-6);
+            run_with(ctx, ports, b)
+        }
+        Backend::Epos4 => match p.can.transport {
+            CanTransportKind::Cannelloni => {
+                let bus =
+                    polyknee_common::canopen::cannelloni::UdpCannelloni::open(&p.can.cannelloni)
+                        .map_err(|e| ServiceError::Model(format!("motor: cannelloni link: {e}")))?;
+                let drive = crate::epos4::Epos4::connect(
+                    &p.drive,
+                    bus,
+                    p.run.period_ns(),
+                    Duration::from_secs(10),
+                )
+                .map_err(ServiceError::Model)?;
+                tracing::info!(
+                    "motor: EPOS4 node {} enabled (CSV) over cannelloni",
+                    p.drive.node_id
+                );
+                run_with(ctx, ports, drive)
+            }
+            CanTransportKind::Socketcan => {
+                let bus = crate::socketcan::SocketCanTransport::open(&p.can.interface)
+                    .map_err(|e| ServiceError::Model(format!("motor: {e}")))?;
+                let drive = crate::epos4::Epos4::connect(
+                    &p.drive,
+                    bus,
+                    p.run.period_ns(),
+                    Duration::from_secs(10),
+                )
+                .map_err(ServiceError::Model)?;
+                run_with(ctx, ports, drive)
+            }
+        },
+    }
+}
+
+type Ports = (
+    ipc::Sub<MotorCommand>,
+    ipc::Pub<polyknee_common::msg::MotorState>,
+);
+
+fn run_with<B: MotorBackend>(
+    mut ctx: ServiceContext,
+    ports: Ports,
+    backend: B,
+) -> Result<(), ServiceError> {
+    let mut core = MotorCore::new(backend, ctx.profile.safety.max_command_rpm);
+    let (commands, mut state) = ports;
+    let period_ns = ctx.profile.run.period_ns();
+    let period_s = ctx.profile.run.period_s();
+    let mut next_idle = now_ns();
+    let start = ctx.wait_for_start_with(Duration::from_nanos(period_ns), || {
+        let now = now_ns();
+        if now >= next_idle {
+            core.idle(now);
+            next_idle = now + period_ns;
+        }
+        Ok(())
+    })?;
+    let Some(start) = start else {
+        core.shutdown_backend();
         return Ok(());
     };
     let lockstep = start.lockstep == 1;
+    core.set_lockstep(lockstep);
     let run = ctx.run_control();
     let ws = ipc::waitset()?;
     let _g1 = ws
@@ -36,8 +99,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let _g2 = ws
         .attach_notification(run.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
-    let period_ns = ctx.profile.run.period_ns();
-    let period_s = ctx.profile.run.period_s();
+    // lockstep time: the wall time of the start plus tick × period (monotonic for the drive)
+    let t0_ns = now_ns();
     let deadline_ns = ctx.profile.safety.command_deadline_periods * period_ns;
     let mut last_tick: Option<u64> = None;
     let mut latest: Option<MotorCommand> = None;
@@ -54,7 +117,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
                     continue;
                 }
                 last_tick = Some(c.header.tick);
-                let s = core.period(c.header.tick, Some(&c), period_s);
+                let now = t0_ns + c.header.tick * period_ns;
+                let s = core.period(c.header.tick, now, Some(&c), period_s);
                 state.publish(s)?;
                 ctx.counters.published += 1;
             }
@@ -72,7 +136,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             let dt_s = (now.saturating_sub(last_update_ns) as f64 * 1e-9).min(10.0 * period_s);
             last_update_ns = now;
             let cmd = if fresh { latest.as_ref() } else { None };
-            let s = core.period(last_tick.unwrap_or(0), cmd, dt_s);
+            let s = core.period(last_tick.unwrap_or(0), now, cmd, dt_s);
             state.publish(s)?;
             ctx.counters.published += 1;
         }
@@ -87,9 +151,15 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             break;
         }
     }
-    // leave the drive holding
-    let s = core.period(last_tick.map_or(0, |t| t + 1), None, period_s);
+    // leave the drive holding, then safe
+    let now = if lockstep {
+        t0_ns + last_tick.map_or(0, |t| t + 1) * period_ns
+    } else {
+        now_ns()
+    };
+    let s = core.period(last_tick.map_or(0, |t| t + 1), now, None, period_s);
     let _ = state.publish(s);
+    core.shutdown_backend();
     ctx.send_health(last_tick.unwrap_or(0), service_state::STOPPING);
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! The plant for one control period. No I/O.
 
-use polyknee_common::hydraulics::EhaPlant;
+use polyknee_common::hydraulics::{EhaPlant, MotorModel};
 use polyknee_common::kinematics::{FourBar, knee_deg_from_rod_mm, rod_mm_from_knee_deg};
 use polyknee_common::msg::{Header, PlantState};
 use polyknee_common::profile::Profile;
@@ -13,6 +13,9 @@ pub struct PlantSimCore {
     fourbar: FourBar,
     last_encoder_deg: f64,
     motor_rpm: f64,
+    motor: MotorModel,
+    substep_s: f64,
+    drive_state: u32,
 }
 
 impl PlantSimCore {
@@ -31,6 +34,9 @@ impl PlantSimCore {
             fourbar,
             last_encoder_deg,
             motor_rpm: 0.0,
+            motor: MotorModel::new(&profile.motor),
+            substep_s: profile.hydraulics.step_us * 1e-6,
+            drive_state: polyknee_common::msg::sim_drive::NONE,
         })
     }
 
@@ -39,6 +45,21 @@ impl PlantSimCore {
     pub fn advance(&mut self, dt_s: f64, speed_start_rpm: f64, speed_end_rpm: f64) {
         self.plant.advance(dt_s, speed_start_rpm, speed_end_rpm);
         self.motor_rpm = speed_end_rpm;
+    }
+
+    /// Integrates `dt_s` with plant-sim's own motor model following `command_rpm` (the
+    /// simulated drive's velocity set point); returns the motor speed at the end, rpm.
+    pub fn advance_with_motor(&mut self, dt_s: f64, command_rpm: f64) -> f64 {
+        let start = self.motor.speed_rpm();
+        self.motor.advance(command_rpm, dt_s, self.substep_s);
+        let end = self.motor.speed_rpm();
+        self.advance(dt_s, start, end);
+        end
+    }
+
+    /// Records the simulated drive's state (a `sim_drive` code) for the published state.
+    pub fn set_drive_state(&mut self, code: u32) {
+        self.drive_state = code;
     }
 
     /// The true state, stamped with `tick`.
@@ -64,7 +85,7 @@ impl PlantSimCore {
             makeup_mm3_s: s.makeup_mm3_s,
             relief_mm3_s: s.relief_mm3_s,
             end_stop: i32::from(s.end_stop),
-            drive_state: polyknee_common::msg::sim_drive::NONE,
+            drive_state: self.drive_state,
             motor_rpm: self.motor_rpm,
         }
     }

@@ -10,5 +10,7 @@
 //! - [`shell::run`]: ports, clock (real time) or tick chain (lockstep), flow control.
 #![warn(missing_docs)]
 
+pub mod amt203_server;
 pub mod core;
 pub mod shell;
+pub mod sim_drive;

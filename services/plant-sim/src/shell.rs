@@ -8,7 +8,66 @@ use polyknee_common::msg::{MotorState, RunControl, ServiceId, service_state};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::topics;
 
+use crate::amt203_server::Amt203Server;
 use crate::core::PlantSimCore;
+use crate::sim_drive::SimDrive;
+
+/// The simulated devices at the hardware interfaces (profile `services.sim_epos4`,
+/// `services.sim_amt203`).
+#[derive(Default)]
+pub struct Devices {
+    /// The EPOS4 on the cannelloni link.
+    pub drive: Option<SimDrive>,
+    /// The AMT203-V on the virtual SPI link, and the device it serves.
+    pub encoder: Option<(
+        Amt203Server,
+        std::sync::Arc<std::sync::Mutex<polyknee_common::amt203::Amt203Device>>,
+    )>,
+}
+
+impl Devices {
+    fn open(p: &polyknee_common::profile::Profile) -> Result<Self, ServiceError> {
+        let mut d = Devices::default();
+        if p.services.sim_epos4 {
+            d.drive = Some(
+                SimDrive::spawn(&p.sim_drive, &p.can.cannelloni).map_err(ServiceError::Model)?,
+            );
+            tracing::info!(
+                "plant-sim: simulated EPOS4 node {} on {}",
+                p.sim_drive.node_id,
+                p.can.cannelloni.peer_addr
+            );
+        }
+        if p.services.sim_amt203 {
+            let dev = std::sync::Arc::new(std::sync::Mutex::new(
+                polyknee_common::amt203::Amt203Device::new(&p.sim_encoder),
+            ));
+            let server = Amt203Server::spawn_from_config(&p.encoder.amt203, dev.clone())
+                .map_err(|e| ServiceError::Model(format!("plant-sim: simulated AMT203: {e}")))?;
+            tracing::info!(
+                "plant-sim: simulated AMT203-V on {}",
+                p.encoder.amt203.virtual_addr
+            );
+            d.encoder = Some((server, dev));
+        }
+        Ok(d)
+    }
+
+    /// Shows the devices the state about to be published (true angle, motor speed).
+    fn update(&self, core: &mut PlantSimCore, state: &mut polyknee_common::msg::PlantState) {
+        if let Some((_, dev)) = &self.encoder {
+            dev.lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .set_angle_deg(state.encoder_deg);
+        }
+        if let Some(drive) = &self.drive {
+            drive.set_actual_velocity_rpm(state.motor_rpm);
+            let code = drive.state_code();
+            core.set_drive_state(code);
+            state.drive_state = code;
+        }
+    }
+}
 
 /// Runs the plant simulation until STOP or a signal.
 pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
@@ -18,15 +77,32 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         .domain
         .subscriber(&ctx.node, &topics::MOTOR_STATE, topics::CONTROL_BUFFER)?;
     let mut publisher = ctx.domain.publisher(&ctx.node, &topics::PLANT_STATE)?;
+    let devices = Devices::open(&ctx.profile)?;
     // the initial state, so that late subscribers (the encoder) see the leg at once
-    publisher.publish(core.state(0))?;
+    let mut s0 = core.state(0);
+    devices.update(&mut core, &mut s0);
+    publisher.publish(s0)?;
     let Some(start) = ctx.wait_for_start()? else {
         return Ok(());
     };
     if start.lockstep == 1 {
-        lockstep(&mut ctx, &start, &mut core, &motor, &mut publisher)
+        lockstep(
+            &mut ctx,
+            &start,
+            &mut core,
+            &devices,
+            &motor,
+            &mut publisher,
+        )
     } else {
-        real_time(&mut ctx, &start, &mut core, &motor, &mut publisher)
+        real_time(
+            &mut ctx,
+            &start,
+            &mut core,
+            &devices,
+            &motor,
+            &mut publisher,
+        )
     }
 }
 
@@ -34,6 +110,7 @@ fn lockstep(
     ctx: &mut ServiceContext,
     start: &RunControl,
     core: &mut PlantSimCore,
+    devices: &Devices,
     motor: &ipc::Sub<MotorState>,
     publisher: &mut ipc::Pub<polyknee_common::msg::PlantState>,
 ) -> Result<(), ServiceError> {
@@ -49,7 +126,15 @@ fn lockstep(
     let end_tick = start.end_tick;
     let mut tick = 0u64;
     let mut published_tick = 0u64;
-    publisher.publish(core.state(0))?;
+    // the simulated drive runs on simulated time from here: wall time of the start + tick × period
+    let t0_ns = polyknee_common::clock::now_ns();
+    let period_ns = ctx.profile.run.period_ns();
+    if let Some(d) = &devices.drive {
+        d.set_virtual_time(t0_ns);
+    }
+    let mut s0 = core.state(0);
+    devices.update(core, &mut s0);
+    publisher.publish(s0)?;
     let mut pending = Vec::new();
     loop {
         motor.consume_events();
@@ -57,14 +142,23 @@ fn lockstep(
         motor.drain(|m| pending.push(m))?;
         for m in pending.drain(..) {
             if m.header.tick == tick && tick < end_tick {
-                core.advance(period_s, m.speed_start_rpm, m.speed_rpm);
+                match &devices.drive {
+                    // the drive answered the SYNC of tick k: follow its latched set point
+                    Some(d) => {
+                        core.advance_with_motor(period_s, d.velocity_command_rpm());
+                        d.set_virtual_time(t0_ns + (tick + 1) * period_ns);
+                    }
+                    None => core.advance(period_s, m.speed_start_rpm, m.speed_rpm),
+                }
                 tick += 1;
             }
         }
         // flow control: never run further ahead of the recorder than its queue holds
         let ack = ctx.poll_run().map_or(0, |r| r.ack_tick);
         if tick > published_tick && tick <= ack + topics::LOCKSTEP_WINDOW_TICKS {
-            publisher.publish(core.state(tick))?;
+            let mut st = core.state(tick);
+            devices.update(core, &mut st);
+            publisher.publish(st)?;
             ctx.counters.published += 1;
             published_tick = tick;
             if tick == end_tick {
@@ -89,6 +183,7 @@ fn real_time(
     ctx: &mut ServiceContext,
     start: &RunControl,
     core: &mut PlantSimCore,
+    devices: &Devices,
     motor: &ipc::Sub<MotorState>,
     publisher: &mut ipc::Pub<polyknee_common::msg::PlantState>,
 ) -> Result<(), ServiceError> {
@@ -100,10 +195,20 @@ fn real_time(
     loop {
         tick += 1;
         sleep_until_ns((start.start_ns + tick * period).saturating_sub(period / 2));
-        let end_speed = motor.latest()?.map_or(speed, |m| m.speed_rpm);
-        core.advance(period_s, speed, end_speed);
-        speed = end_speed;
-        publisher.publish(core.state(tick))?;
+        match &devices.drive {
+            Some(d) => {
+                let _ = motor.latest()?;
+                speed = core.advance_with_motor(period_s, d.velocity_command_rpm());
+            }
+            None => {
+                let end_speed = motor.latest()?.map_or(speed, |m| m.speed_rpm);
+                core.advance(period_s, speed, end_speed);
+                speed = end_speed;
+            }
+        }
+        let mut st = core.state(tick);
+        devices.update(core, &mut st);
+        publisher.publish(st)?;
         ctx.counters.published += 1;
         ctx.heartbeat(tick, service_state::RUNNING);
         if ctx.should_stop() {

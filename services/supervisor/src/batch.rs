@@ -37,7 +37,7 @@ pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, String> {
         let enc = enc_core.convert(k, sim_enc.read_counts().ok());
         let r = planner.reference(k);
         let (cmd, st) = ctl.step(&enc, &r);
-        let ms = motor.period(k, Some(&cmd), period_s);
+        let ms = motor.period(k, k * profile.run.period_ns(), Some(&cmd), period_s);
         rows.push(Row::from_samples(
             k as f64 * period_s,
             &enc,

@@ -1,0 +1,351 @@
+//! CAN frames over UDP in the cannelloni v2 wire format (notes §9.2; mguentner/cannelloni
+//! `doc/udp_format.md` and `parser.cpp`), so the real `cannelloni` daemon can bridge our
+//! processes to a SocketCAN bus: `cannelloni -I can0 -R 127.0.0.1 -r <bind port> -l <peer port>`.
+//!
+//! Datagram (big-endian): `version = 2 | op_code (0 DATA) | seq u8 | count u16 | frames…`;
+//! each frame: `can_id u32` (bit 31 EFF, 30 RTR, 29 ERR), `len u8` (bit 7 = CAN FD, then a
+//! `flags` byte), then `len` data bytes (none for RTR frames). [`decode`] is total: garbage is
+//! an `Err`, never a panic. Extended, remote, error and FD frames are framed correctly and
+//! skipped (this CANopen subset uses 11-bit data frames only).
+//!
+//! [`UdpCannelloni`] is the only I/O in `canopen` besides the trait: one non-blocking
+//! `std::net::UdpSocket`, one frame per datagram (lowest latency).
+
+use std::collections::VecDeque;
+use std::io::ErrorKind;
+use std::net::{SocketAddr, UdpSocket};
+use std::time::Duration;
+
+use super::frame::CanFrame;
+use super::transport::{CanError, CanTransport};
+use crate::validate::{ConfigError, relation_error};
+
+/// The only version this codec speaks.
+pub const CANNELLONI_VERSION: u8 = 2;
+/// op_code of a data datagram (1 = ACK, 2 = NACK are for the SCTP/TCP variants).
+pub const OP_DATA: u8 = 0;
+const HEADER_LEN: usize = 5;
+const EFF_FLAG: u32 = 0x8000_0000;
+const RTR_FLAG: u32 = 0x4000_0000;
+const ERR_FLAG: u32 = 0x2000_0000;
+const FD_FLAG: u8 = 0x80;
+/// Receive buffer size, bytes (cannelloni's default buffer is 1600).
+pub const MAX_DATAGRAM: usize = 1600;
+
+/// Why a datagram is not a cannelloni v2 data packet.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum CannelloniError {
+    /// Shorter than the 5-byte header.
+    #[error("cannelloni datagram of {0} bytes is shorter than its 5-byte header")]
+    TooShort(usize),
+    /// Version byte other than 2.
+    #[error("cannelloni datagram has version {0}; only version 2 is supported")]
+    BadVersion(u8),
+    /// op_code other than DATA.
+    #[error("cannelloni datagram has op_code {0}; only 0 (DATA) is accepted over UDP")]
+    NotData(u8),
+    /// count = 0 (receivers drop these).
+    #[error("cannelloni datagram carries no frames (count = 0)")]
+    Empty,
+    /// A frame header or its data runs past the end.
+    #[error("cannelloni datagram truncated in frame {0}")]
+    Truncated(u16),
+    /// A classic frame with more than 8 or an FD frame with more than 64 data bytes.
+    #[error("cannelloni frame {index} has length {len}, beyond the CAN limit")]
+    BadLength {
+        /// Frame index in the datagram.
+        index: u16,
+        /// The length byte.
+        len: u8,
+    },
+    /// Bytes left after `count` frames.
+    #[error("cannelloni datagram has {0} bytes after its last frame")]
+    Trailing(usize),
+}
+
+/// A decoded data datagram.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Datagram {
+    /// Sequence number (u8, wraps).
+    pub seq: u8,
+    /// The 11-bit data frames, in order.
+    pub frames: Vec<CanFrame>,
+    /// Frames that were well-formed but extended, remote, error or CAN FD, and skipped.
+    pub skipped: u16,
+}
+
+/// Appends a data datagram with `frames` (at most 65535; the rest is not encoded) to `out`.
+pub fn encode(seq: u8, frames: &[CanFrame], out: &mut Vec<u8>) {
+    let frames = &frames[..frames.len().min(usize::from(u16::MAX))];
+    out.push(CANNELLONI_VERSION);
+    out.push(OP_DATA);
+    out.push(seq);
+    out.extend_from_slice(&(frames.len() as u16).to_be_bytes());
+    for f in frames {
+        out.extend_from_slice(&u32::from(f.id()).to_be_bytes());
+        out.push(f.len());
+        out.extend_from_slice(f.data());
+    }
+}
+
+/// Decodes one datagram. Total: any bytes give `Ok` or `Err`.
+pub fn decode(buf: &[u8]) -> Result<Datagram, CannelloniError> {
+    let [version, op, seq, c0, c1, rest @ ..] = buf else {
+        return Err(CannelloniError::TooShort(buf.len()));
+    };
+    if *version != CANNELLONI_VERSION {
+        return Err(CannelloniError::BadVersion(*version));
+    }
+    if *op != OP_DATA {
+        return Err(CannelloniError::NotData(*op));
+    }
+    let count = u16::from_be_bytes([*c0, *c1]);
+    if count == 0 {
+        return Err(CannelloniError::Empty);
+    }
+    let mut frames = Vec::with_capacity(usize::from(count).min(rest.len() / 5));
+    let mut skipped = 0u16;
+    let mut at = 0usize;
+    for index in 0..count {
+        let head = rest
+            .get(at..at + 5)
+            .ok_or(CannelloniError::Truncated(index))?;
+        let can_id = u32::from_be_bytes([head[0], head[1], head[2], head[3]]);
+        let len_byte = head[4];
+        at += 5;
+        let fd = len_byte & FD_FLAG != 0;
+        let len = len_byte & !FD_FLAG;
+        if fd {
+            rest.get(at).ok_or(CannelloniError::Truncated(index))?;
+            at += 1; // flags
+        }
+        if (fd && len > 64) || (!fd && len > 8) {
+            return Err(CannelloniError::BadLength {
+                index,
+                len: len_byte,
+            });
+        }
+        let data_len = if can_id & RTR_FLAG != 0 {
+            0
+        } else {
+            usize::from(len)
+        };
+        let data = rest
+            .get(at..at + data_len)
+            .ok_or(CannelloniError::Truncated(index))?;
+        at += data_len;
+        let standard = can_id & (EFF_FLAG | RTR_FLAG | ERR_FLAG) == 0 && can_id <= 0x7FF;
+        match (standard && !fd).then(|| CanFrame::new(can_id as u16, data)) {
+            Some(Ok(f)) => frames.push(f),
+            _ => skipped = skipped.saturating_add(1),
+        }
+    }
+    if at != rest.len() {
+        return Err(CannelloniError::Trailing(rest.len() - at));
+    }
+    Ok(Datagram {
+        seq: *seq,
+        frames,
+        skipped,
+    })
+}
+
+/// Addresses of a [`UdpCannelloni`] link (section e.g. `motor.cannelloni`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CannelloniConfig {
+    /// Local address to bind, `ip:port` (default `127.0.0.1:20000`).
+    pub bind_addr: String,
+    /// The peer's address; datagrams go there and only datagrams from there are accepted
+    /// (default `127.0.0.1:20001`).
+    pub peer_addr: String,
+}
+
+impl Default for CannelloniConfig {
+    fn default() -> Self {
+        Self {
+            bind_addr: "127.0.0.1:20000".to_string(),
+            peer_addr: "127.0.0.1:20001".to_string(),
+        }
+    }
+}
+
+impl CannelloniConfig {
+    /// Checks both addresses parse as `ip:port` and differ.
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        let parse = |field: &str, v: &str| {
+            v.parse::<SocketAddr>().map_err(|_| {
+                relation_error(
+                    prefix,
+                    field,
+                    format!("{v:?}"),
+                    "an address ip:port, e.g. 127.0.0.1:20000",
+                )
+            })
+        };
+        let bind = parse("bind_addr", &self.bind_addr)?;
+        let peer = parse("peer_addr", &self.peer_addr)?;
+        if bind == peer {
+            return Err(relation_error(
+                prefix,
+                "peer_addr",
+                format!("{peer}"),
+                "an address different from bind_addr",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Counters of a [`UdpCannelloni`] link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct CannelloniStats {
+    /// Datagrams sent.
+    pub sent: u64,
+    /// Datagrams received from the peer and decoded.
+    pub received: u64,
+    /// Datagrams that failed to decode.
+    pub malformed: u64,
+    /// Datagrams from another address.
+    pub foreign: u64,
+    /// Frames skipped (extended, remote, error, FD).
+    pub skipped_frames: u64,
+}
+
+/// A CAN link over UDP in the cannelloni v2 format, non-blocking.
+#[derive(Debug)]
+pub struct UdpCannelloni {
+    socket: UdpSocket,
+    peer: SocketAddr,
+    seq: u8,
+    rx: VecDeque<CanFrame>,
+    buf: Vec<u8>,
+    stats: CannelloniStats,
+}
+
+impl UdpCannelloni {
+    /// Binds `cfg.bind_addr` (non-blocking) and sends to `cfg.peer_addr`.
+    pub fn open(cfg: &CannelloniConfig) -> Result<Self, CanError> {
+        let bad = |what: &str, v: &str| {
+            CanError::Unavailable(format!(
+                "cannelloni: {what} {v:?} is not an address ip:port"
+            ))
+        };
+        let bind: SocketAddr = cfg
+            .bind_addr
+            .parse()
+            .map_err(|_| bad("bind_addr", &cfg.bind_addr))?;
+        let peer: SocketAddr = cfg
+            .peer_addr
+            .parse()
+            .map_err(|_| bad("peer_addr", &cfg.peer_addr))?;
+        let socket = UdpSocket::bind(bind).map_err(|e| {
+            CanError::Unavailable(format!(
+                "cannelloni: cannot bind UDP {bind}: {e}; is another process using the port?"
+            ))
+        })?;
+        socket.set_nonblocking(true).map_err(|e| CanError::Io {
+            context: format!("cannelloni: set_nonblocking on {bind}"),
+            message: e.to_string(),
+        })?;
+        Ok(Self {
+            socket,
+            peer,
+            seq: 0,
+            rx: VecDeque::new(),
+            buf: vec![0u8; MAX_DATAGRAM],
+            stats: CannelloniStats::default(),
+        })
+    }
+
+    /// The bound address (useful with port 0).
+    pub fn local_addr(&self) -> Result<SocketAddr, CanError> {
+        self.socket.local_addr().map_err(|e| CanError::Io {
+            context: "cannelloni: local_addr".to_string(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Blocks until a datagram is pending or `timeout` passed; true if one is (a frame may
+    /// still be absent if the datagram is foreign or malformed). For shells that wait on the
+    /// bus; the sans-IO cores never call it. I/O errors read as true (let `recv` report them).
+    pub fn wait_readable(&self, timeout: Duration) -> bool {
+        use std::os::fd::AsRawFd;
+        if !self.rx.is_empty() {
+            return true;
+        }
+        let mut pfd = libc::pollfd {
+            fd: self.socket.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // poll(2) takes whole milliseconds; round a sub-millisecond wait up to 1 ms
+        let ms = timeout.as_micros().div_ceil(1000).min(i32::MAX as u128) as i32;
+        // SAFETY: one valid pollfd for a socket this struct owns, for the duration of the call.
+        let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
+        rc != 0
+    }
+
+    /// Changes the peer (e.g. after binding both ends to port 0 in a test).
+    pub fn set_peer(&mut self, peer: SocketAddr) {
+        self.peer = peer;
+    }
+
+    /// Counters so far.
+    pub fn stats(&self) -> CannelloniStats {
+        self.stats
+    }
+}
+
+impl CanTransport for UdpCannelloni {
+    fn send(&mut self, frame: &CanFrame) -> Result<(), CanError> {
+        let mut out = Vec::with_capacity(HEADER_LEN + 13);
+        encode(self.seq, std::slice::from_ref(frame), &mut out);
+        self.seq = self.seq.wrapping_add(1);
+        match self.socket.send_to(&out, self.peer) {
+            Ok(_) => {
+                self.stats.sent += 1;
+                Ok(())
+            }
+            Err(e) if e.kind() == ErrorKind::WouldBlock => {
+                Err(CanError::Congested(format!("cannelloni to {}", self.peer)))
+            }
+            Err(e) => Err(CanError::Io {
+                context: format!("cannelloni send to {}", self.peer),
+                message: e.to_string(),
+            }),
+        }
+    }
+
+    fn recv(&mut self) -> Result<Option<CanFrame>, CanError> {
+        loop {
+            if let Some(f) = self.rx.pop_front() {
+                return Ok(Some(f));
+            }
+            let (n, from) = match self.socket.recv_from(&mut self.buf) {
+                Ok(x) => x,
+                Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
+                // an ICMP port-unreachable from an earlier send: the peer is not up yet
+                Err(e) if e.kind() == ErrorKind::ConnectionRefused => return Ok(None),
+                Err(e) => {
+                    return Err(CanError::Io {
+                        context: format!("cannelloni recv for peer {}", self.peer),
+                        message: e.to_string(),
+                    });
+                }
+            };
+            if from != self.peer {
+                self.stats.foreign += 1;
+                continue;
+            }
+            match decode(&self.buf[..n]) {
+                Ok(d) => {
+                    self.stats.received += 1;
+                    self.stats.skipped_frames += u64::from(d.skipped);
+                    self.rx.extend(d.frames);
+                }
+                Err(_) => self.stats.malformed += 1,
+            }
+        }
+    }
+}

@@ -1,0 +1,235 @@
+//! [`DriveHostConfig`]: the motor service's CANopen settings (section e.g. `motor.epos4`).
+
+use crate::validate::{ConfigError, check_range_u64, relation_error};
+
+/// How the host talks to the EPOS4 and what it writes to it at start-up (notes §5, §6).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DriveHostConfig {
+    /// The drive's node-ID, 1..=127 (default 1).
+    pub node_id: u8,
+    /// The host's own node-ID for its heartbeat `700+id#05`, 1..=127 (default 0x7F = 127).
+    pub host_heartbeat_id: u8,
+    /// Host heartbeat period, ms (default 20; produced from `cycle`, so a stalled control loop
+    /// stops it).
+    pub host_heartbeat_period_ms: u32,
+    /// Drive heartbeat period written to 0x1017, ms (default 20).
+    pub drive_heartbeat_period_ms: u32,
+    /// Host-side timeout on the drive's heartbeat, ms (default 100 = 5 periods).
+    pub drive_heartbeat_timeout_ms: u32,
+    /// Drive-side timeout on the host's heartbeat, written to 0x1016:01, ms (default 100 =
+    /// 5 host periods; notes §3.3: ≥ 2–3 × the producer period).
+    pub consumer_heartbeat_ms: u32,
+    /// Time to wait for each SDO response, ms (default 100).
+    pub sdo_timeout_ms: u32,
+    /// Time to wait for the boot-up after NMT Reset Communication, ms (default 2000).
+    pub boot_timeout_ms: u32,
+    /// Time allowed from NMT start (or fault reset) to Operation enabled, ms (default 500).
+    pub enable_timeout_ms: u32,
+    /// Time allowed for Shutdown to reach Ready to switch on, ms (default 200).
+    pub shutdown_timeout_ms: u32,
+    /// Motor speed limit written to 0x6080 (max motor speed) and 0x607F, motor rpm (default
+    /// 5000, Table 3; the 6:1 gear is between motor and pump, not in the drive, notes §4.6).
+    pub max_velocity_rpm: u32,
+    /// Quick-stop deceleration 0x6085, rpm/s (default 60,000: 5000 → 0 rpm in 83 ms, the
+    /// foundation's motor acceleration limit).
+    pub quick_stop_decel_rpm_per_s: u32,
+    /// Max acceleration 0x60C5, rpm/s (default 60,000, as the motor model).
+    pub max_accel_rpm_per_s: u32,
+    /// Interpolation time period 0x60C2:01, ms (×10⁻³ s): the control period; the drive raises
+    /// 0x8250 when RPDOs stop (default 2 for 500 Hz; 1 for 1 kHz; 0 disables the check).
+    pub interpolation_period_ms: u8,
+    /// Abort connection option 0x6007 (default 3 = quick stop; 2 = disable voltage, joint
+    /// free: an application decision, notes §6.1.3).
+    pub abort_connection_option: i16,
+    /// Quick stop option 0x605A (default 6 = quick-stop ramp, stay in Quick stop active).
+    pub quick_stop_option: i16,
+    /// Fault reaction option 0x605E (default 2 = quick-stop ramp).
+    pub fault_reaction_option: i16,
+    /// Communication error behaviour 0x1029:01 (default 0 = go to Pre-operational).
+    pub comm_error_behaviour: u8,
+    /// Consecutive cycles without TPDO1 before the host declares the feedback lost (default 5).
+    pub feedback_timeout_cycles: u32,
+}
+
+impl Default for DriveHostConfig {
+    fn default() -> Self {
+        Self {
+            node_id: 1,
+            host_heartbeat_id: 0x7F,
+            host_heartbeat_period_ms: 20,
+            drive_heartbeat_period_ms: 20,
+            drive_heartbeat_timeout_ms: 100,
+            consumer_heartbeat_ms: 100,
+            sdo_timeout_ms: 100,
+            boot_timeout_ms: 2000,
+            enable_timeout_ms: 500,
+            shutdown_timeout_ms: 200,
+            max_velocity_rpm: 5000,
+            quick_stop_decel_rpm_per_s: 60_000,
+            max_accel_rpm_per_s: 60_000,
+            interpolation_period_ms: 2,
+            abort_connection_option: 3,
+            quick_stop_option: 6,
+            fault_reaction_option: 2,
+            comm_error_behaviour: 0,
+            feedback_timeout_cycles: 5,
+        }
+    }
+}
+
+impl DriveHostConfig {
+    /// Checks every field's range and the relations between the heartbeat times.
+    pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        let r = |f: &str, v: u64, lo: u64, hi: u64, unit: &str| {
+            check_range_u64(prefix, f, v, lo, hi, unit)
+        };
+        r("node_id", self.node_id.into(), 1, 127, "")?;
+        r(
+            "host_heartbeat_id",
+            self.host_heartbeat_id.into(),
+            1,
+            127,
+            "",
+        )?;
+        r(
+            "host_heartbeat_period_ms",
+            self.host_heartbeat_period_ms.into(),
+            1,
+            10_000,
+            "ms",
+        )?;
+        r(
+            "drive_heartbeat_period_ms",
+            self.drive_heartbeat_period_ms.into(),
+            1,
+            10_000,
+            "ms",
+        )?;
+        r(
+            "drive_heartbeat_timeout_ms",
+            self.drive_heartbeat_timeout_ms.into(),
+            2,
+            60_000,
+            "ms",
+        )?;
+        r(
+            "consumer_heartbeat_ms",
+            self.consumer_heartbeat_ms.into(),
+            2,
+            65_535,
+            "ms",
+        )?;
+        r(
+            "sdo_timeout_ms",
+            self.sdo_timeout_ms.into(),
+            1,
+            10_000,
+            "ms",
+        )?;
+        r(
+            "boot_timeout_ms",
+            self.boot_timeout_ms.into(),
+            1,
+            60_000,
+            "ms",
+        )?;
+        r(
+            "enable_timeout_ms",
+            self.enable_timeout_ms.into(),
+            1,
+            60_000,
+            "ms",
+        )?;
+        r(
+            "shutdown_timeout_ms",
+            self.shutdown_timeout_ms.into(),
+            1,
+            60_000,
+            "ms",
+        )?;
+        r(
+            "max_velocity_rpm",
+            self.max_velocity_rpm.into(),
+            1,
+            50_000,
+            "rpm",
+        )?;
+        r(
+            "quick_stop_decel_rpm_per_s",
+            self.quick_stop_decel_rpm_per_s.into(),
+            1,
+            u32::MAX.into(),
+            "rpm/s",
+        )?;
+        r(
+            "max_accel_rpm_per_s",
+            self.max_accel_rpm_per_s.into(),
+            1,
+            u32::MAX.into(),
+            "rpm/s",
+        )?;
+        r(
+            "interpolation_period_ms",
+            self.interpolation_period_ms.into(),
+            0,
+            100,
+            "ms",
+        )?;
+        let opt = |v: i16| u64::try_from(v).unwrap_or(u64::MAX);
+        r(
+            "abort_connection_option",
+            opt(self.abort_connection_option),
+            0,
+            3,
+            "",
+        )?;
+        r("quick_stop_option", opt(self.quick_stop_option), 0, 8, "")?;
+        r(
+            "fault_reaction_option",
+            opt(self.fault_reaction_option),
+            0,
+            2,
+            "",
+        )?;
+        r(
+            "comm_error_behaviour",
+            self.comm_error_behaviour.into(),
+            0,
+            2,
+            "",
+        )?;
+        r(
+            "feedback_timeout_cycles",
+            self.feedback_timeout_cycles.into(),
+            1,
+            10_000,
+            "cycles",
+        )?;
+        if self.host_heartbeat_id == self.node_id {
+            return Err(relation_error(
+                prefix,
+                "host_heartbeat_id",
+                self.host_heartbeat_id.to_string(),
+                "a node-ID different from node_id",
+            ));
+        }
+        if self.consumer_heartbeat_ms < 2 * self.host_heartbeat_period_ms {
+            return Err(relation_error(
+                prefix,
+                "consumer_heartbeat_ms",
+                format!("{} ms", self.consumer_heartbeat_ms),
+                "at least 2 × host_heartbeat_period_ms (notes §3.3)",
+            ));
+        }
+        if self.drive_heartbeat_timeout_ms < 2 * self.drive_heartbeat_period_ms {
+            return Err(relation_error(
+                prefix,
+                "drive_heartbeat_timeout_ms",
+                format!("{} ms", self.drive_heartbeat_timeout_ms),
+                "at least 2 × drive_heartbeat_period_ms",
+            ));
+        }
+        Ok(())
+    }
+}

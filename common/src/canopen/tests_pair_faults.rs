@@ -1,0 +1,344 @@
+//! Pair stories about failures: a dead host (heartbeat consumer, RPDO timeout), a drive left
+//! at factory defaults, EMCY and fault reset, heartbeat recovery, clean shutdown, an unplugged
+//! drive, SDO aborts and identity mismatch, and determinism.
+
+use super::Cia402State;
+use super::device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
+use super::emcy::Emcy;
+use super::frame::CanFrame;
+use super::host::{DriveEvent, FaultKind, HostPhase};
+use super::host_config::DriveHostConfig;
+use super::nmt::NmtState;
+use super::tests_pair::{MS, Pair};
+
+fn cfg_without_rpdo_timeout() -> DriveHostConfig {
+    DriveHostConfig {
+        interpolation_period_ms: 0,
+        ..DriveHostConfig::default()
+    }
+}
+
+#[test]
+fn silent_host_makes_a_configured_drive_quick_stop_within_its_consumer_time() {
+    let mut p = Pair::enabled(&cfg_without_rpdo_timeout()); // isolate the heartbeat consumer
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(200);
+    let t0 = p.now_ns;
+    p.host_alive = false; // SIGKILL
+    p.run_ms(300);
+    let (te, code) = p
+        .emcys()
+        .into_iter()
+        .find(|(t, _)| *t >= t0)
+        .expect("an EMCY");
+    assert_eq!(code, 0x8130);
+    let dt_ms = (te - t0) as f64 / 1e6;
+    assert!(
+        (80.0..=100.0).contains(&dt_ms),
+        "EMCY {dt_ms} ms after the host died"
+    );
+    // quick-stop ramp 0x6085 = 60,000 rpm/s: 1000 rpm → 0 in 16.7 ms, then Fault
+    let at = |to| {
+        p.dev_events
+            .iter()
+            .find(|(t, e)| {
+                *t >= t0
+                    && *e
+                        == DeviceEvent::State {
+                            from: Cia402State::FaultReactionActive,
+                            to,
+                        }
+            })
+            .map(|(t, _)| *t)
+    };
+    let tf = at(Cia402State::Fault).expect("fault reaction ends in Fault");
+    let ramp_ms = (tf - te) as f64 / 1e6;
+    assert!((16.0..=18.0).contains(&ramp_ms), "ramp took {ramp_ms} ms");
+    assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 0.0);
+    assert_eq!(p.dev.state(), Cia402State::Fault);
+    assert_eq!(p.dev.nmt_state(), NmtState::PreOperational); // 0x1029:01 = 0
+}
+
+#[test]
+fn silent_host_trips_the_rpdo_timeout_first_in_csv() {
+    let mut p = Pair::enabled(&DriveHostConfig::default()); // 0x60C2 = 2 ms
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(100);
+    let t0 = p.now_ns;
+    p.host_alive = false;
+    p.run_ms(50);
+    let (te, code) = p
+        .emcys()
+        .into_iter()
+        .find(|(t, _)| *t >= t0)
+        .expect("an EMCY");
+    assert_eq!(code, 0x8250);
+    assert!(te - t0 <= 6 * MS, "0x8250 after {} ms", (te - t0) / MS);
+    assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 0.0);
+}
+
+#[test]
+fn drive_left_at_factory_defaults_keeps_running_when_its_host_dies() {
+    // A host that skips the start-up script: mode 9 by SDO, NMT start, then the factory RPDO4
+    // (controlword + target velocity, applied on reception) to enable at 1000 rpm.
+    use super::pdo::MapEntry;
+    use super::pdo::pack;
+    use super::sdo::{SdoCommand, SdoData, SdoRequest};
+    let mut dev = DriveDevice::new(&DriveDeviceConfig::default()).unwrap();
+    dev.power_on(0);
+    let node = dev.node_id();
+    let send = |dev: &mut DriveDevice, t: u64, f: CanFrame| dev.handle_frame(t, &f);
+    let mode = SdoRequest {
+        node,
+        index: 0x6060,
+        sub: 0,
+        command: SdoCommand::Download(SdoData::i8(9)),
+    };
+    send(&mut dev, MS, mode.emit());
+    send(
+        &mut dev,
+        2 * MS,
+        CanFrame::new(0x000, &[0x01, 0x01]).unwrap(),
+    );
+    let map = [
+        MapEntry::from_raw(0x6040_0010),
+        MapEntry::from_raw(0x60FF_0020),
+    ];
+    for (i, cw) in [0x06u32, 0x07, 0x0F].into_iter().enumerate() {
+        let f = pack(0x501, &map, &[cw, 1000]).unwrap();
+        send(&mut dev, (3 + i as u64) * MS, f);
+    }
+    assert_eq!(dev.state(), Cia402State::OperationEnabled);
+    assert_eq!(dev.velocity_command_rpm(5 * MS), 1000.0);
+    // the host dies; ten seconds later the drive still runs the motor at 1000 rpm
+    let mut t = 5 * MS;
+    while t < 10_000 * MS {
+        t += 10 * MS;
+        dev.handle_timeout(t);
+    }
+    while let Some(f) = dev.poll_transmit() {
+        assert!(Emcy::parse(&f).is_err(), "unexpected EMCY {f}");
+    }
+    assert_eq!(dev.velocity_command_rpm(t), 1000.0);
+    assert_eq!(dev.state(), Cia402State::OperationEnabled);
+}
+
+#[test]
+fn emcy_becomes_a_host_fault_then_fault_reset_makes_it_operational_again() {
+    let mut p = Pair::enabled(&DriveHostConfig::default());
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(200);
+    p.dev.inject_fault(p.now_ns, 0x2310); // overcurrent
+    p.run_ms(20);
+    let fault = p.host_events.iter().find_map(|(_, e)| match e {
+        DriveEvent::Fault { kind, code, text } => Some((*kind, *code, text.clone())),
+        _ => None,
+    });
+    let (kind, code, text) = fault.expect("a fault event");
+    assert_eq!((kind, code), (FaultKind::Emcy, 0x2310));
+    assert_eq!(
+        text,
+        "node 1 EMCY 0x2310: overcurrent (error register 0x03)"
+    );
+    assert_eq!(p.host.phase(), HostPhase::Faulted);
+    assert_eq!(p.dev.state(), Cia402State::Fault);
+    assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 0.0);
+    assert_eq!(p.host.status().error_code, 0x2310);
+    // the documented procedure: no restart needed for 0x2310
+    p.host.fault_reset(p.now_ns).unwrap();
+    p.run_until_event(1000 * MS, |e| *e == DriveEvent::Enabled);
+    assert_eq!(p.dev.state(), Cia402State::OperationEnabled);
+    assert_eq!(p.dev.error_code(), 0);
+    assert!(p.emcys().iter().any(|&(_, c)| c == 0), "error-reset EMCY");
+    p.host.set_target_rpm(500.0);
+    p.run_ms(300);
+    assert!((p.host.status().velocity_rpm - 500).abs() <= 5);
+}
+
+#[test]
+fn heartbeat_fault_recovers_through_reset_communication() {
+    let mut p = Pair::enabled(&cfg_without_rpdo_timeout());
+    p.host.set_target_rpm(800.0);
+    p.run_ms(100);
+    p.host_alive = false; // a stall of 150 ms
+    p.run_ms(150);
+    assert!(p.dev.reset_communication_required());
+    p.host_alive = true;
+    p.run_ms(5);
+    assert!(p.host_events.iter().any(|(_, e)| matches!(
+        e,
+        DriveEvent::Fault {
+            kind: FaultKind::Emcy,
+            code: 0x8130,
+            ..
+        }
+    )));
+    assert_eq!(p.host.phase(), HostPhase::Faulted);
+    p.host.fault_reset(p.now_ns).unwrap();
+    p.run_until_event(2000 * MS, |e| *e == DriveEvent::Enabled);
+    assert!(!p.dev.reset_communication_required());
+    assert_eq!(p.dev.read_object(0x1016, 1).unwrap(), 0x007F_0064); // script ran again
+    p.host.set_target_rpm(300.0);
+    p.run_ms(300);
+    assert!((p.host.status().velocity_rpm - 300).abs() <= 5);
+}
+
+#[test]
+fn host_quick_stop_holds_zero_then_fault_reset_re_enables() {
+    let mut p = Pair::enabled(&DriveHostConfig::default());
+    p.host.set_target_rpm(2000.0);
+    p.run_ms(200);
+    p.host.quick_stop(p.now_ns).unwrap();
+    p.run_ms(100); // 2000 rpm at 60,000 rpm/s: 33 ms
+    assert_eq!(p.dev.state(), Cia402State::QuickStopActive); // 0x605A = 6: hold
+    assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 0.0);
+    assert_eq!(p.host.phase(), HostPhase::QuickStopping);
+    assert!(p.emcys().is_empty());
+    p.host.fault_reset(p.now_ns).unwrap();
+    p.run_until_event(1000 * MS, |e| *e == DriveEvent::Enabled);
+    assert_eq!(
+        p.host.status().target_rpm,
+        0,
+        "re-enabled at 0 rpm, not at the old target"
+    );
+    assert!(p.host.quick_stop(p.now_ns).is_ok() && p.host.start(p.now_ns).is_err());
+}
+
+#[test]
+fn fault_reset_after_a_failed_start_up_runs_the_script_again() {
+    let mut p = Pair::new(&DriveHostConfig::default());
+    p.dev_connected = false;
+    p.host.start(0).unwrap();
+    p.run_until_event(3000 * MS, |e| {
+        matches!(
+            e,
+            DriveEvent::Fault {
+                kind: FaultKind::BootTimeout,
+                ..
+            }
+        )
+    });
+    p.dev_connected = true;
+    p.host.fault_reset(p.now_ns).unwrap();
+    p.run_until_event(2000 * MS, |e| *e == DriveEvent::Enabled);
+    assert_eq!(p.dev.state(), Cia402State::OperationEnabled);
+}
+
+#[test]
+fn clean_shutdown_disables_stops_and_leaves_no_fault_behind() {
+    let mut p = Pair::enabled(&DriveHostConfig::default());
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(200);
+    p.host.shutdown(p.now_ns).unwrap();
+    p.run_until_event(1000 * MS, |e| *e == DriveEvent::ShutdownComplete);
+    assert_eq!(p.host.phase(), HostPhase::Stopped);
+    assert_eq!(p.dev.state(), Cia402State::ReadyToSwitchOn);
+    assert_eq!(p.dev.nmt_state(), NmtState::Stopped);
+    assert_eq!(p.dev.read_object(0x1016, 1).unwrap(), 0);
+    assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 0.0);
+    let n_emcy = p.emcys().len();
+    p.host_alive = false;
+    p.run_ms(1000);
+    assert_eq!(p.emcys().len(), n_emcy, "no EMCY after a clean shutdown");
+    assert_eq!(p.dev.state(), Cia402State::ReadyToSwitchOn);
+}
+
+#[test]
+fn unplugged_drive_is_reported_as_heartbeat_and_feedback_loss() {
+    let mut p = Pair::enabled(&DriveHostConfig::default());
+    p.run_ms(50);
+    p.dev_connected = false;
+    let t0 = p.now_ns;
+    let t = p.run_until_event(500 * MS, |e| matches!(e, DriveEvent::Fault { .. }));
+    assert!(
+        t - t0 <= 12 * MS,
+        "feedback loss after {} ms",
+        (t - t0) / MS
+    );
+    p.run_until_event(500 * MS, |e| matches!(e, DriveEvent::HeartbeatLost { .. }));
+    assert!(matches!(
+        p.host_events
+            .iter()
+            .find(|(_, e)| matches!(e, DriveEvent::Fault { .. })),
+        Some((
+            _,
+            DriveEvent::Fault {
+                kind: FaultKind::FeedbackLost,
+                code: 5,
+                ..
+            }
+        ))
+    ));
+    assert_eq!(p.host.phase(), HostPhase::Faulted);
+}
+
+#[test]
+fn sdo_abort_becomes_a_fault_naming_object_value_and_reason() {
+    let mut p = Pair::new(&DriveHostConfig::default());
+    // the drive refuses CSV: answer the 0x6060 write with abort 0x06090030
+    p.tamper = Some(|f| {
+        if f.to_string() == "581#6060600000000000" {
+            Some(CanFrame::new(0x581, &[0x80, 0x60, 0x60, 0x00, 0x30, 0x00, 0x09, 0x06]).unwrap())
+        } else {
+            Some(*f)
+        }
+    });
+    p.host.start(0).unwrap();
+    p.run_until_event(1000 * MS, |e| matches!(e, DriveEvent::Fault { .. }));
+    let Some((_, DriveEvent::Fault { kind, code, text })) = p.host_events.last() else {
+        panic!("no fault")
+    };
+    assert_eq!((*kind, *code), (FaultKind::SdoAbort, 0x0609_0030));
+    assert_eq!(
+        text,
+        "node 1 refused SDO write 0x6060:00 (modes of operation) = 9 (0x09): abort 0x06090030, value range exceeded; check the drive supports CSV mode"
+    );
+    assert_eq!(p.host.phase(), HostPhase::Faulted);
+    p.run_ms(100);
+    assert!(
+        !p.log.iter().any(|(_, f)| f.id() == 0x201),
+        "no RPDO after a failed start-up"
+    );
+}
+
+#[test]
+fn wrong_device_type_stops_the_start_up() {
+    let mut p = Pair::new(&DriveHostConfig::default());
+    p.tamper = Some(|f| {
+        (f.to_string() == "581#4300100092010200")
+            .then(|| {
+                CanFrame::new(0x581, &[0x43, 0x00, 0x10, 0x00, 0x91, 0x01, 0x02, 0x00]).unwrap()
+            })
+            .or(Some(*f))
+    });
+    p.host.start(0).unwrap();
+    p.run_until_event(1000 * MS, |e| {
+        matches!(
+            e,
+            DriveEvent::Fault {
+                kind: FaultKind::Identity,
+                ..
+            }
+        )
+    });
+    assert_eq!(p.dev.nmt_state(), NmtState::PreOperational);
+}
+
+#[test]
+fn the_same_story_twice_gives_the_same_bus_trace() {
+    let story = || {
+        let mut p = Pair::enabled(&DriveHostConfig::default());
+        p.host.set_target_rpm(1234.0);
+        p.run_ms(100);
+        p.dev.inject_fault(p.now_ns, 0x8611);
+        p.run_ms(50);
+        p.host.fault_reset(p.now_ns).unwrap();
+        p.run_ms(200);
+        p.log
+    };
+    let (a, b) = (story(), story());
+    if let Some(i) = (0..a.len().min(b.len())).find(|&i| a[i] != b[i]) {
+        panic!("first difference at frame {i}: {:?} vs {:?}", a[i], b[i]);
+    }
+    assert_eq!(a.len(), b.len());
+}

@@ -1,0 +1,265 @@
+//! Transports: one conformance suite instantiated for every `CanTransport` (memory, UDP
+//! cannelloni, FaultyBus without faults), then each implementation's own behaviour, and the
+//! cannelloni v2 codec against hand-built datagrams of `doc/udp_format.md`.
+
+use super::cannelloni::{self, CannelloniConfig, CannelloniError, UdpCannelloni};
+use super::frame::CanFrame;
+use super::transport::{CanTransport, FaultConfig, FaultyBus, MemoryBus};
+
+fn f(id: u16, data: &[u8]) -> CanFrame {
+    CanFrame::new(id, data).unwrap()
+}
+
+/// Receives up to `n` frames, retrying a bounded number of times (UDP on loopback is
+/// delivered when `send_to` returns on Linux; the bound only guards against a hang).
+fn recv_n(t: &mut impl CanTransport, n: usize) -> Vec<CanFrame> {
+    let mut out = Vec::new();
+    for _ in 0..100_000 {
+        if out.len() == n {
+            break;
+        }
+        match t.recv().unwrap() {
+            Some(x) => out.push(x),
+            None => std::thread::yield_now(),
+        }
+    }
+    out
+}
+
+/// The behaviour every transport must share.
+fn conformance(a: &mut impl CanTransport, b: &mut impl CanTransport) {
+    assert_eq!(a.recv().unwrap(), None, "nothing pending at start");
+    let frames = [
+        f(0x201, &[0x0F, 0, 0xE8, 3, 0, 0]),
+        f(0x080, &[]),
+        f(0x601, &[0x40, 0x41, 0x60, 0, 0, 0, 0, 0]),
+    ];
+    for x in &frames {
+        a.send(x).unwrap();
+    }
+    assert_eq!(recv_n(b, 3), frames, "in order, unchanged");
+    assert_eq!(b.recv().unwrap(), None);
+    assert_eq!(a.recv().unwrap(), None, "no echo of own frames");
+    b.send(&frames[1]).unwrap();
+    assert_eq!(recv_n(a, 1), [frames[1]]);
+}
+
+#[test]
+fn memory_bus_conforms() {
+    let bus = MemoryBus::new();
+    conformance(&mut bus.endpoint(), &mut bus.endpoint());
+}
+
+#[test]
+fn faulty_bus_without_faults_conforms() {
+    let bus = MemoryBus::new();
+    let cfg = FaultConfig::default();
+    conformance(
+        &mut FaultyBus::new(bus.endpoint(), &cfg),
+        &mut FaultyBus::new(bus.endpoint(), &cfg),
+    );
+}
+
+fn udp_pair() -> (UdpCannelloni, UdpCannelloni) {
+    let cfg = |b: &str| CannelloniConfig {
+        bind_addr: b.into(),
+        peer_addr: "127.0.0.1:9".into(),
+    };
+    let mut a = UdpCannelloni::open(&cfg("127.0.0.1:0")).unwrap();
+    let mut b = UdpCannelloni::open(&cfg("127.0.0.1:0")).unwrap();
+    a.set_peer(b.local_addr().unwrap());
+    b.set_peer(a.local_addr().unwrap());
+    (a, b)
+}
+
+#[test]
+fn udp_cannelloni_conforms_on_loopback() {
+    let (mut a, mut b) = udp_pair();
+    conformance(&mut a, &mut b);
+    assert_eq!(a.stats().sent, 3);
+    assert_eq!(b.stats().received, 3);
+}
+
+#[test]
+fn udp_cannelloni_wait_readable_sees_a_pending_datagram() {
+    let (mut a, b) = udp_pair();
+    assert!(!b.wait_readable(std::time::Duration::from_millis(1)));
+    a.send(&f(0x080, &[])).unwrap();
+    assert!(b.wait_readable(std::time::Duration::from_millis(500)));
+}
+
+#[test]
+fn udp_cannelloni_drops_foreign_and_malformed_datagrams() {
+    let (mut a, mut b) = udp_pair();
+    let stranger = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut dgram = Vec::new();
+    cannelloni::encode(0, &[f(0x201, &[1, 2])], &mut dgram);
+    stranger.send_to(&dgram, b.local_addr().unwrap()).unwrap();
+    let a_sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    b.set_peer(a_sock.local_addr().unwrap());
+    a_sock
+        .send_to(&[2, 0, 0, 0, 1, 0xFF], b.local_addr().unwrap())
+        .unwrap(); // truncated
+    a_sock.send_to(&dgram, b.local_addr().unwrap()).unwrap();
+    assert_eq!(recv_n(&mut b, 1), [f(0x201, &[1, 2])]);
+    assert_eq!((b.stats().foreign, b.stats().malformed), (1, 1));
+    let _ = a.recv();
+}
+
+#[test]
+fn cannelloni_config_validation_names_the_field() {
+    assert!(
+        CannelloniConfig::default()
+            .validate("motor.cannelloni")
+            .is_ok()
+    );
+    let bad = CannelloniConfig {
+        bind_addr: "localhost".into(),
+        ..CannelloniConfig::default()
+    };
+    let e = bad.validate("motor.cannelloni").unwrap_err();
+    assert_eq!(e.key, "motor.cannelloni.bind_addr");
+    let same = CannelloniConfig {
+        peer_addr: "127.0.0.1:20000".into(),
+        ..CannelloniConfig::default()
+    };
+    assert_eq!(same.validate("c").unwrap_err().key, "c.peer_addr");
+    assert!(UdpCannelloni::open(&bad).is_err());
+}
+
+#[test]
+fn memory_bus_broadcasts_loops_back_on_request_and_drops_when_full() {
+    let bus = MemoryBus::with_capacity(2);
+    let mut a = bus.endpoint_with_loopback();
+    let b = bus.endpoint();
+    let mut c = bus.endpoint();
+    for i in 0..3u8 {
+        a.send(&f(0x100 + u16::from(i), &[i])).unwrap();
+    }
+    assert_eq!(b.pending(), 2);
+    assert_eq!(recv_n(&mut c, 2), [f(0x100, &[0]), f(0x101, &[1])]);
+    assert_eq!(recv_n(&mut a, 2).len(), 2); // loopback
+    assert_eq!(bus.frames_sent(), 3);
+    assert_eq!(bus.frames_dropped(), 3); // the third frame at a, b and c
+    drop(b);
+    a.send(&f(0x7FF, &[])).unwrap();
+    assert_eq!(bus.frames_dropped(), 3); // a detached endpoint gets nothing
+}
+
+#[test]
+fn faulty_bus_drops_are_seeded_and_near_the_probability() {
+    let run = |seed| {
+        let bus = MemoryBus::with_capacity(100_000);
+        let cfg = FaultConfig {
+            seed,
+            drop_tx_probability: 0.1,
+            ..FaultConfig::default()
+        };
+        let mut tx = FaultyBus::new(bus.endpoint(), &cfg);
+        let mut rx = bus.endpoint();
+        for i in 0..10_000u32 {
+            tx.send(&f(0x201, &i.to_le_bytes())).unwrap();
+        }
+        let got: Vec<CanFrame> = std::iter::from_fn(|| rx.recv().unwrap()).collect();
+        (tx.stats(), got)
+    };
+    let (s1, g1) = run(7);
+    let (s2, g2) = run(7);
+    assert_eq!((s1, &g1), (s2, &g2), "same seed, same losses");
+    assert!(
+        (900..=1100).contains(&s1.dropped_tx),
+        "{} of 10,000 dropped at p = 0.1",
+        s1.dropped_tx
+    );
+    assert_eq!(g1.len() as u64 + s1.dropped_tx, 10_000);
+    assert_ne!(run(8).1, g1);
+    let bad = FaultConfig {
+        drop_rx_probability: 1.5,
+        ..FaultConfig::default()
+    };
+    assert_eq!(
+        bad.validate("can.faults").unwrap_err().key,
+        "can.faults.drop_rx_probability"
+    );
+}
+
+#[test]
+fn faulty_bus_flips_exactly_one_bit() {
+    let bus = MemoryBus::new();
+    let mut tx = bus.endpoint();
+    let cfg = FaultConfig {
+        bit_flip_probability: 1.0,
+        ..FaultConfig::default()
+    };
+    let mut rx = FaultyBus::new(bus.endpoint(), &cfg);
+    let orig = f(0x181, &[0x27, 0x02, 0xE8, 0x03, 0, 0]);
+    tx.send(&orig).unwrap();
+    let got = rx.recv().unwrap().unwrap();
+    let diff: u32 = orig
+        .data()
+        .iter()
+        .zip(got.data())
+        .map(|(a, b)| (a ^ b).count_ones())
+        .sum();
+    assert_eq!((diff, got.id(), got.len()), (1, 0x181, 6));
+}
+
+#[test]
+fn cannelloni_golden_datagram() {
+    // version 2, DATA, seq 7, count 2; 601#2F60600009000000 and 080# (big-endian can_id)
+    let want: &[u8] = &[
+        0x02, 0x00, 0x07, 0x00, 0x02, //
+        0x00, 0x00, 0x06, 0x01, 0x08, 0x2F, 0x60, 0x60, 0x00, 0x09, 0x00, 0x00, 0x00, //
+        0x00, 0x00, 0x00, 0x80, 0x00,
+    ];
+    let frames = [
+        f(0x601, &[0x2F, 0x60, 0x60, 0x00, 0x09, 0, 0, 0]),
+        f(0x080, &[]),
+    ];
+    let mut out = Vec::new();
+    cannelloni::encode(7, &frames, &mut out);
+    assert_eq!(out, want);
+    let d = cannelloni::decode(want).unwrap();
+    assert_eq!((d.seq, d.frames.as_slice(), d.skipped), (7, &frames[..], 0));
+}
+
+#[test]
+fn cannelloni_skips_extended_remote_and_fd_frames_but_keeps_framing() {
+    let dgram: &[u8] = &[
+        0x02, 0x00, 0x00, 0x00, 0x04, //
+        0x80, 0x00, 0x12, 0x34, 0x02, 0xAA, 0xBB, // EFF, 2 bytes
+        0x40, 0x00, 0x06, 0x01, 0x08, // RTR with DLC 8: no data bytes
+        0x00, 0x00, 0x01, 0x23, 0x82, 0x01, 0xCC, 0xDD, // FD: len 2 | 0x80, flags
+        0x00, 0x00, 0x02, 0x01, 0x01, 0x06, // 201#06
+    ];
+    let d = cannelloni::decode(dgram).unwrap();
+    assert_eq!(
+        (d.frames.as_slice(), d.skipped),
+        (&[f(0x201, &[0x06])][..], 3)
+    );
+}
+
+#[test]
+fn cannelloni_rejects_garbage_with_a_reason() {
+    use CannelloniError as E;
+    assert_eq!(cannelloni::decode(&[2, 0, 0]), Err(E::TooShort(3)));
+    assert_eq!(cannelloni::decode(&[1, 0, 0, 0, 1]), Err(E::BadVersion(1)));
+    assert_eq!(cannelloni::decode(&[2, 1, 0, 0, 1]), Err(E::NotData(1)));
+    assert_eq!(cannelloni::decode(&[2, 0, 0, 0, 0]), Err(E::Empty));
+    assert_eq!(
+        cannelloni::decode(&[2, 0, 0, 0, 2, 0, 0, 0, 0x80, 0]),
+        Err(E::Truncated(1))
+    );
+    assert_eq!(
+        cannelloni::decode(&[2, 0, 0, 0, 1, 0, 0, 0, 0x80, 1]),
+        Err(E::Truncated(0))
+    );
+    assert_eq!(
+        cannelloni::decode(&[2, 0, 0, 0, 1, 0, 0, 0, 0x80, 9]),
+        Err(E::BadLength { index: 0, len: 9 })
+    );
+    assert_eq!(
+        cannelloni::decode(&[2, 0, 0, 0, 1, 0, 0, 0, 0x80, 0, 0xEE]),
+        Err(E::Trailing(1))
+    );
+}

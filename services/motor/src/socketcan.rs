@@ -1,0 +1,247 @@
+//! The real CAN bus through the Linux kernel's SocketCAN (socketcan 4 crate), as a
+//! [`CanTransport`]. Built on Linux with the cargo feature `socketcan` (default); elsewhere,
+//! or without the feature, [`SocketCanTransport::open`] returns an error that says so.
+//!
+//! On the onboard computer (notes §2):
+//! ```text
+//! ip link set can0 type can bitrate 1000000 restart-ms 100
+//! ip link set can0 txqueuelen 1000
+//! ip link set can0 up
+//! ```
+//! A full transmit queue (ENOBUFS: nobody acknowledges, bus unpowered or congested) is
+//! [`CanError::Congested`]; a bus-off error frame is [`CanError::BusOff`]. Other error frames
+//! are counted and skipped. Extended and remote frames are skipped (the CANopen subset uses
+//! 11-bit data frames).
+
+#[cfg(all(target_os = "linux", feature = "socketcan"))]
+pub use imp::SocketCanTransport;
+#[cfg(not(all(target_os = "linux", feature = "socketcan")))]
+pub use unsupported::SocketCanTransport;
+
+#[allow(unused_imports)]
+use polyknee_common::canopen::{CanError, CanFrame, CanTransport};
+
+/// The fix the open errors point to.
+const SETUP_HINT: &str = "on the onboard computer: `ip link set can0 up type can bitrate 1000000`; in simulation use the cannelloni transport";
+
+#[cfg(all(target_os = "linux", feature = "socketcan"))]
+mod imp {
+    use std::cell::RefCell;
+    use std::collections::VecDeque;
+    use std::io;
+    use std::time::Duration;
+
+    use ::socketcan::{CanSocket, EmbeddedFrame, Id, Socket, SocketOptions};
+
+    use super::{CanError, CanFrame, CanTransport, SETUP_HINT};
+
+    /// Linux errno values (identical on x86-64 and ARM).
+    const ENODEV: i32 = 19;
+    const EAFNOSUPPORT: i32 = 97;
+    const ENOBUFS: i32 = 105;
+
+    /// A non-blocking raw CAN socket bound to one interface.
+    #[derive(Debug)]
+    pub struct SocketCanTransport {
+        socket: CanSocket,
+        interface: String,
+        /// Frames read by `wait_readable`, handed out first by `recv`.
+        pending: RefCell<VecDeque<CanFrame>>,
+        skipped: u64,
+    }
+
+    impl SocketCanTransport {
+        /// Opens `interface` (e.g. `can0`), non-blocking, with error frames enabled. On a
+        /// kernel without AF_CAN (as on our development machines) this fails with a message
+        /// that says so and how to set up the real bus.
+        pub fn open(interface: &str) -> Result<Self, CanError> {
+            let socket = CanSocket::open(interface).map_err(|e| open_error(interface, &e))?;
+            let io = |what: &str, e: io::Error| CanError::Io {
+                context: format!("SocketCAN {interface}: {what}"),
+                message: e.to_string(),
+            };
+            socket
+                .set_nonblocking(true)
+                .map_err(|e| io("set_nonblocking", e))?;
+            socket
+                .set_error_filter_accept_all()
+                .map_err(|e| io("error filter", e))?;
+            Ok(Self {
+                socket,
+                interface: interface.to_string(),
+                pending: RefCell::new(VecDeque::new()),
+                skipped: 0,
+            })
+        }
+
+        /// Blocks until a frame is readable or `timeout` passed; true if one is. For shells
+        /// that wait on the bus. A frame read here is returned by the next `recv`.
+        pub fn wait_readable(&self, timeout: Duration) -> bool {
+            if !self.pending.borrow().is_empty() {
+                return true;
+            }
+            match self.socket.read_frame_timeout(timeout) {
+                Ok(::socketcan::CanFrame::Data(d)) => {
+                    if let Some(f) = convert(&d) {
+                        self.pending.borrow_mut().push_back(f);
+                    }
+                    true
+                }
+                Ok(_) => true, // let `recv` see the next one
+                Err(e) => !matches!(
+                    e.kind(),
+                    io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock
+                ),
+            }
+        }
+
+        /// Frames skipped so far (extended, remote, non-bus-off error frames).
+        pub fn skipped(&self) -> u64 {
+            self.skipped
+        }
+    }
+
+    fn open_error(interface: &str, e: &io::Error) -> CanError {
+        // `open` resolves the name before creating the socket, so probe AF_CAN separately
+        let af_can =
+            !matches!(CanSocket::open_iface(0), Err(p) if p.raw_os_error() == Some(EAFNOSUPPORT));
+        if !af_can || e.raw_os_error() == Some(EAFNOSUPPORT) {
+            CanError::Unavailable(format!(
+                "SocketCAN is not available on this kernel (no AF_CAN): opening {interface:?} failed ({e}); {SETUP_HINT}"
+            ))
+        } else if e.raw_os_error() == Some(ENODEV) {
+            CanError::Unavailable(format!(
+                "no CAN interface {interface:?} ({e}); {SETUP_HINT} (or `ip link add dev vcan0 type vcan` for a virtual bus)"
+            ))
+        } else {
+            CanError::Unavailable(format!(
+                "cannot open CAN interface {interface:?}: {e}; {SETUP_HINT}"
+            ))
+        }
+    }
+
+    /// An 11-bit data frame, or `None` for an extended one.
+    fn convert(d: &::socketcan::CanDataFrame) -> Option<CanFrame> {
+        match d.id() {
+            Id::Standard(id) => CanFrame::new(id.as_raw(), d.data()).ok(),
+            Id::Extended(_) => None,
+        }
+    }
+
+    impl CanTransport for SocketCanTransport {
+        fn send(&mut self, frame: &CanFrame) -> Result<(), CanError> {
+            let id = ::socketcan::StandardId::new(frame.id()).ok_or_else(|| CanError::Io {
+                context: format!("SocketCAN {}: send", self.interface),
+                message: format!("identifier 0x{:X} is not 11-bit", frame.id()),
+            })?;
+            let data =
+                ::socketcan::CanFrame::new(id, frame.data()).ok_or_else(|| CanError::Io {
+                    context: format!("SocketCAN {}: send", self.interface),
+                    message: format!("cannot build a frame of {} bytes", frame.len()),
+                })?;
+            match self.socket.write_frame(&data) {
+                Ok(()) => Ok(()),
+                Err(e)
+                    if e.raw_os_error() == Some(ENOBUFS)
+                        || e.kind() == io::ErrorKind::WouldBlock =>
+                {
+                    Err(CanError::Congested(format!("SocketCAN {}", self.interface)))
+                }
+                Err(e) => Err(CanError::Io {
+                    context: format!("SocketCAN {}: send {frame}", self.interface),
+                    message: e.to_string(),
+                }),
+            }
+        }
+
+        fn recv(&mut self) -> Result<Option<CanFrame>, CanError> {
+            if let Some(f) = self.pending.get_mut().pop_front() {
+                return Ok(Some(f));
+            }
+            loop {
+                match self.socket.read_frame() {
+                    Ok(::socketcan::CanFrame::Data(d)) => match convert(&d) {
+                        Some(f) => return Ok(Some(f)),
+                        None => self.skipped += 1,
+                    },
+                    Ok(::socketcan::CanFrame::Error(e)) => {
+                        if e.into_error().is_bus_off() {
+                            return Err(CanError::BusOff(format!("SocketCAN {}", self.interface)));
+                        }
+                        self.skipped += 1;
+                    }
+                    Ok(::socketcan::CanFrame::Remote(_)) => self.skipped += 1,
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(None),
+                    Err(e) => {
+                        return Err(CanError::Io {
+                            context: format!("SocketCAN {}: receive", self.interface),
+                            message: e.to_string(),
+                        });
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(not(all(target_os = "linux", feature = "socketcan")))]
+mod unsupported {
+    use std::time::Duration;
+
+    use super::{CanError, CanFrame, CanTransport, SETUP_HINT};
+
+    /// Stand-in when built without SocketCAN support: `open` always fails.
+    #[derive(Debug)]
+    pub struct SocketCanTransport {
+        _never: (),
+    }
+
+    impl SocketCanTransport {
+        /// Always an error: this build has no SocketCAN (not Linux, or the `socketcan`
+        /// feature is off).
+        pub fn open(interface: &str) -> Result<Self, CanError> {
+            Err(CanError::Unavailable(format!(
+                "cannot open CAN interface {interface:?}: this build has no SocketCAN support (Linux with the cargo feature `socketcan` is needed); {SETUP_HINT}"
+            )))
+        }
+
+        /// Never readable.
+        pub fn wait_readable(&self, _timeout: Duration) -> bool {
+            false
+        }
+    }
+
+    impl CanTransport for SocketCanTransport {
+        fn send(&mut self, _frame: &CanFrame) -> Result<(), CanError> {
+            Err(CanError::Unavailable(
+                "SocketCAN is not built in".to_string(),
+            ))
+        }
+        fn recv(&mut self) -> Result<Option<CanFrame>, CanError> {
+            Err(CanError::Unavailable(
+                "SocketCAN is not built in".to_string(),
+            ))
+        }
+    }
+}
+
+#[cfg(all(test, target_os = "linux", feature = "socketcan"))]
+mod tests {
+    use super::*;
+
+    /// On this machine (no AF_CAN) or any machine without `can0`, `open` fails with the setup
+    /// hint instead of panicking. Never constructs a bus connection otherwise.
+    #[test]
+    fn open_without_a_bus_fails_with_the_setup_hint() {
+        match SocketCanTransport::open("polyknee-no-such-can9") {
+            Err(CanError::Unavailable(msg)) => {
+                assert!(
+                    msg.contains("ip link set can0 up type can bitrate 1000000"),
+                    "{msg}"
+                );
+                assert!(msg.contains("cannelloni"), "{msg}");
+            }
+            other => panic!("expected Unavailable, got {other:?}"),
+        }
+    }
+}

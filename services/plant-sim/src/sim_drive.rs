@@ -1,0 +1,126 @@
+//! The simulated EPOS4 node: [`DriveDevice`] (the sans-IO CANopen device of
+//! `polyknee_common::canopen`) served on the cannelloni link by a thread of its own, so that it
+//! answers SDOs, heartbeats, RPDOs and SYNCs as they arrive. Its clock is the wall clock until
+//! [`SimDrive::set_virtual_time`] is first called (lockstep), then the plant's simulated time.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::thread::JoinHandle;
+use std::time::Duration;
+
+use polyknee_common::canopen::cannelloni::{CannelloniConfig, UdpCannelloni};
+use polyknee_common::canopen::device::{DriveDevice, DriveDeviceConfig};
+use polyknee_common::canopen::{CanTransport, Cia402State};
+use polyknee_common::clock::now_ns;
+use polyknee_common::msg::sim_drive;
+
+/// The simulated drive and its serving thread; stops and joins on drop.
+pub struct SimDrive {
+    device: Arc<Mutex<DriveDevice>>,
+    virtual_ns: Arc<AtomicU64>,
+    stop: Arc<AtomicBool>,
+    thread: Option<JoinHandle<()>>,
+}
+
+fn lock(d: &Mutex<DriveDevice>) -> MutexGuard<'_, DriveDevice> {
+    d.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl SimDrive {
+    /// Powers the drive on and serves it on `link` (the motor service's link, reversed).
+    pub fn spawn(cfg: &DriveDeviceConfig, motor_side: &CannelloniConfig) -> Result<Self, String> {
+        let link = CannelloniConfig {
+            bind_addr: motor_side.peer_addr.clone(),
+            peer_addr: motor_side.bind_addr.clone(),
+        };
+        let mut bus = UdpCannelloni::open(&link)
+            .map_err(|e| format!("simulated EPOS4: cannelloni link {}: {e}", link.bind_addr))?;
+        let mut dev = DriveDevice::new(cfg).map_err(|e| format!("sim_drive: {e}"))?;
+        dev.power_on(now_ns());
+        let device = Arc::new(Mutex::new(dev));
+        let virtual_ns = Arc::new(AtomicU64::new(0));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (d, v, s) = (device.clone(), virtual_ns.clone(), stop.clone());
+        let thread = std::thread::Builder::new()
+            .name("sim-epos4".into())
+            .spawn(move || {
+                while !s.load(Ordering::Relaxed) {
+                    bus.wait_readable(Duration::from_millis(1));
+                    let vt = v.load(Ordering::Acquire);
+                    let now = if vt == 0 { now_ns() } else { vt };
+                    let mut dev = lock(&d);
+                    loop {
+                        match bus.recv() {
+                            Ok(Some(f)) => dev.handle_frame(now, &f),
+                            Ok(None) => break,
+                            Err(e) => {
+                                tracing::warn!("simulated EPOS4: {e}");
+                                break;
+                            }
+                        }
+                    }
+                    dev.handle_timeout(now);
+                    while let Some(f) = dev.poll_transmit() {
+                        if let Err(e) = bus.send(&f) {
+                            tracing::debug!("simulated EPOS4: send: {e}");
+                        }
+                    }
+                    while let Some(ev) = dev.poll_event() {
+                        tracing::info!("simulated EPOS4: {ev:?}");
+                    }
+                }
+            })
+            .map_err(|e| format!("simulated EPOS4: cannot start its thread: {e}"))?;
+        Ok(Self {
+            device,
+            virtual_ns,
+            stop,
+            thread: Some(thread),
+        })
+    }
+
+    /// From now on the drive's clock is `now_ns` (simulated time); never decreases.
+    pub fn set_virtual_time(&self, now_ns: u64) {
+        self.virtual_ns.fetch_max(now_ns.max(1), Ordering::AcqRel);
+    }
+
+    /// The drive's clock now, ns.
+    pub fn now_ns(&self) -> u64 {
+        match self.virtual_ns.load(Ordering::Acquire) {
+            0 => now_ns(),
+            v => v,
+        }
+    }
+
+    /// The motor speed the drive commands now (its velocity loop's set point, or the quick-stop
+    /// ramp), rpm.
+    pub fn velocity_command_rpm(&self) -> f64 {
+        let now = self.now_ns();
+        lock(&self.device).velocity_command_rpm(now)
+    }
+
+    /// Tells the drive the motor's actual speed (reported in its TPDO), rpm.
+    pub fn set_actual_velocity_rpm(&self, v: f64) {
+        lock(&self.device).set_actual_velocity_rpm(v);
+    }
+
+    /// The drive's state as a [`sim_drive`] code.
+    pub fn state_code(&self) -> u32 {
+        match lock(&self.device).state() {
+            Cia402State::OperationEnabled => sim_drive::OPERATION_ENABLED,
+            Cia402State::QuickStopActive => sim_drive::QUICK_STOP,
+            Cia402State::Fault | Cia402State::FaultReactionActive => sim_drive::FAULT,
+            Cia402State::ReadyToSwitchOn | Cia402State::SwitchedOn => sim_drive::READY,
+            _ => sim_drive::DISABLED,
+        }
+    }
+}
+
+impl Drop for SimDrive {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
