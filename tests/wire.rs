@@ -37,7 +37,11 @@ fn wire_sets() -> Vec<String> {
 #[test]
 fn sim_wire_tracks_the_paper_sine_in_lockstep_like_the_model_level_profile() {
     let t = TestRun::new("wire");
-    let mut args = vec!["--lockstep".to_string(), "--profile".into(), "profiles/sim-wire.toml".into()];
+    let mut args = vec![
+        "--lockstep".to_string(),
+        "--profile".into(),
+        "profiles/sim-wire.toml".into(),
+    ];
     for s in wire_sets() {
         args.push("--set".into());
         args.push(s);
@@ -46,7 +50,10 @@ fn sim_wire_tracks_the_paper_sine_in_lockstep_like_the_model_level_profile() {
     assert!(out.status.success(), "{}", text(&out));
     let s = summary.expect("summary");
     let max = s["max_abs_error_deg"].as_f64().expect("max");
-    eprintln!("sim-wire lockstep: max {max:.4} deg, rms {} deg", s["rms_error_deg"]);
+    eprintln!(
+        "sim-wire lockstep: max {max:.4} deg, rms {} deg",
+        s["rms_error_deg"]
+    );
     assert_eq!(s["samples"], 15001);
     assert!(max <= 0.3, "sim-wire max error {max} deg > 0.3 deg: {s}");
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
@@ -63,8 +70,7 @@ fn kill9(pid: u32) {
 #[test]
 fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_time() {
     let t = TestRun::new("kill");
-    let mut sets = wire_sets();
-    sets.push("services.sim_amt203=false".into());
+    let sets = wire_sets();
     let spawn = |name: &str| {
         let mut c = t.service(name);
         c.arg("--profile").arg("profiles/sim-wire.toml");
@@ -80,10 +86,18 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
     // this test is the supervisor and the controller
     let domain = Domain::new(&t.domain).expect("domain");
     let node = domain.node("test-supervisor").expect("node");
-    let mut run_ctl = domain.publisher(&node, &topics::RUN_CONTROL).expect("run control");
-    let health = domain.subscriber(&node, &topics::HEALTH, 64).expect("health");
-    let plant = domain.subscriber(&node, &topics::PLANT_STATE, 64).expect("plant");
-    let mut cmd = domain.publisher(&node, &topics::MOTOR_COMMAND).expect("command");
+    let mut run_ctl = domain
+        .publisher(&node, &topics::RUN_CONTROL)
+        .expect("run control");
+    let health = domain
+        .subscriber(&node, &topics::HEALTH, 64)
+        .expect("health");
+    let plant = domain
+        .subscriber(&node, &topics::PLANT_STATE, 64)
+        .expect("plant");
+    let mut cmd = domain
+        .publisher(&node, &topics::MOTOR_COMMAND)
+        .expect("command");
     let ctl = |command| RunControl {
         header: Header::default(),
         command,
@@ -99,11 +113,15 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
         let mut ready = false;
         while !ready && t0.elapsed() < Duration::from_secs(20) {
             health
-                .drain(|h: Health| ready |= h.service == id as u32 && h.state == service_state::READY)
+                .drain(|h: Health| {
+                    ready |= h.service == id as u32 && h.state == service_state::READY
+                })
                 .expect("health");
             std::thread::sleep(Duration::from_millis(5));
         }
-        assert!(ready, "{} not ready", id.name());
+        let log =
+            std::fs::read_to_string(t.dir.join(format!("{}.log", id.name()))).unwrap_or_default();
+        assert!(ready, "{} not ready; its log:\n{log}", id.name());
     };
     wait_ready(ServiceId::PlantSim);
     let mut motor = spawn("motor");
@@ -121,8 +139,16 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
         let p = std::fs::read_to_string(t.dir.join("plant-sim.log")).unwrap_or_default();
         format!("--- motor\n{m}\n--- plant-sim\n{p}")
     };
-    assert_eq!(last.drive_state, sim_drive::OPERATION_ENABLED, "{last:?}\n{}", logs());
-    assert!((last.motor_rpm - 1000.0).abs() < 20.0, "drive follows 1000 rpm: {last:?}");
+    assert_eq!(
+        last.drive_state,
+        sim_drive::OPERATION_ENABLED,
+        "{last:?}\n{}",
+        logs()
+    );
+    assert!(
+        (last.motor_rpm - 1000.0).abs() < 20.0,
+        "drive follows 1000 rpm: {last:?}"
+    );
     kill9(motor.id());
     let killed = Instant::now();
     let _ = motor.wait();
@@ -130,7 +156,8 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
     while killed.elapsed() < Duration::from_secs(5) && stopped_after.is_none() {
         plant
             .drain(|p| {
-                let stopping = p.drive_state == sim_drive::QUICK_STOP || p.drive_state == sim_drive::FAULT;
+                let stopping =
+                    p.drive_state == sim_drive::QUICK_STOP || p.drive_state == sim_drive::FAULT;
                 if stopping && p.motor_rpm.abs() < 5.0 && stopped_after.is_none() {
                     stopped_after = Some(killed.elapsed());
                 }
@@ -139,10 +166,17 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
             .expect("plant");
         std::thread::sleep(Duration::from_millis(1));
     }
-    let after = stopped_after.unwrap_or_else(|| panic!("the drive kept running: {last:?}\n{}", logs()));
-    eprintln!("motor service killed: the simulated EPOS4 stopped the motor after {after:?} (state {})", last.drive_state);
+    let after =
+        stopped_after.unwrap_or_else(|| panic!("the drive kept running: {last:?}\n{}", logs()));
+    eprintln!(
+        "motor service killed: the simulated EPOS4 stopped the motor after {after:?} (state {})",
+        last.drive_state
+    );
     // consumer heartbeat 100 ms (RPDO watchdog 6 ms in CSV) + 60,000 rpm/s ramp from 1000 rpm
-    assert!(after < Duration::from_millis(1000), "stopped only after {after:?}");
+    assert!(
+        after < Duration::from_millis(1000),
+        "stopped only after {after:?}"
+    );
     run_ctl.publish(ctl(run_command::STOP)).expect("stop");
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(5) && plant_sim.try_wait().ok().flatten().is_none() {

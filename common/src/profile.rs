@@ -468,6 +468,33 @@ impl Profile {
         self.drive.validate("drive")?;
         self.sim_drive.validate("sim_drive")?;
         self.sim_encoder.validate("sim_encoder")?;
+        if self.run.lockstep && !self.services.plant_sim {
+            return Err(crate::validate::relation_error(
+                "run",
+                "lockstep",
+                "true".into(),
+                "false when `services.plant_sim = false` (the simulated plant heads the lockstep chain)",
+            ));
+        }
+        if (self.services.sim_epos4 || self.services.sim_amt203) && !self.services.plant_sim {
+            return Err(crate::validate::relation_error(
+                "services",
+                "plant_sim",
+                "false".into(),
+                "true when `services.sim_epos4` or `services.sim_amt203` is on (plant-sim hosts the simulated devices)",
+            ));
+        }
+        if self.services.encoder == EncoderBackend::Amt203
+            && self.encoder.link == SpiLink::Virtual
+            && !self.services.sim_amt203
+        {
+            return Err(crate::validate::relation_error(
+                "services",
+                "sim_amt203",
+                "false".into(),
+                "true when the encoder reads the virtual link (`encoder.link = \"virtual\"`), or use `encoder.link = \"spidev\"`",
+            ));
+        }
         if self.services.sim_epos4 && self.sim_drive.node_id != self.drive.node_id {
             return Err(crate::validate::relation_error(
                 "sim_drive",
@@ -673,6 +700,25 @@ mod tests {
     fn nan_is_rejected() {
         let e = Profile::from_toml_str("[run]\nduration_s = nan\n", "x", &[]).unwrap_err();
         assert!(e.to_string().contains("`run.duration_s`"), "{e}");
+    }
+
+    #[test]
+    fn every_shipped_profile_loads() {
+        for f in ["sim", "sim-wire", "hil-motor", "hardware"] {
+            let path = format!("{}/../profiles/{f}.toml", env!("CARGO_MANIFEST_DIR"));
+            let p = Profile::load(Some(std::path::Path::new(&path)), &[])
+                .unwrap_or_else(|e| panic!("{f}: {e}"));
+            assert_eq!(p.name, f);
+        }
+        let e = Profile::load(
+            Some(std::path::Path::new(&format!(
+                "{}/../profiles/hardware.toml",
+                env!("CARGO_MANIFEST_DIR")
+            ))),
+            &["run.lockstep=true".into()],
+        )
+        .unwrap_err();
+        assert!(e.to_string().contains("`run.lockstep`"), "{e}");
     }
 
     #[test]

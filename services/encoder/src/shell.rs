@@ -78,7 +78,7 @@ fn open_backend(p: &polyknee_common::profile::Profile) -> Result<Source, Service
         Backend::Amt203 => match e.link {
             SpiLink::Virtual => {
                 let spi = VirtualSpi::from_config(&e.amt203)
-                    .map_err(|err| ServiceError::Model(format!("encoder: {err}")))?;
+                    .map_err(|err| ServiceError::Model(err.to_string()))?;
                 let b = Amt203Backend::new(
                     spi,
                     NoDelay,
@@ -100,7 +100,7 @@ fn open_spidev(p: &polyknee_common::profile::Profile) -> Result<Source, ServiceE
     use crate::backend::Amt203Backend;
     let e = &p.encoder;
     let spi = crate::amt203::open_spidev(&e.amt203)
-        .map_err(|err| ServiceError::Model(format!("encoder: {err}")))?;
+        .map_err(|err| ServiceError::Model(err.to_string()))?;
     let b = Amt203Backend::new(
         spi,
         StdDelay,

@@ -61,7 +61,7 @@ impl<T: CanLink> Epos4<T> {
         let now = me.now(now_ns());
         me.host
             .start(now)
-            .map_err(|e| format!("motor: cannot start the drive host: {e}"))?;
+            .map_err(|e| format!("cannot start the drive host: {e}"))?;
         let mut next_cycle = now;
         loop {
             let now = me.now(now_ns());
@@ -76,7 +76,7 @@ impl<T: CanLink> Epos4<T> {
                 }
                 HostPhase::Faulted => {
                     return Err(format!(
-                        "motor: EPOS4 node {} start-up failed: {}",
+                        "EPOS4 node {} start-up failed: {}",
                         me.node_id,
                         me.faults.join("; ")
                     ));
@@ -85,7 +85,7 @@ impl<T: CanLink> Epos4<T> {
             }
             if t0.elapsed() > timeout {
                 return Err(format!(
-                    "motor: EPOS4 node {} did not reach Operation Enabled within {timeout:?} (host phase {:?}{}); check the CAN wiring, bit rate and node id, or that plant-sim simulates the drive (`services.sim_epos4`)",
+                    "EPOS4 node {} did not reach Operation Enabled within {timeout:?} (host phase {:?}{}); check the CAN wiring, bit rate and node id, or that plant-sim simulates the drive (`services.sim_epos4`)",
                     me.node_id,
                     me.host.status().phase,
                     if me.faults.is_empty() {

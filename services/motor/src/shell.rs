@@ -48,7 +48,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             }
             CanTransportKind::Socketcan => {
                 let bus = crate::socketcan::SocketCanTransport::open(&p.can.interface)
-                    .map_err(|e| ServiceError::Model(format!("motor: {e}")))?;
+                    .map_err(|e| ServiceError::Model(e.to_string()))?;
                 let drive = crate::epos4::Epos4::connect(
                     &p.drive,
                     bus,

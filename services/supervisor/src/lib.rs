@@ -9,9 +9,11 @@
 //! - [`batch::run_batch`]: the five cores closed in one loop, exactly the lockstep chain.
 //! - [`graph`]: spawning, watching and stopping the service processes.
 //! - [`run::run`]: the `polyknee run` orchestration.
+//! - [`bench`]: benchmarks that print their figures.
 #![warn(missing_docs)]
 
 pub mod batch;
+pub mod bench;
 pub mod graph;
 pub mod record;
 pub mod run;

@@ -24,11 +24,32 @@ enum Cmd {
     Run(RunArgs),
     /// Run the same cores in one process, no IPC (fast; identical to --lockstep).
     Batch(RunArgs),
+    /// Benchmarks that print their figures.
+    Bench {
+        #[command(subcommand)]
+        which: BenchCmd,
+    },
     /// Remove the shared memory and files a crashed run left in a domain.
     Clean {
         /// Domain (iceoryx2 prefix); default: the default profile's, or POLYKNEE_DOMAIN.
         #[arg(long)]
         domain: Option<String>,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// EPOS4 driver ↔ simulated EPOS4 over cannelloni on 127.0.0.1: RPDO sent → TPDO received.
+    CanLoopback {
+        /// Cycle rate, Hz.
+        #[arg(long, default_value_t = 1000)]
+        rate: u64,
+        /// Duration, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Print JSON (latencies in µs).
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -174,6 +195,18 @@ fn main() -> ExitCode {
         Some(Cmd::Run(a)) => cmd_run(&a),
         Some(Cmd::Batch(a)) => cmd_batch(&a),
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
+        Some(Cmd::Bench {
+            which: BenchCmd::CanLoopback { rate, seconds, json },
+        }) => polyknee_supervisor::bench::can_loopback(rate, seconds).map(|l| {
+            if json {
+                println!("{}", serde_json::to_string(&l).unwrap_or_default());
+            } else {
+                println!(
+                    "cannelloni loopback at {rate} Hz over {seconds} s ({} cycles): RPDO sent -> TPDO received p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+                    l.samples, l.p50_us, l.p99_us, l.p999_us, l.max_us
+                );
+            }
+        }),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
