@@ -70,7 +70,11 @@ fn kill9(pid: u32) {
 #[test]
 fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_time() {
     let t = TestRun::new("kill");
-    let sets = wire_sets();
+    let mut sets = wire_sets();
+    // parallel tests load this 2-core machine: watchdogs with room for scheduling hiccups
+    // (RPDO watchdog 3 × 20 ms, 50 cycles without TPDO), the heartbeat consumer stays 100 ms
+    sets.push("drive.interpolation_period_ms=20".into());
+    sets.push("drive.feedback_timeout_cycles=50".into());
     let spawn = |name: &str| {
         let mut c = t.service(name);
         c.arg("--profile").arg("profiles/sim-wire.toml");

@@ -238,10 +238,18 @@ pub mod controller_state {
     pub const WAITING: u32 = 3;
 }
 
+/// Bits of [`ControllerStatus::flags`].
+pub mod controller_flags {
+    /// The reference was beyond the soft limits of the range of motion and was clamped.
+    pub const REFERENCE_CLAMPED: u32 = 1;
+    /// The encoder did not change while the motor moved the rod: taken as frozen, holding.
+    pub const ENCODER_FROZEN: u32 = 2;
+}
+
 /// `polyknee/controller/status`: internals of the control law for one tick.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("polyknee::ControllerStatus/v1")]
+#[type_name("polyknee::ControllerStatus/v2")]
 pub struct ControllerStatus {
     /// Header.
     pub header: Header,
@@ -267,8 +275,8 @@ pub struct ControllerStatus {
     pub rod_est_mm_s2: f64,
     /// 1 if the command was saturated at the speed limit.
     pub saturated: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Bit set of [`controller_flags`].
+    pub flags: u32,
     /// Deadline misses of the encoder input so far.
     pub deadline_misses: u64,
 }

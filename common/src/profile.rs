@@ -52,6 +52,80 @@ pub struct Profile {
     pub sim_drive: crate::canopen::device::DriveDeviceConfig,
     /// The simulated AMT203-V in plant-sim (`services.sim_amt203`).
     pub sim_encoder: crate::amt203::Amt203DeviceConfig,
+    /// Fault injection for tests and demos (`--inject SERVICE:KIND@SECONDS`); empty = none.
+    pub inject: InjectConfig,
+}
+
+/// `[inject]`: faults to inject, never active unless listed.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct InjectConfig {
+    /// Entries `service:kind@seconds`, e.g. `controller:nan@5`, `encoder:freeze@3`,
+    /// `encoder:spike@4`.
+    pub faults: Vec<String>,
+}
+
+/// One injected fault.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Injection {
+    /// Kind (`nan`, `freeze`, `spike`).
+    pub kind: InjectKind,
+    /// From this simulated/run time on, s.
+    pub at_s: f64,
+}
+
+/// Kinds of injected faults.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum InjectKind {
+    /// controller: NaN speed commands.
+    Nan,
+    /// encoder: the reading stops changing.
+    Freeze,
+    /// encoder: one reading jumps by a quarter turn.
+    Spike,
+}
+
+impl InjectConfig {
+    fn parse(entry: &str) -> Result<(String, Injection), ConfigError> {
+        let bad = || {
+            crate::validate::relation_error(
+                "inject",
+                "faults",
+                format!("{entry:?}"),
+                "SERVICE:KIND@SECONDS with controller:nan, encoder:freeze or encoder:spike, e.g. \"encoder:freeze@3\"",
+            )
+        };
+        let (svc, rest) = entry.split_once(':').ok_or_else(bad)?;
+        let (kind, at) = rest.split_once('@').ok_or_else(bad)?;
+        let at_s: f64 = at.trim_end_matches('s').parse().map_err(|_| bad())?;
+        if !at_s.is_finite() || at_s < 0.0 {
+            return Err(bad());
+        }
+        let kind = match (svc, kind) {
+            ("controller", "nan") => InjectKind::Nan,
+            ("encoder", "freeze") => InjectKind::Freeze,
+            ("encoder", "spike") => InjectKind::Spike,
+            _ => return Err(bad()),
+        };
+        Ok((svc.to_string(), Injection { kind, at_s }))
+    }
+
+    /// The injections for `service` (`controller`, `encoder`).
+    pub fn for_service(&self, service: &str) -> Vec<Injection> {
+        self.faults
+            .iter()
+            .filter_map(|e| Self::parse(e).ok())
+            .filter(|(s, _)| s == service)
+            .map(|(_, i)| i)
+            .collect()
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        for e in &self.faults {
+            Self::parse(e)?;
+        }
+        Ok(())
+    }
 }
 
 /// `[run]`: timing and domain.
@@ -306,6 +380,18 @@ pub struct SafetyConfig {
     pub command_deadline_periods: u64,
     /// Largest accepted speed command, rpm (beyond it: hold and count).
     pub max_command_rpm: f64,
+    /// Largest change of the applied speed, rpm/s (the guard ramps faster commands).
+    pub max_accel_rpm_per_s: f64,
+    /// Soft limit of the range of motion at the extended end, degrees (inside 0..90): no
+    /// motion further out (positive speed extends the rod and lowers the knee angle).
+    pub soft_min_knee_deg: f64,
+    /// Soft limit at the flexed end, degrees: no motion further out (negative speed).
+    pub soft_max_knee_deg: f64,
+    /// Disable the drive after holding this long without a valid command, s (0 = never).
+    pub disable_after_hold_s: f64,
+    /// Rod travel the motor would have caused while the encoder did not change by a single
+    /// count, mm: beyond it the encoder is taken as frozen and the controller holds.
+    pub frozen_travel_mm: f64,
 }
 
 impl Default for SafetyConfig {
@@ -313,6 +399,11 @@ impl Default for SafetyConfig {
         Self {
             command_deadline_periods: 3,
             max_command_rpm: 5000.0,
+            max_accel_rpm_per_s: 60_000.0,
+            soft_min_knee_deg: 2.0,
+            soft_max_knee_deg: 88.0,
+            disable_after_hold_s: 0.0,
+            frozen_travel_mm: 3.0,
         }
     }
 }
@@ -468,6 +559,7 @@ impl Profile {
         self.drive.validate("drive")?;
         self.sim_drive.validate("sim_drive")?;
         self.sim_encoder.validate("sim_encoder")?;
+        self.inject.validate()?;
         if self.run.lockstep && !self.services.plant_sim {
             return Err(crate::validate::relation_error(
                 "run",

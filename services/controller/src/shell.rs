@@ -43,6 +43,17 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let _g3 = attach(run.listener())?;
     let period = Duration::from_nanos(ctx.profile.run.period_ns());
     let deadline = topics::ENCODER.deadline(period);
+    let period_s = ctx.profile.run.period_s();
+    let nan_at_s = ctx
+        .profile
+        .inject
+        .for_service("controller")
+        .into_iter()
+        .find(|i| i.kind == polyknee_common::profile::InjectKind::Nan)
+        .map(|i| i.at_s);
+    if let Some(at) = nan_at_s {
+        tracing::warn!("controller: injected fault armed: NaN speed commands from t = {at} s");
+    }
     let mut latest_enc: Option<EncoderSample> = None;
     let mut refs: VecDeque<ReferenceSample> = VecDeque::new();
     let mut last_done: Option<u64> = None;
@@ -64,7 +75,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             let fresh = last_done.is_none_or(|t| tick > t);
             if fresh && let Some(r) = refs.iter().find(|r| r.header.tick == tick).copied() {
                 refs.retain(|r| r.header.tick > tick);
-                let (cmd, st) = core.step(&enc, &r);
+                let (mut cmd, st) = core.step(&enc, &r);
+                if nan_at_s.is_some_and(|at| tick as f64 * period_s >= at) {
+                    // injected fault (`--inject controller:nan@T`): the motor guard must catch it
+                    cmd.speed_rpm = f64::NAN;
+                    cmd.mode = polyknee_common::msg::MotorMode::Run as u32;
+                }
                 // status first: once the motor answers tick k, everything of tick k is out
                 // (the recorder relies on that order)
                 status.publish(st)?;
@@ -84,6 +100,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             status.publish(st)?;
             last_input_ns = now_ns();
         }
+        ctx.counters.faults = core.faults();
         ctx.heartbeat(last_done.unwrap_or(0), service_state::RUNNING);
         let timeout = if lockstep {
             Duration::from_millis(100)

@@ -10,16 +10,40 @@ pub struct EncoderCore {
     fourbar: FourBar,
     counts_per_turn: u32,
     last: Option<EncoderSample>,
+    max_step_counts: f64,
+    last_good_counts: Option<u32>,
+    periods_since_good: u32,
+    /// Readings rejected as implausible (a jump larger than the linkage can move).
+    pub implausible: u64,
 }
 
 impl EncoderCore {
     /// Builds the converter from the profile's linkage and encoder resolution.
     pub fn new(profile: &Profile) -> Result<Self, KinematicsError> {
+        let cpt = profile.encoder.counts_per_turn as f64;
+        let per_period_deg = profile.encoder.max_speed_deg_s * profile.run.period_s();
         Ok(Self {
             fourbar: FourBar::new(&profile.kinematics)?,
             counts_per_turn: profile.encoder.counts_per_turn as u32,
             last: None,
+            max_step_counts: (per_period_deg / 360.0 * cpt).ceil() + 1.0,
+            last_good_counts: None,
+            periods_since_good: 0,
+            implausible: 0,
         })
+    }
+
+    /// True if `counts` is a step no larger than the linkage can move since the last good one.
+    fn plausible(&mut self, counts: u32) -> bool {
+        let Some(prev) = self.last_good_counts else {
+            return true;
+        };
+        let cpt = i64::from(self.counts_per_turn);
+        let mut d = (i64::from(counts) - i64::from(prev)).rem_euclid(cpt);
+        if d > cpt / 2 {
+            d -= cpt;
+        }
+        (d.abs() as f64) <= self.max_step_counts * f64::from(self.periods_since_good.max(1))
     }
 
     /// Encoder angle at the centre of the count's bin, degrees.
@@ -40,6 +64,15 @@ impl EncoderCore {
             s.status |= encoder_status::NO_READING;
             return s;
         };
+        self.periods_since_good += 1;
+        if !self.plausible(counts) {
+            self.implausible += 1;
+            let mut s = self.last.unwrap_or_default();
+            s.header = header;
+            s.counts = counts;
+            s.status |= encoder_status::IMPLAUSIBLE;
+            return s;
+        }
         let encoder_deg = self.counts_to_deg(counts);
         match self.fourbar.knee_deg_from_encoder_deg(encoder_deg) {
             Ok(knee_deg) => {
@@ -52,6 +85,8 @@ impl EncoderCore {
                     rod_mm: rod_mm_from_knee_deg(knee_deg),
                 };
                 self.last = Some(s);
+                self.last_good_counts = Some(counts);
+                self.periods_since_good = 0;
                 s
             }
             Err(_) => {
@@ -89,6 +124,20 @@ mod tests {
     }
 
     #[test]
+    fn a_spike_is_rejected_and_counted_then_readings_resume() {
+        let p = Profile::default();
+        let mut core = EncoderCore::new(&p).unwrap();
+        let fb = FourBar::new(&p.kinematics).unwrap();
+        let c = (fb.encoder_deg_from_knee_deg(30.0).unwrap() / 360.0 * 4096.0) as u32;
+        assert_eq!(core.convert(0, Some(c)).status, encoder_status::OK);
+        assert_eq!(core.convert(1, Some(c + 1)).status, encoder_status::OK);
+        let spike = core.convert(2, Some(c + 300));
+        assert_ne!(spike.status & encoder_status::IMPLAUSIBLE, 0);
+        assert_eq!(core.implausible, 1);
+        assert_eq!(core.convert(3, Some(c + 2)).status, encoder_status::OK);
+    }
+
+    #[test]
     fn missing_and_out_of_range_readings_are_flagged_not_guessed() {
         let p = Profile::default();
         let mut core = EncoderCore::new(&p).unwrap();
@@ -101,9 +150,10 @@ mod tests {
         let good = (fb.encoder_deg_from_knee_deg(30.0).unwrap() / 360.0 * 4096.0) as u32;
         let ok = core.convert(1, Some(good));
         assert_eq!(ok.status, encoder_status::OK);
-        // a count far outside the linkage's range (opposite side of the turn)
+        // a count far outside the linkage's range (opposite side of the turn): a jump no
+        // linkage can make in one period, so it is rejected as implausible
         let bad = core.convert(2, Some((good + 2048) % 4096));
-        assert_ne!(bad.status & encoder_status::OUT_OF_RANGE, 0);
+        assert_ne!(bad.status & encoder_status::IMPLAUSIBLE, 0);
         assert_eq!(
             bad.knee_deg, ok.knee_deg,
             "keeps the last good angle, flagged"
@@ -111,5 +161,9 @@ mod tests {
         let stale = core.convert(3, None);
         assert_ne!(stale.status & encoder_status::NO_READING, 0);
         assert_eq!(stale.header.tick, 3);
+        // the same count as the very first reading: outside the linkage's range
+        let mut fresh = EncoderCore::new(&p).unwrap();
+        let out = fresh.convert(0, Some((good + 2048) % 4096));
+        assert_ne!(out.status & encoder_status::OUT_OF_RANGE, 0);
     }
 }

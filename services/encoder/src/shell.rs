@@ -127,21 +127,78 @@ fn mode_name(r: &RunControl) -> &'static str {
     }
 }
 
+/// Injected encoder faults (`--inject encoder:freeze@3`, `encoder:spike@4`); none unless asked.
+#[derive(Debug, Default)]
+struct Faults {
+    freeze_at_s: Option<f64>,
+    frozen: Option<u32>,
+    spike_at_s: Option<f64>,
+    period_s: f64,
+}
+
+impl Faults {
+    fn new(p: &polyknee_common::profile::Profile) -> Self {
+        use polyknee_common::profile::InjectKind;
+        let mut f = Faults {
+            period_s: p.run.period_s(),
+            ..Faults::default()
+        };
+        for i in p.inject.for_service("encoder") {
+            match i.kind {
+                InjectKind::Freeze => f.freeze_at_s = Some(i.at_s),
+                InjectKind::Spike => f.spike_at_s = Some(i.at_s),
+                InjectKind::Nan => {}
+            }
+        }
+        f
+    }
+
+    fn apply(&mut self, tick: u64, counts: u32) -> u32 {
+        let t = tick as f64 * self.period_s;
+        if self.freeze_at_s.is_some_and(|at| t >= at) {
+            if self.frozen.is_none() {
+                tracing::warn!(
+                    "encoder: injected fault: reading frozen at {counts} counts from t = {t:.3} s"
+                );
+            }
+            return *self.frozen.get_or_insert(counts);
+        }
+        if self.spike_at_s.is_some_and(|at| t >= at) {
+            self.spike_at_s = None;
+            tracing::warn!(
+                "encoder: injected fault: one reading a quarter turn off at t = {t:.3} s"
+            );
+            return (counts + 1024) % 4096;
+        }
+        counts
+    }
+}
+
 fn sample(
     tick: u64,
     core: &mut EncoderCore,
     backend: &mut Source,
+    faults: &mut Faults,
     ctx: &mut ServiceContext,
 ) -> polyknee_common::msg::EncoderSample {
     let counts = match backend.read_counts() {
-        Ok(c) => Some(c),
+        Ok(c) => Some(faults.apply(tick, c)),
         Err(e) => {
             ctx.counters.faults += 1;
             tracing::debug!("encoder: {e}");
             None
         }
     };
-    core.convert(tick, counts)
+    let before = core.implausible;
+    let s = core.convert(tick, counts);
+    if core.implausible > before {
+        ctx.counters.faults += 1;
+        tracing::warn!(
+            "encoder: implausible reading {} counts at tick {tick}: rejected",
+            s.counts
+        );
+    }
+    s
 }
 
 fn lockstep(
@@ -152,6 +209,7 @@ fn lockstep(
     publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
 ) -> Result<(), ServiceError> {
     let run = ctx.run_control();
+    let mut faults = Faults::new(&ctx.profile);
     let ws = ipc::waitset()?;
     let _g = ws
         .attach_notification(plant.listener())
@@ -171,7 +229,7 @@ fn lockstep(
             }
             last_tick = Some(s.header.tick);
             backend.set_truth(s.encoder_deg);
-            let out = sample(s.header.tick, core, backend, ctx);
+            let out = sample(s.header.tick, core, backend, &mut faults, ctx);
             publisher.publish(out)?;
             ctx.counters.published += 1;
         }
@@ -192,6 +250,7 @@ fn real_time(
     plant: &ipc::Sub<PlantState>,
     publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
 ) -> Result<(), ServiceError> {
+    let mut faults = Faults::new(&ctx.profile);
     let period = ctx.profile.run.period_ns();
     let mut tick = now_ns().saturating_sub(start.start_ns) / period;
     loop {
@@ -208,7 +267,7 @@ fn real_time(
         if let Some(s) = plant.latest()? {
             backend.set_truth(s.encoder_deg);
         }
-        let out = sample(tick, core, backend, ctx);
+        let out = sample(tick, core, backend, &mut faults, ctx);
         publisher.publish(out)?;
         ctx.counters.published += 1;
         ctx.heartbeat(tick, service_state::RUNNING);

@@ -14,24 +14,25 @@ pub struct MotorCore<B> {
 }
 
 impl<B: MotorBackend> MotorCore<B> {
-    /// Core over `backend` with a guard limit of `max_rpm`.
-    pub fn new(backend: B, max_rpm: f64) -> Self {
+    /// Core over `backend` with the guard of the profile's `[safety]`.
+    pub fn new(backend: B, safety: &polyknee_common::profile::SafetyConfig) -> Self {
         Self {
-            guard: MotorGuard::new(max_rpm),
+            guard: MotorGuard::new(safety),
             backend,
         }
     }
 
-    /// Applies `cmd` (or a hold if `None`: stale) for the `dt_s` starting at `now_ns`; the state
-    /// is stamped with `tick`.
+    /// Applies `cmd` (or a hold if `None`: stale) for the `dt_s` starting at `now_ns`, with the
+    /// freshest measured `knee_deg` for the range-of-motion guard; stamped with `tick`.
     pub fn period(
         &mut self,
         tick: u64,
         now_ns: u64,
         cmd: Option<&MotorCommand>,
+        knee_deg: Option<f64>,
         dt_s: f64,
     ) -> MotorState {
-        let g = self.guard.check(cmd);
+        let g = self.guard.check(cmd, knee_deg, dt_s);
         let r = self.backend.apply(now_ns, g.speed_rpm, g.enabled, dt_s);
         MotorState {
             header: Header {
@@ -48,7 +49,7 @@ impl<B: MotorBackend> MotorCore<B> {
             },
             fault_code: r.fault_code,
             rejected_commands: self.guard.rejected,
-            stale_holds: self.guard.stale_holds,
+            stale_holds: self.guard.stale_holds + self.guard.rom_holds,
         }
     }
 

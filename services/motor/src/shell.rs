@@ -21,7 +21,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         ctx.domain
             .subscriber(&ctx.node, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER)?;
     let state = ctx.domain.publisher(&ctx.node, &topics::MOTOR_STATE)?;
-    let ports = (commands, state);
+    // the freshest knee angle, for the range-of-motion guard
+    let encoder = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::ENCODER, topics::CONTROL_BUFFER)?;
+    let ports = (commands, state, encoder);
     let p = &ctx.profile;
     match p.services.motor {
         Backend::Sim => {
@@ -65,6 +69,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
 type Ports = (
     ipc::Sub<MotorCommand>,
     ipc::Pub<polyknee_common::msg::MotorState>,
+    ipc::Sub<polyknee_common::msg::EncoderSample>,
 );
 
 fn run_with<B: MotorBackend>(
@@ -72,8 +77,9 @@ fn run_with<B: MotorBackend>(
     ports: Ports,
     backend: B,
 ) -> Result<(), ServiceError> {
-    let mut core = MotorCore::new(backend, ctx.profile.safety.max_command_rpm);
-    let (commands, mut state) = ports;
+    let mut core = MotorCore::new(backend, &ctx.profile.safety);
+    let (commands, mut state, encoder) = ports;
+    let mut knee: Option<(u64, f64)> = None;
     let period_ns = ctx.profile.run.period_ns();
     let period_s = ctx.profile.run.period_s();
     let mut next_idle = now_ns();
@@ -111,6 +117,11 @@ fn run_with<B: MotorBackend>(
         commands.consume_events();
         run.consume_events();
         commands.drain(|c| pending.push(c))?;
+        encoder.drain(|e| {
+            if e.status == polyknee_common::msg::encoder_status::OK {
+                knee = Some((e.header.tick, e.knee_deg));
+            }
+        })?;
         if lockstep {
             for c in pending.drain(..) {
                 if last_tick.is_some_and(|t| c.header.tick <= t) {
@@ -118,7 +129,9 @@ fn run_with<B: MotorBackend>(
                 }
                 last_tick = Some(c.header.tick);
                 let now = t0_ns + c.header.tick * period_ns;
-                let s = core.period(c.header.tick, now, Some(&c), period_s);
+                // in lockstep the knee angle of the command's own tick
+                let k = knee.filter(|(t, _)| *t <= c.header.tick).map(|(_, k)| k);
+                let s = core.period(c.header.tick, now, Some(&c), k, period_s);
                 state.publish(s)?;
                 ctx.counters.published += 1;
             }
@@ -136,11 +149,11 @@ fn run_with<B: MotorBackend>(
             let dt_s = (now.saturating_sub(last_update_ns) as f64 * 1e-9).min(10.0 * period_s);
             last_update_ns = now;
             let cmd = if fresh { latest.as_ref() } else { None };
-            let s = core.period(last_tick.unwrap_or(0), now, cmd, dt_s);
+            let s = core.period(last_tick.unwrap_or(0), now, cmd, knee.map(|(_, k)| k), dt_s);
             state.publish(s)?;
             ctx.counters.published += 1;
         }
-        ctx.counters.faults = core.guard.rejected;
+        ctx.counters.faults = core.guard.rejected + core.guard.rom_holds;
         ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
         let timeout = if lockstep {
             Duration::from_millis(100)
@@ -157,7 +170,7 @@ fn run_with<B: MotorBackend>(
     } else {
         now_ns()
     };
-    let s = core.period(last_tick.map_or(0, |t| t + 1), now, None, period_s);
+    let s = core.period(last_tick.map_or(0, |t| t + 1), now, None, None, period_s);
     let _ = state.publish(s);
     core.shutdown_backend();
     ctx.send_health(last_tick.unwrap_or(0), service_state::STOPPING);

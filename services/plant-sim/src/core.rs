@@ -20,12 +20,16 @@ pub struct PlantSimCore {
 
 impl PlantSimCore {
     /// The plant of the profile, at rest at the reference's start angle (no initial error,
-    /// as in the paper's experiment).
+    /// as in the paper's experiment), kept inside the soft limits of the range of motion.
     pub fn new(profile: &Profile) -> Result<Self, String> {
         let fourbar = FourBar::new(&profile.kinematics).map_err(|e| format!("kinematics: {e}"))?;
         let start_knee = Trajectory::new(&profile.planner)
             .map_err(|e| format!("planner: {e}"))?
-            .start_knee_deg();
+            .start_knee_deg()
+            .clamp(
+                profile.safety.soft_min_knee_deg,
+                profile.safety.soft_max_knee_deg,
+            );
         let plant = EhaPlant::new(&profile.hydraulics, rod_mm_from_knee_deg(start_knee))
             .map_err(|e| format!("hydraulics: {e}"))?;
         let last_encoder_deg = fourbar.encoder_deg_from_knee_deg(start_knee).unwrap_or(0.0);

@@ -28,7 +28,7 @@ pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, String> {
     let mut ctl = ControllerCore::new(profile).map_err(|e| format!("controller: {e}"))?;
     let mut motor = MotorCore::new(
         SimMotor::new(&profile.motor, profile.hydraulics.step_us * 1e-6),
-        profile.safety.max_command_rpm,
+        &profile.safety,
     );
     let mut rows = Vec::with_capacity(end_tick as usize + 1);
     let mut state = plant.state(0);
@@ -37,7 +37,13 @@ pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, String> {
         let enc = enc_core.convert(k, sim_enc.read_counts().ok());
         let r = planner.reference(k);
         let (cmd, st) = ctl.step(&enc, &r);
-        let ms = motor.period(k, k * profile.run.period_ns(), Some(&cmd), period_s);
+        let ms = motor.period(
+            k,
+            k * profile.run.period_ns(),
+            Some(&cmd),
+            (enc.status == polyknee_common::msg::encoder_status::OK).then_some(enc.knee_deg),
+            period_s,
+        );
         rows.push(Row::from_samples(
             k as f64 * period_s,
             &enc,

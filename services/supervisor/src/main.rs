@@ -67,6 +67,10 @@ struct RunArgs {
     /// Override a profile value, e.g. --set controller.kind=pid (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     set: Vec<String>,
+    /// Inject a fault, SERVICE:KIND@SECONDS: controller:nan@5, encoder:freeze@3, encoder:spike@4
+    /// (repeatable; never active unless asked).
+    #[arg(long = "inject", value_name = "SERVICE:KIND@SECONDS")]
+    inject: Vec<String>,
     /// Write the summary as JSON.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -94,6 +98,10 @@ fn load(args: &RunArgs) -> Result<Profile, String> {
     }
     if let Some(d) = &args.domain {
         sets.push(format!("run.domain=\"{d}\""));
+    }
+    if !args.inject.is_empty() {
+        let list: Vec<String> = args.inject.iter().map(|i| format!("{i:?}")).collect();
+        sets.push(format!("inject.faults=[{}]", list.join(",")));
     }
     let path = match &args.profile {
         Some(p) => Some(p.clone()),

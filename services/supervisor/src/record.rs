@@ -39,9 +39,11 @@ pub struct Row {
     pub s_mm_s2: f64,
     /// 1 when the command saturated.
     pub saturated: u32,
+    /// Controller flags (1 = reference clamped to the soft limits, 2 = encoder frozen).
+    pub flags: u32,
 }
 
-const HEADER: &str = "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated";
+const HEADER: &str = "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags";
 
 impl Row {
     /// Builds the row of one tick from the samples of that tick.
@@ -68,6 +70,7 @@ impl Row {
             p2_bar: plant.map_or(f64::NAN, |p| p.p2_bar),
             s_mm_s2: st.s,
             saturated: st.saturated,
+            flags: st.flags,
         }
     }
 }
@@ -79,7 +82,7 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
     for r in rows {
         writeln!(
             f,
-            "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{}",
+            "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{},{}",
             r.t_s,
             r.ref_knee_deg,
             r.knee_deg,
@@ -93,7 +96,8 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.p1_bar,
             r.p2_bar,
             r.s_mm_s2,
-            r.saturated
+            r.saturated,
+            r.flags
         )?;
     }
     f.flush()
@@ -131,8 +135,17 @@ pub struct Summary {
     /// Deadline misses per service (encoder: periods overrun; controller: encoder silent past
     /// its deadline; motor: command older than `safety.command_deadline_periods`).
     pub deadline_misses_by_service: std::collections::BTreeMap<String, u64>,
-    /// Commands the motor guard rejected.
+    /// Interventions of the motor guard (rejected commands, stale and range-of-motion holds).
     pub rejected_commands: u64,
+    /// Faults counted by each service (encoder: failed or implausible readings; controller:
+    /// frozen encoder; motor: guard interventions).
+    pub faults_by_service: std::collections::BTreeMap<String, u64>,
+    /// Periods whose reference was clamped to the soft limits.
+    pub reference_clamped_periods: usize,
+    /// Periods the controller held because the encoder was frozen.
+    pub frozen_encoder_periods: usize,
+    /// Largest true knee angle reached, degrees (NaN without plant-sim).
+    pub max_true_knee_deg: f64,
     /// Wall-clock time of the run, s.
     pub wall_s: f64,
     /// Simulated seconds per wall second.
@@ -218,8 +231,10 @@ pub struct RunFacts {
     pub mode: String,
     /// Deadline misses per service.
     pub deadline_misses_by_service: std::collections::BTreeMap<String, u64>,
-    /// Commands the motor guard rejected.
+    /// Interventions of the motor guard.
     pub rejected_commands: u64,
+    /// Faults per service.
+    pub faults_by_service: std::collections::BTreeMap<String, u64>,
     /// Wall-clock time, s.
     pub wall_s: f64,
 }
@@ -256,6 +271,14 @@ impl Summary {
             deadline_misses: facts.deadline_misses_by_service.values().sum(),
             deadline_misses_by_service: facts.deadline_misses_by_service,
             rejected_commands: facts.rejected_commands,
+            faults_by_service: facts.faults_by_service,
+            reference_clamped_periods: rows.iter().filter(|r| r.flags & 1 != 0).count(),
+            frozen_encoder_periods: rows.iter().filter(|r| r.flags & 2 != 0).count(),
+            max_true_knee_deg: rows
+                .iter()
+                .map(|r| r.true_knee_deg)
+                .filter(|k| k.is_finite())
+                .fold(f64::NAN, f64::max),
             wall_s: facts.wall_s,
             sim_speed: if facts.wall_s > 0.0 {
                 duration_s / facts.wall_s

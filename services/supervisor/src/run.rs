@@ -430,6 +430,10 @@ fn run_inner(
     if !lockstep {
         rec.finalize(rec.enc.keys().next_back().copied().unwrap_or(0));
     }
+    let faults_by_service: std::collections::BTreeMap<String, u64> = health
+        .values()
+        .filter_map(|h| ServiceId::from_u32(h.service).map(|id| (id.name().to_string(), h.faults)))
+        .collect();
     let rejected_commands = health
         .get(&(ServiceId::Motor as u32))
         .map_or(0, |h| h.faults);
@@ -442,6 +446,7 @@ fn run_inner(
         mode: if lockstep { "lockstep" } else { "real-time" }.into(),
         deadline_misses_by_service,
         rejected_commands,
+        faults_by_service,
         wall_s,
     };
     let summary = Summary::new(profile, &rows, facts);
