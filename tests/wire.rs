@@ -72,9 +72,10 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
     let t = TestRun::new("kill");
     let mut sets = wire_sets();
     // parallel tests load this 2-core machine: watchdogs with room for scheduling hiccups
-    // (RPDO watchdog 3 × 20 ms, 50 cycles without TPDO), the heartbeat consumer stays 100 ms
-    sets.push("drive.interpolation_period_ms=20".into());
+    // (RPDO watchdog 3 × 50 ms, 50 cycles without TPDO, heartbeat consumer 250 ms)
+    sets.push("drive.interpolation_period_ms=50".into());
     sets.push("drive.feedback_timeout_cycles=50".into());
+    sets.push("drive.consumer_heartbeat_ms=250".into());
     let spawn = |name: &str| {
         let mut c = t.service(name);
         c.arg("--profile").arg("profiles/sim-wire.toml");
@@ -176,7 +177,8 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
         "motor service killed: the simulated EPOS4 stopped the motor after {after:?} (state {})",
         last.drive_state
     );
-    // consumer heartbeat 100 ms (RPDO watchdog 6 ms in CSV) + 60,000 rpm/s ramp from 1000 rpm
+    // the first watchdog to expire (RPDO 150 ms, heartbeat consumer 250 ms) + the 60,000 rpm/s
+    // ramp from 1000 rpm (17 ms); generous for a loaded machine
     assert!(
         after < Duration::from_millis(1000),
         "stopped only after {after:?}"
