@@ -47,7 +47,11 @@ pub fn spawn(
 ) -> Result<ServiceProcess, String> {
     let exe = service_binary(id)?;
     let log = log_dir.join(format!("{}.log", id.name()));
-    let file = std::fs::File::create(&log)
+    // appended: a restarted service's log follows its predecessor's
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log)
         .map_err(|e| format!("cannot create log `{}`: {e}", log.display()))?;
     let child = Command::new(&exe)
         .arg("--profile")
@@ -58,16 +62,26 @@ pub fn spawn(
         .stderr(Stdio::from(file))
         .spawn()
         .map_err(|e| format!("cannot start `{}`: {e}", exe.display()))?;
+    // the pid, for tools and fault-injection tests (kill -9 a service of a running graph)
+    let _ = std::fs::write(
+        log_dir.join(format!("{}.pid", id.name())),
+        child.id().to_string(),
+    );
     Ok(ServiceProcess { id, child, log })
 }
 
 impl ServiceProcess {
     /// `Some(description)` if the process has exited.
     pub fn exited(&mut self) -> Option<String> {
+        self.exit_status().map(|(d, _)| d)
+    }
+
+    /// `Some((description, success))` if the process has exited.
+    pub fn exit_status(&mut self) -> Option<(String, bool)> {
         match self.child.try_wait() {
-            Ok(Some(status)) => Some(status.to_string()),
+            Ok(Some(status)) => Some((status.to_string(), status.success())),
             Ok(None) => None,
-            Err(e) => Some(format!("unknown ({e})")),
+            Err(e) => Some((format!("unknown ({e})"), false)),
         }
     }
 

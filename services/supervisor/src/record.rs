@@ -140,6 +140,8 @@ pub struct Summary {
     /// Faults counted by each service (encoder: failed or implausible readings; controller:
     /// frozen encoder; motor: guard interventions).
     pub faults_by_service: std::collections::BTreeMap<String, u64>,
+    /// Restarts per service (supervisor restart policy).
+    pub restarts_by_service: std::collections::BTreeMap<String, u64>,
     /// Periods whose reference was clamped to the soft limits.
     pub reference_clamped_periods: usize,
     /// Periods the controller held because the encoder was frozen.
@@ -235,6 +237,8 @@ pub struct RunFacts {
     pub rejected_commands: u64,
     /// Faults per service.
     pub faults_by_service: std::collections::BTreeMap<String, u64>,
+    /// Restarts per service.
+    pub restarts_by_service: std::collections::BTreeMap<String, u64>,
     /// Wall-clock time, s.
     pub wall_s: f64,
 }
@@ -272,6 +276,7 @@ impl Summary {
             deadline_misses_by_service: facts.deadline_misses_by_service,
             rejected_commands: facts.rejected_commands,
             faults_by_service: facts.faults_by_service,
+            restarts_by_service: facts.restarts_by_service,
             reference_clamped_periods: rows.iter().filter(|r| r.flags & 1 != 0).count(),
             frozen_encoder_periods: rows.iter().filter(|r| r.flags & 2 != 0).count(),
             max_true_knee_deg: rows

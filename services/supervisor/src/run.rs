@@ -11,7 +11,7 @@ use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Header, Health, MotorState, PlantState, ReferenceSample,
     RunControl, ServiceId, run_command, service_state,
 };
-use polyknee_common::profile::Profile;
+use polyknee_common::profile::{Profile, RestartPolicy};
 use polyknee_common::topics;
 
 use crate::graph::{self, ServiceProcess};
@@ -338,6 +338,10 @@ fn run_inner(
     let mut last_ack = 0u64;
     let mut last_progress = Instant::now();
     let mut interrupted = false;
+    let mut restart_times: HashMap<u32, Vec<Instant>> = HashMap::new();
+    let mut last_start_sent = Instant::now();
+    let mut carried: HashMap<u32, (u64, u64)> = HashMap::new();
+    let mut restarts: std::collections::BTreeMap<String, u64> = std::collections::BTreeMap::new();
     loop {
         taps.drain(&mut rec, &mut health)?;
         let done = if lockstep {
@@ -353,7 +357,12 @@ fn run_inner(
             now_ns() >= start_ns + (profile.run.duration_s * 1e9) as u64
         };
         let ack = rec.next_tick.saturating_sub(1);
-        if lockstep && ack >= last_ack + 32 {
+        // lockstep flow control, and a periodic repeat so that a restarted service sees START
+        // (history reaches a new subscriber only with the publisher's next send)
+        if (lockstep && ack >= last_ack + 32)
+            || last_start_sent.elapsed() > Duration::from_millis(50)
+        {
+            last_start_sent = Instant::now();
             run_ctl
                 .publish(control(
                     run_command::START,
@@ -385,14 +394,55 @@ fn run_inner(
             break;
         }
         for p in procs.iter_mut() {
-            if let Some(status) = p.exited() {
+            let Some((status, success)) = p.exit_status() else {
+                continue;
+            };
+            let id = p.id;
+            let sup = &profile.supervisor;
+            let allowed = match sup.policy(id) {
+                RestartPolicy::Never => false,
+                RestartPolicy::OnFailure => !success,
+                RestartPolicy::Always => true,
+            };
+            let history = restart_times.entry(id as u32).or_default();
+            history.retain(|t: &Instant| t.elapsed().as_secs_f64() < sup.window_s);
+            if !allowed || history.len() as u64 >= sup.max_restarts {
                 return Err(format!(
-                    "{} died during the run ({status}); its log `{}` ends with:\n{}",
-                    p.id.name(),
+                    "{} died during the run ({status}){}; its log `{}` ends with:\n{}",
+                    id.name(),
+                    if allowed {
+                        format!(
+                            ", {} restarts within {} s already",
+                            history.len(),
+                            sup.window_s
+                        )
+                    } else {
+                        format!(" and its restart policy is {:?}", sup.policy(id))
+                    },
                     p.log.display(),
                     p.log_tail(8)
                 ));
             }
+            let backoff = Duration::from_millis(sup.backoff_ms << history.len().min(10));
+            let cleaned = domain.cleanup_dead_nodes();
+            events.push(format!(
+                "{} died ({status}) at t = {:.3} s; cleaned {} dead node(s); restart {} of {} after {backoff:?}",
+                id.name(),
+                rec.rows.last().map_or(0.0, |r| r.t_s),
+                cleaned.len(),
+                history.len() + 1,
+                sup.max_restarts
+            ));
+            // the dead instance's counters stay in the totals
+            if let Some(h) = health.remove(&(id as u32)) {
+                let c = carried.entry(id as u32).or_insert((0, 0));
+                c.0 += h.deadline_misses;
+                c.1 += h.faults;
+            }
+            std::thread::sleep(backoff);
+            *p = graph::spawn(id, resolved, &domain.prefix, &opts.work_dir)?;
+            history.push(Instant::now());
+            *restarts.entry(id.name().to_string()).or_default() += 1;
         }
         std::thread::sleep(Duration::from_micros(if lockstep { 200 } else { 2000 }));
     }
@@ -401,10 +451,16 @@ fn run_inner(
     }
     let wall_s = t_run.elapsed().as_secs_f64();
     // counters as of the end of the run (holds during the shutdown are not misses)
+    let carry = |id: u32, pick: fn(&(u64, u64)) -> u64| carried.get(&id).map_or(0, pick);
     let deadline_misses_by_service: std::collections::BTreeMap<String, u64> = health
         .values()
         .filter_map(|h| {
-            ServiceId::from_u32(h.service).map(|id| (id.name().to_string(), h.deadline_misses))
+            ServiceId::from_u32(h.service).map(|id| {
+                (
+                    id.name().to_string(),
+                    h.deadline_misses + carry(h.service, |c| c.0),
+                )
+            })
         })
         .collect();
     run_ctl
@@ -432,7 +488,10 @@ fn run_inner(
     }
     let faults_by_service: std::collections::BTreeMap<String, u64> = health
         .values()
-        .filter_map(|h| ServiceId::from_u32(h.service).map(|id| (id.name().to_string(), h.faults)))
+        .filter_map(|h| {
+            ServiceId::from_u32(h.service)
+                .map(|id| (id.name().to_string(), h.faults + carry(h.service, |c| c.1)))
+        })
         .collect();
     let rejected_commands = health
         .get(&(ServiceId::Motor as u32))
@@ -447,6 +506,7 @@ fn run_inner(
         deadline_misses_by_service,
         rejected_commands,
         faults_by_service,
+        restarts_by_service: restarts,
         wall_s,
     };
     let summary = Summary::new(profile, &rows, facts);

@@ -1,0 +1,133 @@
+//! Supervision in real time (issue #4, part): kill -9 a service during a run; the supervisor
+//! cleans the dead node, restarts it by policy, the run completes and tracking recovers; no
+//! stale shared memory afterwards.
+
+use std::process::Stdio;
+use std::time::{Duration, Instant};
+
+use polyknee_tests::TestRun;
+
+fn signal(pid: u32, sig: i32) {
+    unsafe extern "C" {
+        fn kill(pid: i32, sig: i32) -> i32;
+    }
+    // SAFETY: signalling a process of our own test run.
+    unsafe { kill(pid as i32, sig) };
+}
+
+const SIGKILL: i32 = 9;
+const SIGCONT: i32 = 18;
+const SIGSTOP: i32 = 19;
+
+fn kill_and_recover(service: &str) {
+    let s = disturb(service, |pid| signal(pid, SIGKILL));
+    assert_eq!(s["restarts_by_service"][service], 1, "{service}: {s}");
+    eprintln!(
+        "kill -9 {service} at ~3 s: restarted once; max error over t >= 7.5 s {:.3} deg",
+        s["max_abs_error_deg"]
+    );
+}
+
+/// Runs 10 s in real time, applies `act` to `service`'s pid 3 s in, checks the run completes,
+/// tracking recovers (t >= 7.5 s) and nothing is left behind; returns the summary.
+fn disturb(service: &str, act: impl FnOnce(u32)) -> serde_json::Value {
+    let t = TestRun::new(&format!("rs_{}", service.replace('-', "")));
+    let work = t.dir.join("work");
+    let summary = t.dir.join("summary.json");
+    let run = t
+        .polyknee()
+        .args([
+            "run",
+            "--quiet",
+            "--duration",
+            "10",
+            "--set",
+            "run.settle_s=7.5",
+        ])
+        .arg("--work-dir")
+        .arg(&work)
+        .arg("--summary")
+        .arg(&summary)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("polyknee run");
+    // wait until the run is 3 s in (the pid files exist from the start), then kill -9
+    let pid_file = work.join(format!("{service}.pid"));
+    let t0 = Instant::now();
+    let pid = loop {
+        if let Some(pid) = std::fs::read_to_string(&pid_file)
+            .ok()
+            .and_then(|s| s.trim().parse().ok())
+        {
+            break pid;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no pid file {}",
+            pid_file.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    std::thread::sleep(Duration::from_secs(3));
+    act(pid);
+    let out = run.wait_with_output().expect("run");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{service}: {}\n{err}", out.status);
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("json");
+    let max = s["max_abs_error_deg"].as_f64().expect("max");
+    assert!(
+        max < 0.5,
+        "{service}: tracking did not recover: {max} deg\n{s}"
+    );
+    assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
+    s
+}
+
+#[test]
+fn a_controller_stopped_for_200_ms_makes_the_motor_hold_then_tracking_recovers() {
+    let s = disturb("controller", |pid| {
+        signal(pid, SIGSTOP);
+        std::thread::sleep(Duration::from_millis(200));
+        signal(pid, SIGCONT);
+    });
+    let motor_misses = s["deadline_misses_by_service"]["motor"]
+        .as_u64()
+        .unwrap_or(0);
+    eprintln!(
+        "SIGSTOP controller 200 ms: motor stale periods {motor_misses}, restarts {}, max error after {:.3} deg",
+        s["restarts_by_service"], s["max_abs_error_deg"]
+    );
+    // 200 ms at 500 Hz is 100 periods; the motor holds once the command is 3 periods old
+    assert!(motor_misses >= 50, "the motor did not hold: {s}");
+    assert!(
+        s["restarts_by_service"].get("controller").is_none(),
+        "a stopped process is not dead: {s}"
+    );
+}
+
+#[test]
+fn killed_encoder_is_restarted_and_tracking_recovers() {
+    kill_and_recover("encoder");
+}
+
+#[test]
+fn killed_planner_is_restarted_and_tracking_recovers() {
+    kill_and_recover("planner");
+}
+
+#[test]
+fn killed_controller_is_restarted_and_tracking_recovers() {
+    kill_and_recover("controller");
+}
+
+#[test]
+fn killed_motor_is_restarted_and_tracking_recovers() {
+    kill_and_recover("motor");
+}
+
+#[test]
+fn killed_plant_sim_is_restarted_and_tracking_recovers() {
+    kill_and_recover("plant-sim");
+}
