@@ -110,6 +110,8 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
         start_ns: polyknee_common::clock::now_ns(),
         end_tick: u64::MAX / 4,
         ack_tick: 0,
+        armed: 1,
+        reserved: 0,
     };
     run_ctl.publish(ctl(run_command::WAIT)).expect("wait");
     let mut plant_sim = spawn("plant-sim");

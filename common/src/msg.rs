@@ -372,7 +372,7 @@ pub mod run_command {
 /// `polyknee/run/control`: the supervisor's start/stop and lockstep flow control.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("polyknee::RunControl/v1")]
+#[type_name("polyknee::RunControl/v2")]
 pub struct RunControl {
     /// Header.
     pub header: Header,
@@ -386,6 +386,24 @@ pub struct RunControl {
     pub end_tick: u64,
     /// Lockstep flow control: the supervisor has recorded every tick up to this one.
     pub ack_tick: u64,
+    /// 1 when the graph is armed: every service healthy and (with `run.arming = "manual"`)
+    /// `polyknee arm` given. The motor holds while it is 0.
+    pub armed: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+/// `polyknee/arm`: a request to arm (1) or disarm (0) the running graph (`polyknee arm`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::ArmRequest/v1")]
+pub struct ArmRequest {
+    /// Header.
+    pub header: Header,
+    /// 1 = arm, 0 = disarm.
+    pub arm: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
 }
 
 /// Access to the [`Header`] every payload starts with.
@@ -412,5 +430,6 @@ impl_has_header!(
     PlantState,
     ControllerStatus,
     Health,
-    RunControl
+    RunControl,
+    ArmRequest
 );

@@ -216,6 +216,20 @@ pub struct RunConfig {
     pub seed: u64,
     /// Start of the error statistics window, s (the paper's transient is excluded).
     pub settle_s: f64,
+    /// `auto`: the graph arms itself once every service runs (simulation); `manual`: the motor
+    /// holds until `polyknee arm` (hardware).
+    pub arming: Arming,
+}
+
+/// How the graph is armed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Arming {
+    /// Armed as soon as every service is running.
+    #[default]
+    Auto,
+    /// Armed by `polyknee arm` once every service is running.
+    Manual,
 }
 
 impl Default for RunConfig {
@@ -227,6 +241,7 @@ impl Default for RunConfig {
             lockstep: false,
             seed: 1,
             settle_s: 10.0,
+            arming: Arming::Auto,
         }
     }
 }

@@ -91,3 +91,13 @@ pub const RUN_CONTROL: Topic<RunControl> = Topic {
     deadline_ticks: 500,
     ..Topic::data("polyknee/run/control", 1, 500)
 };
+
+/// Arm/disarm requests to the supervisor (`polyknee arm`, `polyknee disarm`).
+pub const ARM: Topic<ArmRequest> = Topic {
+    max_publishers: 4,
+    history: 0,
+    max_buffer: 16,
+    period_ticks: 500,
+    deadline_ticks: 5000,
+    ..Topic::data("polyknee/arm", 4, 5000)
+};

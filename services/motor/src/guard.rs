@@ -34,6 +34,9 @@ pub struct MotorGuard {
     pub rom_holds: u64,
     /// Periods in which the acceleration limit shaped the command.
     pub accel_limited: u64,
+    /// Periods held because the graph was not armed.
+    pub unarmed_holds: u64,
+    armed: bool,
 }
 
 impl MotorGuard {
@@ -47,7 +50,14 @@ impl MotorGuard {
             stale_holds: 0,
             rom_holds: 0,
             accel_limited: 0,
+            unarmed_holds: 0,
+            armed: true,
         }
+    }
+
+    /// Armed (the supervisor's word on `polyknee/run/control`); unarmed, every command is a hold.
+    pub fn set_armed(&mut self, armed: bool) {
+        self.armed = armed;
     }
 
     /// Interventions of every kind so far.
@@ -90,6 +100,10 @@ impl MotorGuard {
 
     /// The speed a command asks for, or `None` for a hold.
     fn wanted(&mut self, cmd: Option<&MotorCommand>, knee_deg: Option<f64>) -> Option<(f64, u32)> {
+        if !self.armed {
+            self.unarmed_holds += 1;
+            return None;
+        }
         let Some(cmd) = cmd else {
             self.stale_holds += 1;
             return None;
@@ -212,6 +226,24 @@ mod tests {
             g.check(Some(&MotorCommand::run(5, -3000.0)), Some(45.0), 0.002)
                 .speed_rpm,
             -3000.0
+        );
+    }
+
+    #[test]
+    fn nothing_moves_until_armed() {
+        let mut g = guard();
+        g.set_armed(false);
+        assert_eq!(
+            g.check(Some(&MotorCommand::run(1, 800.0)), Some(40.0), 0.002)
+                .speed_rpm,
+            0.0
+        );
+        assert_eq!(g.unarmed_holds, 1);
+        g.set_armed(true);
+        assert_eq!(
+            g.check(Some(&MotorCommand::run(2, 800.0)), Some(40.0), 0.002)
+                .speed_rpm,
+            800.0
         );
     }
 

@@ -122,6 +122,8 @@ fn run_with<B: MotorBackend>(
                 knee = Some((e.header.tick, e.knee_deg));
             }
         })?;
+        core.guard
+            .set_armed(ctx.poll_run().is_some_and(|r| r.armed == 1));
         if lockstep {
             for c in pending.drain(..) {
                 if last_tick.is_some_and(|t| c.header.tick <= t) {

@@ -24,6 +24,18 @@ enum Cmd {
     Run(RunArgs),
     /// Run the same cores in one process, no IPC (fast; identical to --lockstep).
     Batch(RunArgs),
+    /// Arm the running graph of a domain (profiles with `run.arming = "manual"`).
+    Arm {
+        /// Domain (iceoryx2 prefix); default: POLYKNEE_DOMAIN or the default profile's.
+        #[arg(long)]
+        domain: Option<String>,
+    },
+    /// Disarm it: the motor holds.
+    Disarm {
+        /// Domain (iceoryx2 prefix); default: POLYKNEE_DOMAIN or the default profile's.
+        #[arg(long)]
+        domain: Option<String>,
+    },
     /// Benchmarks that print their figures.
     Bench {
         #[command(subcommand)]
@@ -171,12 +183,45 @@ fn cmd_batch(args: &RunArgs) -> Result<(), String> {
     outputs(args, &rows, &summary)
 }
 
-fn cmd_clean(domain: Option<String>) -> Result<(), String> {
-    let prefix = match domain {
+fn domain_name(domain: Option<String>) -> String {
+    match domain {
         Some(d) => d,
         None => std::env::var(polyknee_common::ipc::DOMAIN_ENV)
             .unwrap_or_else(|_| polyknee_common::profile::RunConfig::default().domain),
-    };
+    }
+}
+
+fn cmd_arm(domain: Option<String>, arm: bool) -> Result<(), String> {
+    let prefix = domain_name(domain);
+    polyknee_common::ipc::init_iceoryx_logging();
+    let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
+    if polyknee_supervisor::run::alive_nodes(&d).is_none() {
+        return Err(format!(
+            "domain `{prefix}` has no running graph; start one with `polyknee run` (or pass --domain)"
+        ));
+    }
+    let node = d.node("polyknee-arm").map_err(|e| e.to_string())?;
+    let mut p = d
+        .publisher(&node, &polyknee_common::topics::ARM)
+        .map_err(|e| e.to_string())?;
+    // the supervisor's subscriber may connect a moment after our publisher appears
+    for _ in 0..5 {
+        p.publish(polyknee_common::msg::ArmRequest {
+            arm: u32::from(arm),
+            ..Default::default()
+        })
+        .map_err(|e| e.to_string())?;
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    println!(
+        "domain `{prefix}`: {} requested",
+        if arm { "arm" } else { "disarm" }
+    );
+    Ok(())
+}
+
+fn cmd_clean(domain: Option<String>) -> Result<(), String> {
+    let prefix = domain_name(domain);
     let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
     let dead = d.cleanup_dead_nodes();
     if let Some(alive) = polyknee_supervisor::run::alive_nodes(&d) {
@@ -203,6 +248,8 @@ fn main() -> ExitCode {
         Some(Cmd::Run(a)) => cmd_run(&a),
         Some(Cmd::Batch(a)) => cmd_batch(&a),
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
+        Some(Cmd::Arm { domain }) => cmd_arm(domain, true),
+        Some(Cmd::Disarm { domain }) => cmd_arm(domain, false),
         Some(Cmd::Bench {
             which: BenchCmd::CanLoopback { rate, seconds, json },
         }) => polyknee_supervisor::bench::can_loopback(rate, seconds).map(|l| {

@@ -11,7 +11,7 @@ use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Header, Health, MotorState, PlantState, ReferenceSample,
     RunControl, ServiceId, run_command, service_state,
 };
-use polyknee_common::profile::{Profile, RestartPolicy};
+use polyknee_common::profile::{Arming, Profile, RestartPolicy};
 use polyknee_common::topics;
 
 use crate::graph::{self, ServiceProcess};
@@ -136,7 +136,14 @@ impl Taps {
     }
 }
 
-fn control(command: u32, lockstep: bool, start_ns: u64, end_tick: u64, ack: u64) -> RunControl {
+fn control(
+    command: u32,
+    lockstep: bool,
+    start_ns: u64,
+    end_tick: u64,
+    ack: u64,
+    armed: bool,
+) -> RunControl {
     RunControl {
         header: Header::default(),
         command,
@@ -144,6 +151,8 @@ fn control(command: u32, lockstep: bool, start_ns: u64, end_tick: u64, ack: u64)
         start_ns,
         end_tick,
         ack_tick: ack,
+        armed: u32::from(armed),
+        reserved: 0,
     }
 }
 
@@ -267,7 +276,7 @@ fn run_inner(
     let mut run_ctl = domain.publisher(&node, &topics::RUN_CONTROL).map_err(e)?;
     let end_tick = profile.run.end_tick();
     run_ctl
-        .publish(control(run_command::WAIT, lockstep, 0, end_tick, 0))
+        .publish(control(run_command::WAIT, lockstep, 0, end_tick, 0, false))
         .map_err(e)?;
 
     let mut rec = Recorder {
@@ -323,9 +332,28 @@ fn run_inner(
             std::thread::sleep(Duration::from_millis(2));
         }
     }
+    // every service is READY: in `auto` the graph is armed now; in `manual` on `polyknee arm`
+    let manual = profile.run.arming == Arming::Manual;
+    let mut arm_requested = !manual;
+    let mut armed = arm_requested;
+    let arm_sub = domain.subscriber(&node, &topics::ARM, 16).map_err(e)?;
+    if manual {
+        events.push("arming is manual: the motor holds until `polyknee arm`".into());
+        tracing::warn!(
+            "arming is manual: the motor holds until `polyknee arm --domain {}`",
+            domain.prefix
+        );
+    }
     let start_ns = now_ns() + 20_000_000;
     run_ctl
-        .publish(control(run_command::START, lockstep, start_ns, end_tick, 0))
+        .publish(control(
+            run_command::START,
+            lockstep,
+            start_ns,
+            end_tick,
+            0,
+            armed,
+        ))
         .map_err(e)?;
     events.push(format!(
         "started {} ({}, {} Hz, {} s)",
@@ -356,6 +384,29 @@ fn run_inner(
             }
             now_ns() >= start_ns + (profile.run.duration_s * 1e9) as u64
         };
+        arm_sub
+            .drain(|r| {
+                arm_requested = r.arm == 1;
+            })
+            .map_err(e)?;
+        // armed while requested and every service of the graph is up (READY or RUNNING)
+        let all_up = graph_of(profile).into_iter().all(|id| {
+            health.get(&(id as u32)).is_some_and(|h| {
+                h.state == service_state::READY
+                    || h.state == service_state::RUNNING
+                    || h.state == service_state::DONE
+            })
+        });
+        let now_armed = arm_requested && all_up;
+        if now_armed != armed {
+            armed = now_armed;
+            events.push(format!(
+                "graph {} at t = {:.3} s",
+                if armed { "armed" } else { "disarmed" },
+                rec.rows.last().map_or(0.0, |r| r.t_s)
+            ));
+            last_start_sent = Instant::now() - Duration::from_secs(1);
+        }
         let ack = rec.next_tick.saturating_sub(1);
         // lockstep flow control, and a periodic repeat so that a restarted service sees START
         // (history reaches a new subscriber only with the publisher's next send)
@@ -370,6 +421,7 @@ fn run_inner(
                     start_ns,
                     end_tick,
                     ack,
+                    armed,
                 ))
                 .map_err(e)?;
             last_ack = ack;
@@ -470,6 +522,7 @@ fn run_inner(
             start_ns,
             end_tick,
             rec.next_tick,
+            false,
         ))
         .map_err(e)?;
     events.push(format!(
