@@ -192,6 +192,8 @@ fn real_time(
     // half a period ahead of the encoder's schedule, so each sample sees a fresh state
     let mut tick = now_ns().saturating_sub(start.start_ns) / period;
     let mut speed = 0.0;
+    let mut last_motor_ns = now_ns();
+    let watchdog_ns = u64::from(ctx.profile.drive.consumer_heartbeat_ms) * 1_000_000;
     loop {
         tick += 1;
         sleep_until_ns((start.start_ns + tick * period).saturating_sub(period / 2));
@@ -201,7 +203,19 @@ fn real_time(
                 speed = core.advance_with_motor(period_s, d.velocity_command_rpm());
             }
             None => {
-                let end_speed = motor.latest()?.map_or(speed, |m| m.speed_rpm);
+                // the model-level drive has the real one's watchdog: with no motor state for
+                // `drive.consumer_heartbeat_ms` (the motor service is dead) it ramps to a stop
+                let end_speed = match motor.latest()? {
+                    Some(m) => {
+                        last_motor_ns = now_ns();
+                        m.speed_rpm
+                    }
+                    None if now_ns().saturating_sub(last_motor_ns) > watchdog_ns => {
+                        let step = ctx.profile.motor.max_accel_rpm_per_s * period_s;
+                        speed - (speed.abs().min(step)).copysign(speed)
+                    }
+                    None => speed,
+                };
                 core.advance(period_s, speed, end_speed);
                 speed = end_speed;
             }

@@ -90,3 +90,223 @@ pub fn can_loopback(rate_hz: u64, seconds: f64) -> Result<Latency, String> {
     host.shutdown();
     Ok(latency(&mut lat))
 }
+
+/// One fault of [`faults`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Fault {
+    /// kill -9 of a service.
+    Kill(polyknee_common::msg::ServiceId),
+    /// SIGSTOP of a service for 200 ms, then SIGCONT.
+    Stop200ms(polyknee_common::msg::ServiceId),
+}
+
+impl Fault {
+    fn name(self) -> String {
+        match self {
+            Fault::Kill(id) => format!("kill -9 {}", id.name()),
+            Fault::Stop200ms(id) => format!("SIGSTOP {} 200 ms", id.name()),
+        }
+    }
+    fn service(self) -> polyknee_common::msg::ServiceId {
+        match self {
+            Fault::Kill(id) | Fault::Stop200ms(id) => id,
+        }
+    }
+}
+
+/// Figures of one fault over several runs.
+#[derive(Debug, Clone, Serialize)]
+pub struct FaultFigures {
+    /// The fault.
+    pub fault: String,
+    /// Runs.
+    pub runs: usize,
+    /// Fault → the motor commanded to hold (first motor state HOLDING; for a killed motor
+    /// service: the simulated drive's watchdog starting its stop, or the restarted service's
+    /// first hold), ms: p50.
+    pub to_hold_p50_ms: f64,
+    /// Maximum of the same, ms.
+    pub to_hold_max_ms: f64,
+    /// Fault → the restarted service READY, ms (kill only): p50 and max.
+    pub restart_p50_ms: f64,
+    /// Maximum of the same, ms.
+    pub restart_max_ms: f64,
+    /// Fault → the motor following a non-zero command again, ms: p50 and max.
+    pub recovery_p50_ms: f64,
+    /// Maximum of the same, ms.
+    pub recovery_max_ms: f64,
+    /// Files of the runs' domains left behind, in total.
+    pub stale_files: usize,
+}
+
+fn pct(v: &mut [f64], q: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn signal(pid: u32, sig: libc::c_int) {
+    // SAFETY: kill(2) on a child of this run.
+    unsafe {
+        libc::kill(pid as libc::pid_t, sig);
+    }
+}
+
+/// Repeats each fault `runs` times on the default profile in real time (3 s runs, the fault at
+/// 1.5 s) and measures, from the motor's own samples, fault → hold, restart and recovery.
+pub fn faults(
+    base: &polyknee_common::profile::Profile,
+    runs: usize,
+) -> Result<Vec<FaultFigures>, String> {
+    use polyknee_common::msg::{ServiceId, drive_state, service_state};
+    let list = [
+        Fault::Kill(ServiceId::Encoder),
+        Fault::Kill(ServiceId::Planner),
+        Fault::Kill(ServiceId::Controller),
+        Fault::Kill(ServiceId::Motor),
+        Fault::Stop200ms(ServiceId::Controller),
+    ];
+    let mut out = Vec::new();
+    for fault in list {
+        let (mut hold, mut restart, mut recovery) = (Vec::new(), Vec::new(), Vec::new());
+        let mut stale = 0;
+        for i in 0..runs {
+            let domain = format!("bf{}_{}_{}", std::process::id(), out.len(), i);
+            let mut profile = base.clone();
+            profile.run.duration_s = 3.0;
+            profile.run.lockstep = false;
+            profile.run.domain = domain.clone();
+            // SAFETY: set before the supervisor reads it; this thread owns the environment.
+            unsafe { std::env::set_var(polyknee_common::ipc::DOMAIN_ENV, &domain) };
+            let work = std::env::temp_dir().join(format!("polyknee-bench-{domain}"));
+            let opts = crate::run::RunOptions {
+                profile,
+                work_dir: work.clone(),
+                progress: false,
+            };
+            // the observer: its own node in the run's domain, in a thread of its own
+            let w = work.clone();
+            let d = domain.clone();
+            let observer =
+                std::thread::spawn(move || -> Option<(f64, Option<f64>, Option<f64>)> {
+                    let dom = polyknee_common::ipc::Domain::new(&d).ok()?;
+                    let t0 = std::time::Instant::now();
+                    // wait for the graph (the pid file of the faulted service)
+                    let pid_file = w.join(format!("{}.pid", fault.service().name()));
+                    let pid: u32 = loop {
+                        if let Some(p) = std::fs::read_to_string(&pid_file)
+                            .ok()
+                            .and_then(|s| s.trim().parse().ok())
+                        {
+                            break p;
+                        }
+                        if t0.elapsed() > Duration::from_secs(20) {
+                            return None;
+                        }
+                        std::thread::sleep(Duration::from_millis(5));
+                    };
+                    let node = dom.node("polyknee-bench-observer").ok()?;
+                    let motor = dom
+                        .subscriber(&node, &polyknee_common::topics::MOTOR_STATE, 2048)
+                        .ok()?;
+                    let plant = dom
+                        .subscriber(&node, &polyknee_common::topics::PLANT_STATE, 2048)
+                        .ok()?;
+                    let health = dom
+                        .subscriber(&node, &polyknee_common::topics::HEALTH, 256)
+                        .ok()?;
+                    std::thread::sleep(Duration::from_millis(1500));
+                    let _ = motor.drain(|_| {});
+                    let _ = health.drain(|_| {});
+                    let mut last_rpm = None;
+                    let _ = plant.drain(|p| last_rpm = Some(p.motor_rpm.abs()));
+                    let fault_ns = now_ns();
+                    match fault {
+                        Fault::Kill(_) => signal(pid, libc::SIGKILL),
+                        Fault::Stop200ms(_) => {
+                            signal(pid, libc::SIGSTOP);
+                            std::thread::sleep(Duration::from_millis(200));
+                            signal(pid, libc::SIGCONT);
+                        }
+                    }
+                    let (mut hold_ms, mut ready_ms, mut back_ms) = (None, None, None);
+                    let end = std::time::Instant::now() + Duration::from_millis(1300);
+                    while std::time::Instant::now() < end {
+                        let _ = motor.drain(|m| {
+                            let ms = m.header.stamp_ns.saturating_sub(fault_ns) as f64 / 1e6;
+                            if m.header.stamp_ns > fault_ns {
+                                if hold_ms.is_none() && m.drive_state == drive_state::HOLDING {
+                                    hold_ms = Some(ms);
+                                }
+                                if hold_ms.is_some()
+                                    && back_ms.is_none()
+                                    && m.drive_state == drive_state::RUNNING
+                                {
+                                    back_ms = Some(ms);
+                                }
+                            }
+                        });
+                        if matches!(fault, Fault::Kill(ServiceId::Motor)) {
+                            let _ = plant.drain(|p| {
+                                // the drive slowing down by itself: the watchdog's stop
+                                let rpm = p.motor_rpm.abs();
+                                if hold_ms.is_none()
+                                    && p.header.stamp_ns > fault_ns
+                                    && last_rpm.is_some_and(|l| rpm < l - 1.0)
+                                {
+                                    hold_ms = Some(
+                                        p.header.stamp_ns.saturating_sub(fault_ns) as f64 / 1e6,
+                                    );
+                                }
+                                last_rpm = Some(rpm);
+                            });
+                        }
+                        let _ = health.drain(|h| {
+                            if h.service == fault.service() as u32
+                                && h.state == service_state::READY
+                                && h.header.stamp_ns > fault_ns
+                                && ready_ms.is_none()
+                            {
+                                ready_ms =
+                                    Some(h.header.stamp_ns.saturating_sub(fault_ns) as f64 / 1e6);
+                            }
+                        });
+                        std::thread::sleep(Duration::from_millis(1));
+                    }
+                    hold_ms.map(|h| (h, ready_ms, back_ms))
+                });
+            let result = crate::run::run(&opts);
+            let seen = observer.join().ok().flatten();
+            if let Err(e) = result {
+                return Err(format!("{} run {i}: {e}", fault.name()));
+            }
+            if let Some((h, r, b)) = seen {
+                hold.push(h);
+                if let Some(r) = r {
+                    restart.push(r);
+                }
+                if let Some(b) = b {
+                    recovery.push(b);
+                }
+            }
+            stale += polyknee_common::ipc::Domain::new(&domain)
+                .map(|d| d.files().len())
+                .unwrap_or(0);
+            let _ = std::fs::remove_dir_all(&work);
+        }
+        out.push(FaultFigures {
+            fault: fault.name(),
+            runs: hold.len(),
+            to_hold_p50_ms: pct(&mut hold, 0.5),
+            to_hold_max_ms: pct(&mut hold, 1.0),
+            restart_p50_ms: pct(&mut restart, 0.5),
+            restart_max_ms: pct(&mut restart, 1.0),
+            recovery_p50_ms: pct(&mut recovery, 0.5),
+            recovery_max_ms: pct(&mut recovery, 1.0),
+            stale_files: stale,
+        });
+    }
+    Ok(out)
+}

@@ -51,6 +51,16 @@ enum Cmd {
 
 #[derive(Subcommand)]
 enum BenchCmd {
+    /// Repeat each fault (kill -9 of encoder, planner, controller, motor; SIGSTOP of the
+    /// controller) in real time and report fault → hold, restart and recovery times.
+    Faults {
+        /// Runs per fault.
+        #[arg(long, default_value_t = 20)]
+        runs: usize,
+        /// Print JSON.
+        #[arg(long)]
+        json: bool,
+    },
     /// EPOS4 driver ↔ simulated EPOS4 over cannelloni on 127.0.0.1: RPDO sent → TPDO received.
     CanLoopback {
         /// Cycle rate, Hz.
@@ -250,6 +260,25 @@ fn main() -> ExitCode {
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
         Some(Cmd::Arm { domain }) => cmd_arm(domain, true),
         Some(Cmd::Disarm { domain }) => cmd_arm(domain, false),
+        Some(Cmd::Bench {
+            which: BenchCmd::Faults { runs, json },
+        }) => Profile::load(None, &[]).map_err(|e| e.to_string()).and_then(|p| {
+            let figs = polyknee_supervisor::bench::faults(&p, runs)?;
+            if json {
+                println!("{}", serde_json::to_string(&figs).unwrap_or_default());
+            } else {
+                println!("| fault | runs | fault → hold p50 / max (ms) | restart p50 / max (ms) | recovery p50 / max (ms) | stale files |");
+                println!("|---|---|---|---|---|---|");
+                for f in &figs {
+                    println!(
+                        "| {} | {} | {:.1} / {:.1} | {:.0} / {:.0} | {:.0} / {:.0} | {} |",
+                        f.fault, f.runs, f.to_hold_p50_ms, f.to_hold_max_ms, f.restart_p50_ms,
+                        f.restart_max_ms, f.recovery_p50_ms, f.recovery_max_ms, f.stale_files
+                    );
+                }
+            }
+            Ok(())
+        }),
         Some(Cmd::Bench {
             which: BenchCmd::CanLoopback { rate, seconds, json },
         }) => polyknee_supervisor::bench::can_loopback(rate, seconds).map(|l| {
