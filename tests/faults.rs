@@ -2,7 +2,7 @@
 //! a spike, and a reference beyond the range of motion. Each must end in a hold (or a rejected
 //! sample), be counted, and never move the leg uncontrolled.
 
-use polyknee_tests::{TestRun, text};
+use polyknee_tests::{TestRun, read_csv, text};
 
 struct Run {
     summary: serde_json::Value,
@@ -22,16 +22,7 @@ fn run(tag: &str, extra: &[&str]) -> Run {
     args.extend_from_slice(extra);
     let (out, summary) = t.run(&args);
     assert!(out.status.success(), "{}", text(&out));
-    let rows = std::fs::read_to_string(&csv)
-        .expect("csv")
-        .lines()
-        .skip(1)
-        .map(|l| {
-            l.split(',')
-                .map(|v| v.parse().unwrap_or(f64::NAN))
-                .collect()
-        })
-        .collect();
+    let rows = read_csv(&csv);
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
     Run {
         summary: summary.expect("summary"),

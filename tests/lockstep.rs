@@ -4,7 +4,7 @@
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use polyknee_tests::{TestRun, text};
+use polyknee_tests::{TestRun, signal, text};
 
 fn num(v: &serde_json::Value, k: &str) -> f64 {
     v[k].as_f64()
@@ -205,15 +205,9 @@ fn a_lone_service_waits_and_says_what_for_and_a_second_commander_is_refused() {
         "{err}"
     );
     // SIGTERM: the first leaves cleanly
-    // SAFETY: signalling our own child.
-    unsafe { libc_kill(first.id() as i32, 15) };
+    signal(first.id(), 15);
     let status = first.wait().expect("wait");
     assert!(status.success(), "controller exit on SIGTERM: {status}");
     let d = polyknee_common::ipc::Domain::new(&t.domain).expect("domain");
     d.cleanup_dead_nodes();
-}
-
-unsafe extern "C" {
-    #[link_name = "kill"]
-    fn libc_kill(pid: i32, sig: i32) -> i32;
 }

@@ -5,15 +5,7 @@
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use polyknee_tests::TestRun;
-
-fn signal(pid: u32, sig: i32) {
-    unsafe extern "C" {
-        fn kill(pid: i32, sig: i32) -> i32;
-    }
-    // SAFETY: signalling a process of our own test run.
-    unsafe { kill(pid as i32, sig) };
-}
+use polyknee_tests::{TestRun, read_csv, signal};
 
 /// Real-time runs of this file take turns: six processes each on a 2-core machine.
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -179,16 +171,7 @@ fn with_manual_arming_the_motor_holds_until_polyknee_arm() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let rows: Vec<Vec<f64>> = std::fs::read_to_string(&csv)
-        .expect("csv")
-        .lines()
-        .skip(1)
-        .map(|l| {
-            l.split(',')
-                .map(|v| v.parse().unwrap_or(f64::NAN))
-                .collect()
-        })
-        .collect();
+    let rows = read_csv(&csv);
     let (t_col, knee_col, rpm_col) = (0, 3, 8);
     let k0 = rows[0][knee_col];
     for r in rows.iter().filter(|r| r[t_col] < 1.0) {

@@ -11,7 +11,7 @@ use polyknee_common::msg::{
     sim_drive,
 };
 use polyknee_common::topics;
-use polyknee_tests::{TestRun, text};
+use polyknee_tests::{TestRun, signal, text};
 
 /// Free UDP ports on 127.0.0.1 (bound, then released) so parallel tests never share a port.
 fn free_ports<const N: usize>() -> [u16; N] {
@@ -57,14 +57,6 @@ fn sim_wire_tracks_the_paper_sine_in_lockstep_like_the_model_level_profile() {
     assert_eq!(s["samples"], 15001);
     assert!(max <= 0.3, "sim-wire max error {max} deg > 0.3 deg: {s}");
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
-}
-
-fn kill9(pid: u32) {
-    unsafe extern "C" {
-        fn kill(pid: i32, sig: i32) -> i32;
-    }
-    // SAFETY: signalling our own child process.
-    unsafe { kill(pid as i32, 9) };
 }
 
 #[test]
@@ -156,7 +148,7 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
         (last.motor_rpm - 1000.0).abs() < 20.0,
         "drive follows 1000 rpm: {last:?}"
     );
-    kill9(motor.id());
+    signal(motor.id(), 9);
     let killed = Instant::now();
     let _ = motor.wait();
     let mut stopped_after = None;

@@ -149,14 +149,7 @@ impl FourBar {
     /// range ([`FourBar::covered_encoder_range_deg`]), else [`KinematicsError::OutOfRange`].
     /// NaN or infinite gives [`KinematicsError::NotFinite`].
     pub fn knee_deg_from_encoder_deg(&self, encoder_deg: f64) -> Result<f64, KinematicsError> {
-        let theta4 = self.theta4_from_encoder(encoder_deg)?;
-        let pose = self
-            .pose(theta4)
-            .map_err(|d| KinematicsError::DoesNotClose {
-                what: "encoder",
-                angle_deg: encoder_deg,
-                discriminant_mm4: d,
-            })?;
+        let (_, pose) = self.pose_at_encoder(encoder_deg)?;
         Ok(self.knee_from_theta3(pose.theta3))
     }
 
@@ -196,14 +189,7 @@ impl FourBar {
     /// Residual of the loop equation (eq. 1) at the pose solved from `encoder_deg`, mm:
     /// |O_B + a4·e^{jθ4} − O_A − a2·e^{jθ2} − a3·e^{jθ3}|. Zero up to rounding.
     pub fn closure_residual_mm(&self, encoder_deg: f64) -> Result<f64, KinematicsError> {
-        let theta4 = self.theta4_from_encoder(encoder_deg)?;
-        let p = self
-            .pose(theta4)
-            .map_err(|d| KinematicsError::DoesNotClose {
-                what: "encoder",
-                angle_deg: encoder_deg,
-                discriminant_mm4: d,
-            })?;
+        let (theta4, p) = self.pose_at_encoder(encoder_deg)?;
         let x =
             self.a1 + self.a4 * theta4.cos() - self.a2 * p.theta2.cos() - self.a3 * p.theta3.cos();
         let y = self.a4 * theta4.sin() - self.a2 * p.theta2.sin() - self.a3 * p.theta3.sin();
@@ -229,14 +215,7 @@ impl FourBar {
     /// velocity loop: a3·ω3·sin(θ3 − θ2) = a4·ω4·sin(θ4 − θ2). Times 360/4096 deg it is the knee
     /// resolution of one encoder count.
     pub fn knee_per_encoder_deg(&self, encoder_deg: f64) -> Result<f64, KinematicsError> {
-        let theta4 = self.theta4_from_encoder(encoder_deg)?;
-        let p = self
-            .pose(theta4)
-            .map_err(|d| KinematicsError::DoesNotClose {
-                what: "encoder",
-                angle_deg: encoder_deg,
-                discriminant_mm4: d,
-            })?;
+        let (theta4, p) = self.pose_at_encoder(encoder_deg)?;
         Ok(self.a4 * (theta4 - p.theta2).sin() / (self.a3 * (p.theta3 - p.theta2).sin()))
     }
 
@@ -271,6 +250,19 @@ impl FourBar {
 
     /// Eq. 2–6: the pose for a rocker angle θ4 (rad) on the configured branch, or the
     /// (negative) discriminant A² + B² − C², mm⁴, when the loop does not close.
+    /// θ4 and the pose solved from an encoder reading, or why there is none.
+    fn pose_at_encoder(&self, encoder_deg: f64) -> Result<(f64, Pose), KinematicsError> {
+        let theta4 = self.theta4_from_encoder(encoder_deg)?;
+        let pose = self
+            .pose(theta4)
+            .map_err(|d| KinematicsError::DoesNotClose {
+                what: "encoder",
+                angle_deg: encoder_deg,
+                discriminant_mm4: d,
+            })?;
+        Ok((theta4, pose))
+    }
+
     fn pose(&self, theta4: f64) -> Result<Pose, f64> {
         let (s4, c4) = theta4.sin_cos();
         // O_A = (0, 0), O_B = (a1, 0).
