@@ -99,14 +99,11 @@ struct Taps {
 impl Taps {
     fn drain(&self, rec: &mut Recorder, health: &mut HashMap<u32, Health>) -> Result<(), String> {
         let e = |e: ipc::IpcError| e.to_string();
-        // order matters for lockstep: the chain publishes encoder → reference → status → motor
-        // → plant, so draining in the reverse order can never see tick k of a later stage
-        // without tick k of the earlier ones
-        self.plant
-            .drain(|s| {
-                rec.plant.insert(s.header.tick, s);
-            })
-            .map_err(e)?;
+        // order matters for lockstep: the chain publishes plant k → encoder k → reference k →
+        // status k → motor k (→ plant k+1). Draining from the last stage back to the first means
+        // that once motor k has been taken, every earlier stage's tick k was already published
+        // and is taken by the drains that follow (the reverse order races: the whole chain can
+        // complete a tick between draining the plant and draining the motor)
         self.motor
             .drain(|s| {
                 rec.motor.insert(s.header.tick, s);
@@ -125,6 +122,11 @@ impl Taps {
         self.enc
             .drain(|s| {
                 rec.enc.insert(s.header.tick, s);
+            })
+            .map_err(e)?;
+        self.plant
+            .drain(|s| {
+                rec.plant.insert(s.header.tick, s);
             })
             .map_err(e)?;
         self.health
