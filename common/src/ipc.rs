@@ -412,6 +412,21 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
         Ok(n)
     }
 
+    /// Like [`Sub::drain`], and records each sample's age and arrival in `clock`.
+    pub fn drain_timed(
+        &self,
+        clock: &mut crate::timing::InputClock,
+        mut f: impl FnMut(T),
+    ) -> Result<usize, IpcError>
+    where
+        T: crate::msg::Stamped,
+    {
+        self.drain(|s| {
+            clock.on_sample(s.header().stamp_ns, crate::clock::now_ns());
+            f(s)
+        })
+    }
+
     /// Takes every queued sample and returns the newest.
     pub fn latest(&self) -> Result<Option<T>, IpcError> {
         let mut last = None;

@@ -27,6 +27,7 @@ pub mod msg;
 pub mod profile;
 pub mod service;
 pub mod signals;
+pub mod timing;
 pub mod topics;
 pub mod trajectory;
 pub mod validate;

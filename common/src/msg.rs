@@ -9,7 +9,9 @@ use iceoryx2::prelude::*;
 
 /// Common header of every sample.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::Header/v1")]
 pub struct Header {
     /// Per-publisher sequence number, starting at 0 when the publisher starts.
@@ -34,7 +36,9 @@ pub mod encoder_status {
 
 /// `polyknee/encoder`: one AMT203-V reading converted through the linkage and eq. 10.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::EncoderSample/v1")]
 pub struct EncoderSample {
     /// Header; `tick` is the control tick this reading was taken at.
@@ -53,7 +57,9 @@ pub struct EncoderSample {
 
 /// `polyknee/reference`: the planner's reference for one tick.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::ReferenceSample/v1")]
 pub struct ReferenceSample {
     /// Header; `tick` matches the encoder sample this reference was made for.
@@ -104,7 +110,9 @@ impl MotorMode {
 
 /// `polyknee/motor/command`: the controller's speed command (one publisher only).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::MotorCommand/v1")]
 pub struct MotorCommand {
     /// Header; `tick` is the encoder tick the command was computed from.
@@ -154,7 +162,9 @@ pub mod drive_state {
 
 /// `polyknee/motor/state`: what the drive reports after applying a command for one period.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::MotorState/v1")]
 pub struct MotorState {
     /// Header; `tick` is the tick of the command that was applied.
@@ -177,7 +187,9 @@ pub struct MotorState {
 
 /// `polyknee/plant/state`: the simulated EHA and leg (ground truth, simulation only).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::PlantState/v2")]
 pub struct PlantState {
     /// Header; `tick` is the tick at which this state holds.
@@ -248,7 +260,9 @@ pub mod controller_flags {
 
 /// `polyknee/controller/status`: internals of the control law for one tick.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::ControllerStatus/v2")]
 pub struct ControllerStatus {
     /// Header.
@@ -338,8 +352,10 @@ pub mod service_state {
 
 /// `polyknee/health`: heartbeat and counters of one service.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("polyknee::Health/v1")]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
+#[type_name("polyknee::Health/v2")]
 pub struct Health {
     /// Header; `tick` is the last tick the service handled.
     pub header: Header,
@@ -357,6 +373,9 @@ pub struct Health {
     pub published: u64,
     /// Faults (rejected inputs, implausible readings) so far.
     pub faults: u64,
+    /// Timing of the service's subscribed data topics (sample age, deadline slack, misses);
+    /// unused slots have `topic == 0`.
+    pub inputs: [crate::timing::InputHealth; 2],
 }
 
 /// Commands of [`RunControl::command`].
@@ -371,7 +390,9 @@ pub mod run_command {
 
 /// `polyknee/run/control`: the supervisor's start/stop and lockstep flow control.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::RunControl/v2")]
 pub struct RunControl {
     /// Header.
@@ -395,7 +416,9 @@ pub struct RunControl {
 
 /// `polyknee/arm`: a request to arm (1) or disarm (0) the running graph (`polyknee arm`).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+)]
 #[type_name("polyknee::ArmRequest/v1")]
 pub struct ArmRequest {
     /// Header.
@@ -423,6 +446,34 @@ macro_rules! impl_has_header {
     )*};
 }
 impl_has_header!(
+    EncoderSample,
+    ReferenceSample,
+    MotorCommand,
+    MotorState,
+    PlantState,
+    ControllerStatus,
+    Health,
+    RunControl,
+    ArmRequest
+);
+
+/// A message with a [`Header`] (every payload of a data topic).
+pub trait Stamped {
+    /// The sample's header.
+    fn header(&self) -> &Header;
+}
+
+macro_rules! stamped {
+    ($($t:ty),*) => {
+        $(impl Stamped for $t {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        })*
+    };
+}
+
+stamped!(
     EncoderSample,
     ReferenceSample,
     MotorCommand,

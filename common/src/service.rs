@@ -50,6 +50,8 @@ pub struct Counters {
     pub published: u64,
     /// Rejected or faulty inputs.
     pub faults: u64,
+    /// Timing of up to two subscribed topics (see [`crate::timing`]).
+    pub inputs: [crate::timing::InputHealth; 2],
 }
 
 /// Profile, domain, node and the health/run-control ports of one service process.
@@ -107,6 +109,7 @@ impl ServiceContext {
             deadline_misses: self.counters.deadline_misses,
             published: self.counters.published,
             faults: self.counters.faults,
+            inputs: self.counters.inputs,
         };
         if let Err(e) = self.health.publish(h) {
             tracing::warn!("{}: heartbeat not sent: {e}", self.id.name());

@@ -9,6 +9,7 @@ use polyknee_common::msg::{
     EncoderSample, ReferenceSample, ServiceId, controller_state, service_state,
 };
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 
 use crate::core::ControllerCore;
@@ -54,6 +55,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     if let Some(at) = nan_at_s {
         tracing::warn!("controller: injected fault armed: NaN speed commands from t = {at} s");
     }
+    let mut enc_clock = InputClock::new(&topics::ENCODER, period);
+    let mut ref_clock = InputClock::new(&topics::REFERENCE, period);
+    // the first sample is due one period after the start time
+    let first_due_ns = now_ns().max(start.start_ns + ctx.profile.run.period_ns());
+    enc_clock.arm(first_due_ns);
+    ref_clock.arm(first_due_ns);
     let mut latest_enc: Option<EncoderSample> = None;
     let mut refs: VecDeque<ReferenceSample> = VecDeque::new();
     let mut last_done: Option<u64> = None;
@@ -63,8 +70,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         encoder.consume_events();
         reference.consume_events();
         run.consume_events();
-        encoder.drain(|s| latest_enc = Some(s))?;
-        reference.drain(|r| {
+        encoder.drain_timed(&mut enc_clock, |s| latest_enc = Some(s))?;
+        reference.drain_timed(&mut ref_clock, |r| {
             refs.push_back(r);
             if refs.len() > 64 {
                 refs.pop_front();
@@ -100,6 +107,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             status.publish(st)?;
             last_input_ns = now_ns();
         }
+        if !lockstep {
+            let now = now_ns();
+            enc_clock.check(now);
+            ref_clock.check(now);
+        }
+        ctx.counters.inputs = [enc_clock.health(), ref_clock.health()];
         ctx.counters.faults = core.faults();
         ctx.heartbeat(last_done.unwrap_or(0), service_state::RUNNING);
         let timeout = if lockstep {

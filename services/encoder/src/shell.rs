@@ -7,6 +7,7 @@ use polyknee_common::ipc;
 use polyknee_common::msg::{PlantState, RunControl, ServiceId, service_state};
 use polyknee_common::profile::EncoderBackend as Backend;
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 
 use crate::backend::{EncoderBackend, SimEncoder};
@@ -201,6 +202,14 @@ fn sample(
     s
 }
 
+/// Timing of the simulated plant's state (the encoder's truth in simulation profiles).
+fn plant_clock(ctx: &ServiceContext) -> InputClock {
+    InputClock::new(
+        &topics::PLANT_STATE,
+        Duration::from_nanos(ctx.profile.run.period_ns()),
+    )
+}
+
 fn lockstep(
     ctx: &mut ServiceContext,
     core: &mut EncoderCore,
@@ -219,10 +228,11 @@ fn lockstep(
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let mut last_tick = None;
     let mut pending = Vec::new();
+    let mut plant_clock = plant_clock(ctx);
     loop {
         plant.consume_events();
         run.consume_events();
-        plant.drain(|s| pending.push(s))?;
+        plant.drain_timed(&mut plant_clock, |s| pending.push(s))?;
         for s in pending.drain(..) {
             if last_tick.is_some_and(|t| s.header.tick <= t) {
                 continue;
@@ -233,6 +243,7 @@ fn lockstep(
             publisher.publish(out)?;
             ctx.counters.published += 1;
         }
+        ctx.counters.inputs[0] = plant_clock.health();
         ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
         if ctx.should_stop() || !ipc::wait(&ws, Duration::from_millis(100))? {
             break;
@@ -253,6 +264,8 @@ fn real_time(
     let mut faults = Faults::new(&ctx.profile);
     let period = ctx.profile.run.period_ns();
     let mut tick = now_ns().saturating_sub(start.start_ns) / period;
+    let mut plant_clock = plant_clock(ctx);
+    let mut truth = None;
     loop {
         tick += 1;
         let due = start.start_ns + tick * period;
@@ -264,9 +277,11 @@ fn real_time(
             ctx.counters.deadline_misses += late;
             tick += late;
         }
-        if let Some(s) = plant.latest()? {
-            backend.set_truth(s.encoder_deg);
+        plant.drain_timed(&mut plant_clock, |s| truth = Some(s.encoder_deg))?;
+        if let Some(deg) = truth.take() {
+            backend.set_truth(deg);
         }
+        ctx.counters.inputs[0] = plant_clock.health();
         let out = sample(tick, core, backend, &mut faults, ctx);
         publisher.publish(out)?;
         ctx.counters.published += 1;

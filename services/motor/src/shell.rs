@@ -8,6 +8,7 @@ use polyknee_common::ipc;
 use polyknee_common::msg::{MotorCommand, ServiceId, service_state};
 use polyknee_common::profile::{CanTransportKind, MotorBackend as Backend};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 
 use crate::backend::{MotorBackend, SimMotor};
@@ -113,11 +114,21 @@ fn run_with<B: MotorBackend>(
     let mut latest_ns = now_ns();
     let mut last_update_ns = now_ns();
     let mut pending = Vec::new();
+    let period = Duration::from_nanos(period_ns);
+    let mut cmd_clock = InputClock::with_deadline(
+        topics::MOTOR_COMMAND.name,
+        Duration::from_nanos(deadline_ns),
+    );
+    let mut enc_clock = InputClock::new(&topics::ENCODER, period);
+    // the first sample is due one period after the start time
+    let first_due_ns = now_ns().max(start.start_ns + period_ns);
+    cmd_clock.arm(first_due_ns);
+    enc_clock.arm(first_due_ns);
     loop {
         commands.consume_events();
         run.consume_events();
-        commands.drain(|c| pending.push(c))?;
-        encoder.drain(|e| {
+        commands.drain_timed(&mut cmd_clock, |c| pending.push(c))?;
+        encoder.drain_timed(&mut enc_clock, |e| {
             if e.status == polyknee_common::msg::encoder_status::OK {
                 knee = Some((e.header.tick, e.knee_deg));
             }
@@ -155,6 +166,12 @@ fn run_with<B: MotorBackend>(
             state.publish(s)?;
             ctx.counters.published += 1;
         }
+        if !lockstep {
+            let now = now_ns();
+            cmd_clock.check(now);
+            enc_clock.check(now);
+        }
+        ctx.counters.inputs = [cmd_clock.health(), enc_clock.health()];
         ctx.counters.faults = core.guard.rejected + core.guard.rom_holds;
         ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
         let timeout = if lockstep {

@@ -5,6 +5,7 @@ use std::time::Duration;
 use polyknee_common::ipc;
 use polyknee_common::msg::{ServiceId, service_state};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 
 use crate::core::PlannerCore;
@@ -32,10 +33,14 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let deadline = topics::ENCODER.deadline(Duration::from_nanos(ctx.profile.run.period_ns()));
     let mut last_tick: Option<u64> = None;
     let mut ticks = Vec::new();
+    let mut enc_clock = InputClock::new(
+        &topics::ENCODER,
+        Duration::from_nanos(ctx.profile.run.period_ns()),
+    );
     loop {
         encoder.consume_events();
         run.consume_events();
-        encoder.drain(|s| ticks.push(s.header.tick))?;
+        encoder.drain_timed(&mut enc_clock, |s| ticks.push(s.header.tick))?;
         for tick in ticks.drain(..) {
             if last_tick.is_some_and(|t| tick <= t) {
                 continue;
@@ -44,6 +49,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             publisher.publish(core.reference(tick))?;
             ctx.counters.published += 1;
         }
+        ctx.counters.inputs[0] = enc_clock.health();
         ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
         if ctx.should_stop() || !ipc::wait(&ws, deadline.max(Duration::from_millis(100)))? {
             break;

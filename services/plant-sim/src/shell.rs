@@ -6,6 +6,7 @@ use polyknee_common::clock::{now_ns, sleep_until_ns};
 use polyknee_common::ipc;
 use polyknee_common::msg::{MotorState, RunControl, ServiceId, service_state};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 
 use crate::amt203_server::Amt203Server;
@@ -106,6 +107,14 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     }
 }
 
+/// Timing of the motor state, the plant's input.
+fn motor_clock(ctx: &ServiceContext) -> InputClock {
+    InputClock::new(
+        &topics::MOTOR_STATE,
+        Duration::from_nanos(ctx.profile.run.period_ns()),
+    )
+}
+
 fn lockstep(
     ctx: &mut ServiceContext,
     start: &RunControl,
@@ -136,10 +145,11 @@ fn lockstep(
     devices.update(core, &mut s0);
     publisher.publish(s0)?;
     let mut pending = Vec::new();
+    let mut motor_clock = motor_clock(ctx);
     loop {
         motor.consume_events();
         run.consume_events();
-        motor.drain(|m| pending.push(m))?;
+        motor.drain_timed(&mut motor_clock, |m| pending.push(m))?;
         for m in pending.drain(..) {
             if m.header.tick == tick && tick < end_tick {
                 match &devices.drive {
@@ -165,6 +175,7 @@ fn lockstep(
                 ctx.send_health(tick, service_state::DONE);
             }
         }
+        ctx.counters.inputs[0] = motor_clock.health();
         let state = if published_tick >= end_tick {
             service_state::DONE
         } else {
@@ -194,18 +205,22 @@ fn real_time(
     let mut speed = 0.0;
     let mut last_motor_ns = now_ns();
     let watchdog_ns = u64::from(ctx.profile.drive.consumer_heartbeat_ms) * 1_000_000;
+    let mut motor_clock = motor_clock(ctx);
+    motor_clock.arm(now_ns());
     loop {
         tick += 1;
         sleep_until_ns((start.start_ns + tick * period).saturating_sub(period / 2));
         match &devices.drive {
             Some(d) => {
-                let _ = motor.latest()?;
+                motor.drain_timed(&mut motor_clock, |_| {})?;
                 speed = core.advance_with_motor(period_s, d.velocity_command_rpm());
             }
             None => {
                 // the model-level drive has the real one's watchdog: with no motor state for
                 // `drive.consumer_heartbeat_ms` (the motor service is dead) it ramps to a stop
-                let end_speed = match motor.latest()? {
+                let mut latest = None;
+                motor.drain_timed(&mut motor_clock, |m| latest = Some(m))?;
+                let end_speed = match latest {
                     Some(m) => {
                         last_motor_ns = now_ns();
                         m.speed_rpm
@@ -220,6 +235,8 @@ fn real_time(
                 speed = end_speed;
             }
         }
+        motor_clock.check(now_ns());
+        ctx.counters.inputs[0] = motor_clock.health();
         let mut st = core.state(tick);
         devices.update(core, &mut st);
         publisher.publish(st)?;

@@ -148,10 +148,55 @@ pub struct Summary {
     pub frozen_encoder_periods: usize,
     /// Largest true knee angle reached, degrees (NaN without plant-sim).
     pub max_true_knee_deg: f64,
+    /// Per service and subscribed topic: sample age, deadline slack and misses (last heartbeat).
+    pub inputs: Vec<InputTiming>,
+    /// The motor service's last state after STOP was a commanded hold (or disabled drive).
+    pub shutdown_hold_confirmed: bool,
     /// Wall-clock time of the run, s.
     pub wall_s: f64,
     /// Simulated seconds per wall second.
     pub sim_speed: f64,
+}
+
+/// Timing of one subscribed topic of one service, from its last heartbeat.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct InputTiming {
+    /// The reading service.
+    pub service: String,
+    /// The topic.
+    pub topic: String,
+    /// Samples taken.
+    pub samples: u64,
+    /// Deadline of the topic, µs.
+    pub deadline_us: u32,
+    /// Deadlines passed without a sample (real time only).
+    pub misses: u32,
+    /// Age of the last sample when taken, µs.
+    pub age_last_us: u32,
+    /// Largest age, µs.
+    pub age_max_us: u32,
+    /// Smallest deadline slack (deadline − gap between samples), µs; `None` before two samples.
+    pub slack_min_us: Option<i32>,
+}
+
+impl InputTiming {
+    /// The figures of `h` for `service` (unused slots give nothing).
+    pub fn from_health(
+        service: &str,
+        h: &polyknee_common::timing::InputHealth,
+    ) -> Option<InputTiming> {
+        let topic = polyknee_common::timing::TOPIC_NAMES.get(h.topic as usize)?;
+        (h.topic != 0).then(|| InputTiming {
+            service: service.to_string(),
+            topic: topic.to_string(),
+            samples: h.samples,
+            deadline_us: h.deadline_us,
+            misses: h.misses,
+            age_last_us: h.age_last_us,
+            age_max_us: h.age_max_us,
+            slack_min_us: (h.slack_min_us != i32::MAX).then_some(h.slack_min_us),
+        })
+    }
 }
 
 /// Error statistics of `rows` over t ≥ `from_s`: (max |e|, RMS e) of measured and true error.
@@ -218,6 +263,34 @@ impl Summary {
         };
         line("deadline misses", format!("{}{by}", self.deadline_misses));
         line("rejected commands", self.rejected_commands.to_string());
+        let worst = self.inputs.iter().max_by_key(|i| i.age_max_us);
+        if let Some(w) = worst {
+            let slack = self
+                .inputs
+                .iter()
+                .filter_map(|i| i.slack_min_us.map(|s| (s, i)))
+                .min_by_key(|(s, _)| *s);
+            let slack = slack.map_or(String::new(), |(s, i)| {
+                format!(", min slack {s} us ({} <- {})", i.service, i.topic)
+            });
+            line(
+                "sample age",
+                format!(
+                    "max {} us ({} <- {}){slack}",
+                    w.age_max_us, w.service, w.topic
+                ),
+            );
+        }
+        if self.mode != "batch" {
+            line(
+                "shutdown",
+                if self.shutdown_hold_confirmed {
+                    "actuator left in hold".to_string()
+                } else {
+                    "hold NOT confirmed (see the event log)".to_string()
+                },
+            );
+        }
         line(
             "wall time",
             format!("{:.2} s ({:.1}x real time)", self.wall_s, self.sim_speed),
@@ -239,6 +312,10 @@ pub struct RunFacts {
     pub faults_by_service: std::collections::BTreeMap<String, u64>,
     /// Restarts per service.
     pub restarts_by_service: std::collections::BTreeMap<String, u64>,
+    /// Per-topic timing from the last heartbeats.
+    pub inputs: Vec<InputTiming>,
+    /// The motor's last state after STOP was a commanded hold.
+    pub shutdown_hold_confirmed: bool,
     /// Wall-clock time, s.
     pub wall_s: f64,
 }
@@ -284,6 +361,8 @@ impl Summary {
                 .map(|r| r.true_knee_deg)
                 .filter(|k| k.is_finite())
                 .fold(f64::NAN, f64::max),
+            inputs: facts.inputs,
+            shutdown_hold_confirmed: facts.shutdown_hold_confirmed,
             wall_s: facts.wall_s,
             sim_speed: if facts.wall_s > 0.0 {
                 duration_s / facts.wall_s

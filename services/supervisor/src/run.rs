@@ -9,7 +9,7 @@ use polyknee_common::clock::now_ns;
 use polyknee_common::ipc::{self, Domain, Sub};
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Header, Health, MotorState, PlantState, ReferenceSample,
-    RunControl, ServiceId, run_command, service_state,
+    RunControl, ServiceId, drive_state, run_command, service_state,
 };
 use polyknee_common::profile::{Arming, Profile, RestartPolicy};
 use polyknee_common::topics;
@@ -551,6 +551,47 @@ fn run_inner(
     let rejected_commands = health
         .get(&(ServiceId::Motor as u32))
         .map_or(0, |h| h.faults);
+    let inputs: Vec<crate::record::InputTiming> = health
+        .values()
+        .filter_map(|h| ServiceId::from_u32(h.service).map(|id| (id, h)))
+        .flat_map(|(id, h)| {
+            h.inputs
+                .iter()
+                .filter_map(move |i| crate::record::InputTiming::from_health(id.name(), i))
+        })
+        .collect();
+    // ordered shutdown: the motor service's last word must be a commanded hold (or a disabled
+    // drive), whether it left on STOP or at the end of the run
+    let last_motor = rec
+        .motor
+        .values()
+        .max_by_key(|m| m.header.stamp_ns)
+        .copied();
+    let shutdown_hold_confirmed = match last_motor {
+        Some(m) if matches!(m.drive_state, drive_state::HOLDING | drive_state::DISABLED) => {
+            events.push(format!(
+                "actuator commanded to hold: last motor state {} (speed {:.1} rpm, ramping to 0 at the acceleration limit)",
+                if m.drive_state == drive_state::HOLDING {
+                    "HOLDING"
+                } else {
+                    "DISABLED"
+                },
+                m.speed_rpm
+            ));
+            true
+        }
+        Some(m) => {
+            events.push(format!(
+                "WARNING: the motor's last state was drive state {} at {:.1} rpm, not a hold",
+                m.drive_state, m.speed_rpm
+            ));
+            false
+        }
+        None => {
+            events.push("WARNING: no motor state at the end of the run: hold not confirmed".into());
+            false
+        }
+    };
     let mut rows = std::mem::take(&mut rec.rows);
     if !lockstep {
         let limit = profile.run.duration_s + 1e-9;
@@ -562,6 +603,8 @@ fn run_inner(
         rejected_commands,
         faults_by_service,
         restarts_by_service: restarts,
+        inputs,
+        shutdown_hold_confirmed,
         wall_s,
     };
     let summary = Summary::new(profile, &rows, facts);
