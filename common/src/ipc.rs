@@ -419,7 +419,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
         mut f: impl FnMut(T),
     ) -> Result<usize, IpcError>
     where
-        T: crate::msg::Stamped,
+        T: HasHeader,
     {
         self.drain(|s| {
             clock.on_sample(s.header().stamp_ns, crate::clock::now_ns());

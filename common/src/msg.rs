@@ -309,11 +309,14 @@ pub enum ServiceId {
     Planner = 4,
     /// polyknee-plant-sim
     PlantSim = 5,
+    /// polyknee-recorder
+    Recorder = 6,
 }
 
 impl ServiceId {
     /// All services, in start order.
-    pub const ALL: [ServiceId; 5] = [
+    pub const ALL: [ServiceId; 6] = [
+        ServiceId::Recorder,
         ServiceId::PlantSim,
         ServiceId::Motor,
         ServiceId::Encoder,
@@ -328,6 +331,7 @@ impl ServiceId {
             ServiceId::Controller => "controller",
             ServiceId::Planner => "planner",
             ServiceId::PlantSim => "plant-sim",
+            ServiceId::Recorder => "recorder",
         }
     }
     /// Decodes a wire value.
@@ -454,33 +458,69 @@ impl_has_header!(
     ControllerStatus,
     Health,
     RunControl,
-    ArmRequest
+    ArmRequest,
+    EventLog
 );
 
-/// A message with a [`Header`] (every payload of a data topic).
-pub trait Stamped {
-    /// The sample's header.
-    fn header(&self) -> &Header;
+/// Severity of an [`EventLog`] entry (Foxglove `Log` levels).
+pub mod event_level {
+    /// Information.
+    pub const INFO: u32 = 2;
+    /// Warning.
+    pub const WARNING: u32 = 3;
+    /// Error.
+    pub const ERROR: u32 = 4;
 }
 
-macro_rules! stamped {
-    ($($t:ty),*) => {
-        $(impl Stamped for $t {
-            fn header(&self) -> &Header {
-                &self.header
-            }
-        })*
-    };
+/// Longest event text carried by an [`EventLog`], bytes (longer texts are cut at a char
+/// boundary).
+pub const EVENT_TEXT_BYTES: usize = 240;
+
+/// `polyknee/events`: one line of the supervisor's event log (start, ready, restart, stop ...).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("polyknee::EventLog/v1")]
+pub struct EventLog {
+    /// Header.
+    pub header: Header,
+    /// One of [`event_level`].
+    pub level: u32,
+    /// Bytes of `text` in use.
+    pub len: u32,
+    /// UTF-8 text, `len` bytes.
+    pub text: [u8; EVENT_TEXT_BYTES],
 }
 
-stamped!(
-    EncoderSample,
-    ReferenceSample,
-    MotorCommand,
-    MotorState,
-    PlantState,
-    ControllerStatus,
-    Health,
-    RunControl,
-    ArmRequest
-);
+impl Default for EventLog {
+    fn default() -> Self {
+        Self {
+            header: Header::default(),
+            level: event_level::INFO,
+            len: 0,
+            text: [0; EVENT_TEXT_BYTES],
+        }
+    }
+}
+
+impl EventLog {
+    /// An entry of `level` with `text` (cut to [`EVENT_TEXT_BYTES`] at a char boundary).
+    pub fn new(level: u32, text: &str) -> Self {
+        let mut end = text.len().min(EVENT_TEXT_BYTES);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut e = Self {
+            level,
+            len: end as u32,
+            ..Self::default()
+        };
+        e.text[..end].copy_from_slice(&text.as_bytes()[..end]);
+        e
+    }
+
+    /// The text (invalid UTF-8 is replaced).
+    pub fn text(&self) -> String {
+        let n = (self.len as usize).min(EVENT_TEXT_BYTES);
+        String::from_utf8_lossy(&self.text[..n]).into_owned()
+    }
+}

@@ -56,6 +56,54 @@ pub struct Profile {
     pub inject: InjectConfig,
     /// Restart policy of each service.
     pub supervisor: SupervisorConfig,
+    /// The MCAP recording of a run.
+    pub recorder: RecorderConfig,
+}
+
+/// `[recorder]`: where and how `polyknee run` records (polyknee-recorder, MCAP).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderConfig {
+    /// Record the run (`--no-record` turns it off).
+    pub enabled: bool,
+    /// Directory of the run directories `<dir>/<timestamp>/`, relative to the working
+    /// directory.
+    pub dir: String,
+    /// Bounded disk use: before a run, the oldest run directories under `dir` are removed
+    /// until they use at most this many MiB together.
+    pub max_total_mib: u64,
+    /// Uncompressed chunk size of the MCAP file, KiB: a killed recorder loses at most the chunk
+    /// being written.
+    pub chunk_kib: u64,
+    /// Write a PNG plot (`polyknee plot`) at the end of the run.
+    pub plot: bool,
+}
+
+impl Default for RecorderConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            dir: "runs".into(),
+            max_total_mib: 2048,
+            chunk_kib: 256,
+            plot: true,
+        }
+    }
+}
+
+impl RecorderConfig {
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        if self.dir.trim().is_empty() {
+            return Err(crate::validate::relation_error(
+                p,
+                "dir",
+                format!("{:?}", self.dir),
+                "a directory such as \"runs\"",
+            ));
+        }
+        check_range_u64(p, "max_total_mib", self.max_total_mib, 1, 1 << 30, "MiB")?;
+        check_range_u64(p, "chunk_kib", self.chunk_kib, 4, 65_536, "KiB")
+    }
 }
 
 /// When the supervisor restarts a service whose process ended during a run.
@@ -85,6 +133,8 @@ pub struct SupervisorConfig {
     pub planner: RestartPolicy,
     /// Policy of polyknee-plant-sim.
     pub plant_sim: RestartPolicy,
+    /// Policy of polyknee-recorder.
+    pub recorder: RestartPolicy,
     /// At most this many restarts of one service within `window_s`; then the run stops.
     pub max_restarts: u64,
     /// Window of `max_restarts`, s.
@@ -101,6 +151,7 @@ impl Default for SupervisorConfig {
             controller: RestartPolicy::OnFailure,
             planner: RestartPolicy::OnFailure,
             plant_sim: RestartPolicy::OnFailure,
+            recorder: RestartPolicy::OnFailure,
             max_restarts: 3,
             window_s: 60.0,
             backoff_ms: 50,
@@ -118,6 +169,7 @@ impl SupervisorConfig {
             Controller => self.controller,
             Planner => self.planner,
             PlantSim => self.plant_sim,
+            Recorder => self.recorder,
         }
     }
 
@@ -648,6 +700,7 @@ impl Profile {
         self.sim_encoder.validate("sim_encoder")?;
         self.inject.validate()?;
         self.supervisor.validate("supervisor")?;
+        self.recorder.validate("recorder")?;
         if self.run.lockstep && !self.services.plant_sim {
             return Err(crate::validate::relation_error(
                 "run",

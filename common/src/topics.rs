@@ -34,7 +34,7 @@ impl<T> Topic<T> {
         Self {
             name,
             max_publishers,
-            max_subscribers: 6,
+            max_subscribers: 8,
             history: 1,
             max_buffer: RECORDER_BUFFER,
             period_ticks: 1,
@@ -100,4 +100,14 @@ pub const ARM: Topic<ArmRequest> = Topic {
     period_ticks: 500,
     deadline_ticks: 5000,
     ..Topic::data("polyknee/arm", 4, 5000)
+};
+
+/// The supervisor's event log, for the recorder (one line per event).
+pub const EVENTS: Topic<EventLog> = Topic {
+    max_publishers: 2,
+    history: 0,
+    max_buffer: 256,
+    period_ticks: 500,
+    deadline_ticks: 5000,
+    ..Topic::data("polyknee/events", 2, 5000)
 };

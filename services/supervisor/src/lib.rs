@@ -15,5 +15,8 @@
 pub mod batch;
 pub mod bench;
 pub mod graph;
+pub mod plot;
 pub mod record;
 pub mod run;
+pub mod sweep;
+pub mod top;

@@ -244,6 +244,8 @@ fn graph_of(profile: &Profile) -> Vec<ServiceId> {
     ServiceId::ALL
         .into_iter()
         .filter(|s| *s != ServiceId::PlantSim || profile.services.plant_sim)
+        // the recorder joins the graph once `polyknee run` gives it a run directory
+        .filter(|s| *s != ServiceId::Recorder)
         .collect()
 }
 
