@@ -62,6 +62,12 @@ impl SimEncoder {
         }
     }
 
+    /// Forgets the plant's angle (the plant went silent): reads fail with
+    /// [`EncoderReadError::NoTruth`] until the next [`SimEncoder::set_truth`].
+    pub fn clear_truth(&mut self) {
+        self.truth_deg = None;
+    }
+
     fn next_u64(&mut self) -> u64 {
         // splitmix64
         self.rng = self.rng.wrapping_add(0x9E37_79B9_7F4A_7C15);

@@ -57,6 +57,13 @@ impl Source {
             s.set_truth(encoder_deg);
         }
     }
+    /// The simulated plant went silent: the model-level encoder has nothing to read (as a real
+    /// encoder whose link is gone), so the controller sees "no reading" and holds.
+    fn clear_truth(&mut self) {
+        if let Source::Sim(s) = self {
+            s.clear_truth();
+        }
+    }
     fn read_counts(&mut self) -> Result<u32, crate::backend::EncoderReadError> {
         match self {
             Source::Sim(s) => s.read_counts(),
@@ -280,6 +287,8 @@ fn real_time(
         plant.drain_timed(&mut plant_clock, |s| truth = Some(s.encoder_deg))?;
         if let Some(deg) = truth.take() {
             backend.set_truth(deg);
+        } else if !plant_clock.fresh(now_ns()) {
+            backend.clear_truth();
         }
         ctx.counters.inputs[0] = plant_clock.health();
         let out = sample(tick, core, backend, &mut faults, ctx);

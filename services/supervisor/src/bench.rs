@@ -127,6 +127,13 @@ pub struct FaultFigures {
     pub to_hold_p50_ms: f64,
     /// Maximum of the same, ms.
     pub to_hold_max_ms: f64,
+    /// The faulted service's last sample (its output topic) → the hold, ms: p50. The bound the
+    /// safety chain promises is 2 deadlines of that topic.
+    pub last_good_to_hold_p50_ms: f64,
+    /// Maximum of the same, ms.
+    pub last_good_to_hold_max_ms: f64,
+    /// Deadline of the faulted service's output topic, ms.
+    pub deadline_ms: f64,
     /// Fault → the restarted service READY, ms (kill only): p50 and max.
     pub restart_p50_ms: f64,
     /// Maximum of the same, ms.
@@ -166,11 +173,13 @@ pub fn faults(
         Fault::Kill(ServiceId::Planner),
         Fault::Kill(ServiceId::Controller),
         Fault::Kill(ServiceId::Motor),
+        Fault::Kill(ServiceId::PlantSim),
         Fault::Stop200ms(ServiceId::Controller),
     ];
     let mut out = Vec::new();
     for fault in list {
         let (mut hold, mut restart, mut recovery) = (Vec::new(), Vec::new(), Vec::new());
+        let mut from_good = Vec::new();
         let mut stale = 0;
         for i in 0..runs {
             let domain = format!("bf{}_{}_{}", std::process::id(), out.len(), i);
@@ -190,7 +199,7 @@ pub fn faults(
             let w = work.clone();
             let d = domain.clone();
             let observer =
-                std::thread::spawn(move || -> Option<(f64, Option<f64>, Option<f64>)> {
+                std::thread::spawn(move || -> Option<(f64, f64, Option<f64>, Option<f64>)> {
                     let dom = polyknee_common::ipc::Domain::new(&d).ok()?;
                     let t0 = std::time::Instant::now();
                     // wait for the graph (the pid file of the faulted service)
@@ -217,7 +226,9 @@ pub fn faults(
                     let health = dom
                         .subscriber(&node, &polyknee_common::topics::HEALTH, 256)
                         .ok()?;
+                    let mut output = output_stamps(&dom, &node, fault.service())?;
                     std::thread::sleep(Duration::from_millis(1500));
+                    let mut last_good_ns = output(u64::MAX);
                     let _ = motor.drain(|_| {});
                     let _ = health.drain(|_| {});
                     let mut last_rpm = None;
@@ -234,6 +245,11 @@ pub fn faults(
                     let (mut hold_ms, mut ready_ms, mut back_ms) = (None, None, None);
                     let end = std::time::Instant::now() + Duration::from_millis(1300);
                     while std::time::Instant::now() < end {
+                        // the faulted service's last sample before the fault (a restarted or
+                        // resumed instance publishes after it)
+                        if let Some(t) = output(fault_ns) {
+                            last_good_ns = Some(t);
+                        }
                         let _ = motor.drain(|m| {
                             let ms = m.header.stamp_ns.saturating_sub(fault_ns) as f64 / 1e6;
                             if m.header.stamp_ns > fault_ns {
@@ -275,15 +291,23 @@ pub fn faults(
                         });
                         std::thread::sleep(Duration::from_millis(1));
                     }
-                    hold_ms.map(|h| (h, ready_ms, back_ms))
+                    let h = hold_ms?;
+                    // the hold's own time, from the fault time and the hold offset
+                    let hold_ns = fault_ns + (h * 1e6) as u64;
+                    let from_good =
+                        last_good_ns.map_or(f64::NAN, |g| hold_ns.saturating_sub(g) as f64 / 1e6);
+                    Some((h, from_good, ready_ms, back_ms))
                 });
             let result = crate::run::run(&opts);
             let seen = observer.join().ok().flatten();
             if let Err(e) = result {
                 return Err(format!("{} run {i}: {e}", fault.name()));
             }
-            if let Some((h, r, b)) = seen {
+            if let Some((h, g, r, b)) = seen {
                 hold.push(h);
+                if g.is_finite() {
+                    from_good.push(g);
+                }
                 if let Some(r) = r {
                     restart.push(r);
                 }
@@ -301,6 +325,9 @@ pub fn faults(
             runs: hold.len(),
             to_hold_p50_ms: pct(&mut hold, 0.5),
             to_hold_max_ms: pct(&mut hold, 1.0),
+            last_good_to_hold_p50_ms: pct(&mut from_good, 0.5),
+            last_good_to_hold_max_ms: pct(&mut from_good, 1.0),
+            deadline_ms: output_deadline(base, fault.service()).as_secs_f64() * 1e3,
             restart_p50_ms: pct(&mut restart, 0.5),
             restart_max_ms: pct(&mut restart, 1.0),
             recovery_p50_ms: pct(&mut recovery, 0.5),
@@ -309,4 +336,57 @@ pub fn faults(
         });
     }
     Ok(out)
+}
+
+/// A closure giving the newest stamp (ns) not after its argument (ns) on the output topic of
+/// `id`, `None` when nothing new.
+fn output_stamps(
+    dom: &polyknee_common::ipc::Domain,
+    node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
+    id: polyknee_common::msg::ServiceId,
+) -> Option<Box<dyn FnMut(u64) -> Option<u64>>> {
+    use polyknee_common::msg::{HasHeader, ServiceId};
+    use polyknee_common::topics;
+    fn newest<T>(sub: polyknee_common::ipc::Sub<T>) -> Box<dyn FnMut(u64) -> Option<u64>>
+    where
+        T: HasHeader + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static,
+    {
+        Box::new(move |until_ns| {
+            let mut last = None;
+            let _ = sub.drain(|s| {
+                let t = s.header().stamp_ns;
+                if t <= until_ns {
+                    last = Some(t);
+                }
+            });
+            last
+        })
+    }
+    let n = topics::RECORDER_BUFFER;
+    Some(match id {
+        ServiceId::Encoder => newest(dom.subscriber(node, &topics::ENCODER, n).ok()?),
+        ServiceId::Planner => newest(dom.subscriber(node, &topics::REFERENCE, n).ok()?),
+        ServiceId::Controller => newest(dom.subscriber(node, &topics::MOTOR_COMMAND, n).ok()?),
+        ServiceId::Motor => newest(dom.subscriber(node, &topics::MOTOR_STATE, n).ok()?),
+        ServiceId::PlantSim => newest(dom.subscriber(node, &topics::PLANT_STATE, n).ok()?),
+        ServiceId::Recorder => newest(dom.subscriber(node, &topics::HEALTH, 256).ok()?),
+    })
+}
+
+/// Deadline of the output topic of `id` (for a dead motor service: the drive's watchdog).
+fn output_deadline(
+    p: &polyknee_common::profile::Profile,
+    id: polyknee_common::msg::ServiceId,
+) -> Duration {
+    use polyknee_common::msg::ServiceId;
+    use polyknee_common::topics;
+    let period = Duration::from_nanos(p.run.period_ns());
+    match id {
+        ServiceId::Encoder => topics::ENCODER.deadline(period),
+        ServiceId::Planner => topics::REFERENCE.deadline(period),
+        ServiceId::Controller => topics::MOTOR_COMMAND.deadline(period),
+        ServiceId::Motor => Duration::from_millis(u64::from(p.drive.consumer_heartbeat_ms)),
+        ServiceId::PlantSim => topics::PLANT_STATE.deadline(period),
+        ServiceId::Recorder => topics::HEALTH.deadline(period),
+    }
 }

@@ -51,8 +51,8 @@ enum Cmd {
 
 #[derive(Subcommand)]
 enum BenchCmd {
-    /// Repeat each fault (kill -9 of encoder, planner, controller, motor; SIGSTOP of the
-    /// controller) in real time and report fault → hold, restart and recovery times.
+    /// Repeat each fault (kill -9 of encoder, planner, controller, motor, plant-sim; SIGSTOP of
+    /// the controller) in real time and report fault → hold, restart and recovery times.
     Faults {
         /// Runs per fault.
         #[arg(long, default_value_t = 20)]
@@ -60,6 +60,12 @@ enum BenchCmd {
         /// Print JSON.
         #[arg(long)]
         json: bool,
+        /// Profile file (TOML); the built-in default profile when omitted.
+        #[arg(long)]
+        profile: Option<PathBuf>,
+        /// Override a profile value, e.g. `--set drive.consumer_heartbeat_ms=12` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
     /// EPOS4 driver ↔ simulated EPOS4 over cannelloni on 127.0.0.1: RPDO sent → TPDO received.
     CanLoopback {
@@ -261,19 +267,27 @@ fn main() -> ExitCode {
         Some(Cmd::Arm { domain }) => cmd_arm(domain, true),
         Some(Cmd::Disarm { domain }) => cmd_arm(domain, false),
         Some(Cmd::Bench {
-            which: BenchCmd::Faults { runs, json },
-        }) => Profile::load(None, &[]).map_err(|e| e.to_string()).and_then(|p| {
+            which:
+                BenchCmd::Faults {
+                    runs,
+                    json,
+                    profile,
+                    set,
+                },
+        }) => Profile::load(profile.as_deref(), &set).map_err(|e| e.to_string()).and_then(|p| {
             let figs = polyknee_supervisor::bench::faults(&p, runs)?;
             if json {
                 println!("{}", serde_json::to_string(&figs).unwrap_or_default());
             } else {
-                println!("| fault | runs | fault → hold p50 / max (ms) | restart p50 / max (ms) | recovery p50 / max (ms) | stale files |");
-                println!("|---|---|---|---|---|---|");
+                println!("| fault | runs | fault → hold p50 / max (ms) | last good sample → hold p50 / max (ms) | deadline (ms) | restart p50 / max (ms) | recovery p50 / max (ms) | stale files |");
+                println!("|---|---|---|---|---|---|---|---|");
                 for f in &figs {
                     println!(
-                        "| {} | {} | {:.1} / {:.1} | {:.0} / {:.0} | {:.0} / {:.0} | {} |",
-                        f.fault, f.runs, f.to_hold_p50_ms, f.to_hold_max_ms, f.restart_p50_ms,
-                        f.restart_max_ms, f.recovery_p50_ms, f.recovery_max_ms, f.stale_files
+                        "| {} | {} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} | {:.0} / {:.0} | {:.0} / {:.0} | {} |",
+                        f.fault, f.runs, f.to_hold_p50_ms, f.to_hold_max_ms,
+                        f.last_good_to_hold_p50_ms, f.last_good_to_hold_max_ms, f.deadline_ms,
+                        f.restart_p50_ms, f.restart_max_ms, f.recovery_p50_ms, f.recovery_max_ms,
+                        f.stale_files
                     );
                 }
             }
