@@ -17,18 +17,20 @@ const SIGKILL: i32 = 9;
 const SIGCONT: i32 = 18;
 const SIGSTOP: i32 = 19;
 
-fn kill_and_recover(service: &str) {
-    let s = disturb(service, |pid| signal(pid, SIGKILL));
+fn kill_and_recover(service: &str) -> String {
+    let (s, log) = disturb(service, |pid| signal(pid, SIGKILL));
     assert_eq!(s["restarts_by_service"][service], 1, "{service}: {s}");
     eprintln!(
         "kill -9 {service} at ~3 s: restarted once; max error over t >= 7.5 s {:.3} deg",
         s["max_abs_error_deg"]
     );
+    log
 }
 
 /// Runs 10 s in real time, applies `act` to `service`'s pid 3 s in, checks the run completes,
-/// tracking recovers (t >= 7.5 s) and nothing is left behind; returns the summary.
-fn disturb(service: &str, act: impl FnOnce(u32)) -> serde_json::Value {
+/// tracking recovers (t >= 7.5 s) and nothing is left behind; returns the summary and the
+/// service's log.
+fn disturb(service: &str, act: impl FnOnce(u32)) -> (serde_json::Value, String) {
     let _one_at_a_time = serial();
     let t = TestRun::new(&format!("rs_{}", service.replace('-', "")));
     let work = t.dir.join("work");
@@ -83,12 +85,13 @@ fn disturb(service: &str, act: impl FnOnce(u32)) -> serde_json::Value {
         "{service}: tracking did not recover: {max} deg\n{s}"
     );
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
-    s
+    let log = std::fs::read_to_string(work.join(format!("{service}.log"))).unwrap_or_default();
+    (s, log)
 }
 
 #[test]
 fn a_controller_stopped_for_200_ms_makes_the_motor_hold_then_tracking_recovers() {
-    let s = disturb("controller", |pid| {
+    let (s, _) = disturb("controller", |pid| {
         signal(pid, SIGSTOP);
         std::thread::sleep(Duration::from_millis(200));
         signal(pid, SIGCONT);
@@ -130,7 +133,12 @@ fn killed_motor_is_restarted_and_tracking_recovers() {
 
 #[test]
 fn killed_plant_sim_is_restarted_and_tracking_recovers() {
-    kill_and_recover("plant-sim");
+    let log = kill_and_recover("plant-sim");
+    // the new instance resumed the leg where the dead one left it (the world does not reset)
+    assert!(
+        log.contains("resuming the leg at rod length"),
+        "plant-sim did not resume the leg:\n{log}"
+    );
 }
 
 #[test]

@@ -22,14 +22,24 @@ impl PlantSimCore {
     /// The plant of the profile, at rest at the reference's start angle (no initial error,
     /// as in the paper's experiment), kept inside the soft limits of the range of motion.
     pub fn new(profile: &Profile) -> Result<Self, String> {
+        Self::resumed(profile, None)
+    }
+
+    /// Like [`PlantSimCore::new`], but at rest at `rod_mm` when given (a restarted plant-sim
+    /// resumes the leg where its predecessor left it: the world does not jump back to the
+    /// start). A non-finite `rod_mm` is ignored; the angle is kept inside the soft limits.
+    pub fn resumed(profile: &Profile, rod_mm: Option<f64>) -> Result<Self, String> {
         let fourbar = FourBar::new(&profile.kinematics).map_err(|e| format!("kinematics: {e}"))?;
-        let start_knee = Trajectory::new(&profile.planner)
-            .map_err(|e| format!("planner: {e}"))?
-            .start_knee_deg()
-            .clamp(
-                profile.safety.soft_min_knee_deg,
-                profile.safety.soft_max_knee_deg,
-            );
+        let start_knee = match rod_mm.filter(|r| r.is_finite()) {
+            Some(r) => knee_deg_from_rod_mm(r),
+            None => Trajectory::new(&profile.planner)
+                .map_err(|e| format!("planner: {e}"))?
+                .start_knee_deg(),
+        }
+        .clamp(
+            profile.safety.soft_min_knee_deg,
+            profile.safety.soft_max_knee_deg,
+        );
         let plant = EhaPlant::new(&profile.hydraulics, rod_mm_from_knee_deg(start_knee))
             .map_err(|e| format!("hydraulics: {e}"))?;
         let last_encoder_deg = fourbar.encoder_deg_from_knee_deg(start_knee).unwrap_or(0.0);

@@ -73,7 +73,24 @@ impl Devices {
 /// Runs the plant simulation until STOP or a signal.
 pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let mut ctx = ServiceContext::open(ServiceId::PlantSim, args)?;
-    let mut core = PlantSimCore::new(&ctx.profile).map_err(ServiceError::Model)?;
+    // a restarted plant-sim resumes the leg where the dead one left it (set by the supervisor)
+    let resume_rod_mm = match std::env::var(RESUME_ROD_ENV) {
+        Ok(v) => match v.trim().parse::<f64>() {
+            Ok(r) if r.is_finite() => {
+                tracing::warn!("plant-sim: restarted: resuming the leg at rod length {r:.3} mm");
+                Some(r)
+            }
+            _ => {
+                tracing::warn!(
+                    "plant-sim: ignoring {RESUME_ROD_ENV}={v:?} (not a rod length in mm); starting at the reference's start angle"
+                );
+                None
+            }
+        },
+        Err(_) => None,
+    };
+    let mut core =
+        PlantSimCore::resumed(&ctx.profile, resume_rod_mm).map_err(ServiceError::Model)?;
     let motor = ctx
         .domain
         .subscriber(&ctx.node, &topics::MOTOR_STATE, topics::CONTROL_BUFFER)?;
@@ -106,6 +123,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         )
     }
 }
+
+/// Environment variable with the rod length (mm) a restarted plant-sim resumes the leg at.
+pub const RESUME_ROD_ENV: &str = "POLYKNEE_PLANT_RESUME_ROD_MM";
 
 /// Timing of the motor state, the plant's input.
 fn motor_clock(ctx: &ServiceContext) -> InputClock {

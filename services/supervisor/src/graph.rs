@@ -45,6 +45,18 @@ pub fn spawn(
     domain: &str,
     log_dir: &Path,
 ) -> Result<ServiceProcess, String> {
+    spawn_with(id, profile, domain, log_dir, &[], &[])
+}
+
+/// [`spawn`] with extra arguments and environment variables.
+pub fn spawn_with(
+    id: ServiceId,
+    profile: &Path,
+    domain: &str,
+    log_dir: &Path,
+    args: &[String],
+    env: &[(&str, String)],
+) -> Result<ServiceProcess, String> {
     let exe = service_binary(id)?;
     let log = log_dir.join(format!("{}.log", id.name()));
     // appended: a restarted service's log follows its predecessor's
@@ -56,6 +68,8 @@ pub fn spawn(
     let child = Command::new(&exe)
         .arg("--profile")
         .arg(profile)
+        .args(args)
+        .envs(env.iter().map(|(k, v)| (*k, v.as_str())))
         .env(DOMAIN_ENV, domain)
         .stdin(Stdio::null())
         .stdout(Stdio::null())

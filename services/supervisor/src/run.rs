@@ -496,7 +496,18 @@ fn run_inner(
                 c.1 += h.faults;
             }
             std::thread::sleep(backoff);
-            *p = graph::spawn(id, resolved, &domain.prefix, &opts.work_dir)?;
+            // a new plant-sim resumes the leg where the dead one left it
+            let env: Vec<(&str, String)> =
+                match rec.plant.values().max_by_key(|st| st.header.stamp_ns) {
+                    Some(st) if id == ServiceId::PlantSim => {
+                        vec![(
+                            polyknee_plant_sim::shell::RESUME_ROD_ENV,
+                            st.rod_mm.to_string(),
+                        )]
+                    }
+                    _ => Vec::new(),
+                };
+            *p = graph::spawn_with(id, resolved, &domain.prefix, &opts.work_dir, &[], &env)?;
             history.push(Instant::now());
             *restarts.entry(id.name().to_string()).or_default() += 1;
         }
