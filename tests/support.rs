@@ -54,6 +54,7 @@ impl TestRun {
     pub fn polyknee(&self) -> Command {
         let mut c = Command::new(bin_dir().join("polyknee"));
         c.env("POLYKNEE_DOMAIN", &self.domain)
+            .env("POLYKNEE_RUNS_DIR", self.dir.join("runs"))
             .env("RUST_LOG", "warn")
             .current_dir(env!("CARGO_MANIFEST_DIR").to_string() + "/..");
         c

@@ -10,7 +10,15 @@ use iceoryx2::prelude::*;
 /// Common header of every sample.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::Header/v1")]
 pub struct Header {
@@ -37,7 +45,15 @@ pub mod encoder_status {
 /// `polyknee/encoder`: one AMT203-V reading converted through the linkage and eq. 10.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::EncoderSample/v1")]
 pub struct EncoderSample {
@@ -58,7 +74,15 @@ pub struct EncoderSample {
 /// `polyknee/reference`: the planner's reference for one tick.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::ReferenceSample/v1")]
 pub struct ReferenceSample {
@@ -111,7 +135,15 @@ impl MotorMode {
 /// `polyknee/motor/command`: the controller's speed command (one publisher only).
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::MotorCommand/v1")]
 pub struct MotorCommand {
@@ -163,7 +195,15 @@ pub mod drive_state {
 /// `polyknee/motor/state`: what the drive reports after applying a command for one period.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::MotorState/v1")]
 pub struct MotorState {
@@ -188,7 +228,15 @@ pub struct MotorState {
 /// `polyknee/plant/state`: the simulated EHA and leg (ground truth, simulation only).
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::PlantState/v2")]
 pub struct PlantState {
@@ -261,7 +309,15 @@ pub mod controller_flags {
 /// `polyknee/controller/status`: internals of the control law for one tick.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::ControllerStatus/v2")]
 pub struct ControllerStatus {
@@ -357,7 +413,15 @@ pub mod service_state {
 /// `polyknee/health`: heartbeat and counters of one service.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::Health/v2")]
 pub struct Health {
@@ -395,7 +459,15 @@ pub mod run_command {
 /// `polyknee/run/control`: the supervisor's start/stop and lockstep flow control.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::RunControl/v2")]
 pub struct RunControl {
@@ -421,7 +493,15 @@ pub struct RunControl {
 /// `polyknee/arm`: a request to arm (1) or disarm (0) the running graph (`polyknee arm`).
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::ArmRequest/v1")]
 pub struct ArmRequest {

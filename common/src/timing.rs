@@ -37,7 +37,15 @@ pub fn topic_index(name: &str) -> u32 {
 /// Timing figures of one subscribed topic, as carried in the heartbeat.
 #[repr(C)]
 #[derive(
-    Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, serde::Serialize, schemars::JsonSchema,
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
 )]
 #[type_name("polyknee::InputHealth/v1")]
 pub struct InputHealth {

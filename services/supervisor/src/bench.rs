@@ -194,6 +194,7 @@ pub fn faults(
                 profile,
                 work_dir: work.clone(),
                 progress: false,
+                record: None,
             };
             // the observer: its own node in the run's domain, in a thread of its own
             let w = work.clone();

@@ -10,6 +10,9 @@
 //! - [`graph`]: spawning, watching and stopping the service processes.
 //! - [`run::run`]: the `polyknee run` orchestration.
 //! - [`bench`]: benchmarks that print their figures.
+//! - [`rundir`]: run directories (`runs/<timestamp>-<profile>-<mode>/`) with bounded disk use.
+//! - [`replay`]: an MCAP recording back into rows; [`plot`]: PNG figures; [`sweep`]: the
+//!   frequency-response experiment; [`top`]: the live terminal view.
 #![warn(missing_docs)]
 
 pub mod batch;
@@ -17,6 +20,8 @@ pub mod bench;
 pub mod graph;
 pub mod plot;
 pub mod record;
+pub mod replay;
 pub mod run;
+pub mod rundir;
 pub mod sweep;
 pub mod top;

@@ -41,6 +41,12 @@ enum Cmd {
         #[command(subcommand)]
         which: BenchCmd,
     },
+    /// Draw a recording (run directory, .mcap or .csv) as a PNG: tracking and error (like the
+    /// paper's Fig. 12), motor speed with its limit, chamber pressures.
+    Plot(polyknee_supervisor::plot::PlotArgs),
+    /// The frequency-response experiment (the paper's Fig. 13): gain and phase per frequency,
+    /// the −3 dB frequency, a table, CSV and a Bode PNG.
+    Sweep(polyknee_supervisor::sweep::SweepArgs),
     /// Remove the shared memory and files a crashed run left in a domain.
     Clean {
         /// Domain (iceoryx2 prefix); default: the default profile's, or POLYKNEE_DOMAIN.
@@ -114,6 +120,12 @@ struct RunArgs {
     /// No progress line.
     #[arg(long, short)]
     quiet: bool,
+    /// Do not record (no recorder process, no run directory).
+    #[arg(long)]
+    no_record: bool,
+    /// Base directory of the run directories (overrides recorder.dir and POLYKNEE_RUNS_DIR).
+    #[arg(long)]
+    runs_dir: Option<PathBuf>,
 }
 
 fn load(args: &RunArgs) -> Result<Profile, String> {
@@ -167,23 +179,114 @@ fn cmd_run(args: &RunArgs) -> Result<(), String> {
         // SAFETY: single-threaded at this point; no other thread reads the environment.
         unsafe { std::env::set_var(polyknee_common::ipc::DOMAIN_ENV, d) };
     }
-    let work_dir = args.work_dir.clone().unwrap_or_else(|| {
-        std::env::temp_dir().join(format!("polyknee-run-{}", std::process::id()))
-    });
+    // the run directory: recording, plot, summary, event log, profile and the services' logs
+    let run_dir = if profile.recorder.enabled && !args.no_record {
+        let base = args
+            .runs_dir
+            .clone()
+            .or_else(|| std::env::var_os("POLYKNEE_RUNS_DIR").map(PathBuf::from))
+            .unwrap_or_else(|| PathBuf::from(&profile.recorder.dir));
+        let mode = if profile.run.lockstep {
+            "lockstep"
+        } else {
+            "rt"
+        };
+        let (dir, removed) = polyknee_supervisor::rundir::create(
+            &base,
+            &profile.name,
+            mode,
+            profile.recorder.max_total_mib,
+        )?;
+        for r in removed {
+            tracing::info!(
+                "removed old run {} (recorder.max_total_mib = {})",
+                r.display(),
+                profile.recorder.max_total_mib
+            );
+        }
+        Some(dir)
+    } else {
+        None
+    };
+    let work_dir = match (&args.work_dir, &run_dir) {
+        (Some(w), _) => w.clone(),
+        (None, Some(d)) => d.clone(),
+        (None, None) => std::env::temp_dir().join(format!("polyknee-run-{}", std::process::id())),
+    };
+    let plot = profile.recorder.plot;
     let opts = polyknee_supervisor::run::RunOptions {
         profile,
         work_dir: work_dir.clone(),
         progress: !args.quiet,
+        record: run_dir
+            .as_ref()
+            .map(|d| d.join(polyknee_supervisor::replay::MCAP_NAME)),
     };
     let out = polyknee_supervisor::run::run(&opts)?;
     for e in &out.events {
         tracing::info!("{e}");
     }
     outputs(args, &out.rows, &out.summary)?;
-    if args.work_dir.is_none() {
+    if let Some(dir) = &run_dir {
+        let json = serde_json::to_string_pretty(&out.summary).map_err(|e| e.to_string())?;
+        let summary = dir.join("summary.json");
+        std::fs::write(&summary, json + "\n")
+            .map_err(|e| format!("cannot write `{}`: {e}", summary.display()))?;
+        let log = dir.join("events.log");
+        std::fs::write(&log, out.events.join("\n") + "\n")
+            .map_err(|e| format!("cannot write `{}`: {e}", log.display()))?;
+        let mcap = dir.join(polyknee_supervisor::replay::MCAP_NAME);
+        println!("recording   {}", mcap.display());
+        if plot {
+            let png = dir.join("plot.png");
+            match plot_rows(&opts.profile, &out.rows, &png) {
+                Ok(()) => println!("plot        {}", png.display()),
+                Err(e) => eprintln!("polyknee: no plot: {e}"),
+            }
+        }
+        println!("run dir     {}", dir.display());
+    }
+    if args.work_dir.is_none() && run_dir.is_none() {
         let _ = std::fs::remove_dir_all(&work_dir);
     }
     Ok(())
+}
+
+/// Runs `profile` through the multi-process lockstep graph in a private domain (no recording);
+/// returns its rows (the sweep's cross-check).
+fn lockstep_rows(profile: &Profile) -> Result<Vec<polyknee_supervisor::record::Row>, String> {
+    static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let domain = format!("sweep{}_{n}", std::process::id());
+    let mut p = profile.clone();
+    p.run.lockstep = true;
+    p.run.domain = domain.clone();
+    // SAFETY: the sweep's checks run one after another on this thread; nothing else reads it.
+    unsafe { std::env::set_var(polyknee_common::ipc::DOMAIN_ENV, &domain) };
+    let work = std::env::temp_dir().join(format!("polyknee-{domain}"));
+    let opts = polyknee_supervisor::run::RunOptions {
+        profile: p,
+        work_dir: work.clone(),
+        progress: false,
+        record: None,
+    };
+    let out = polyknee_supervisor::run::run(&opts);
+    let _ = std::fs::remove_dir_all(&work);
+    out.map(|o| o.rows)
+}
+
+/// The tracking plot of `rows` into `png` (title: profile and controller).
+fn plot_rows(
+    profile: &Profile,
+    rows: &[polyknee_supervisor::record::Row],
+    png: &std::path::Path,
+) -> Result<(), String> {
+    use polyknee_supervisor::plot::{
+        DEFAULT_HEIGHT_PX, DEFAULT_WIDTH_PX, PlotData, motor_limit_rpm, render_png, titles,
+    };
+    let (title, subtitle) = titles(profile, rows);
+    let data = PlotData::from_rows(title, subtitle, rows, motor_limit_rpm(profile));
+    render_png(&data, png, DEFAULT_WIDTH_PX, DEFAULT_HEIGHT_PX).map_err(|e| e.to_string())
 }
 
 fn cmd_batch(args: &RunArgs) -> Result<(), String> {
@@ -264,6 +367,26 @@ fn main() -> ExitCode {
         Some(Cmd::Run(a)) => cmd_run(&a),
         Some(Cmd::Batch(a)) => cmd_batch(&a),
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
+        Some(Cmd::Plot(a)) => {
+            let read = |p: &std::path::Path| -> Result<Vec<polyknee_supervisor::record::Row>, String> {
+                let r = polyknee_supervisor::replay::load(p)?;
+                if r.truncated {
+                    eprintln!(
+                        "polyknee: {} was cut off (recorder killed?): plotting the {} rows up to its last complete chunk",
+                        r.mcap.display(),
+                        r.rows.len()
+                    );
+                }
+                Ok(r.rows)
+            };
+            polyknee_supervisor::plot::plot_main(&a, Some(&read)).map(|png| {
+                println!("plot written to {}", png.display());
+            })
+        }
+        Some(Cmd::Sweep(a)) => {
+            let lockstep = |p: &Profile| lockstep_rows(p);
+            polyknee_supervisor::sweep::sweep_main(&a, Some(&lockstep)).map(|_| ())
+        }
         Some(Cmd::Arm { domain }) => cmd_arm(domain, true),
         Some(Cmd::Disarm { domain }) => cmd_arm(domain, false),
         Some(Cmd::Bench {

@@ -9,7 +9,7 @@ use polyknee_common::clock::now_ns;
 use polyknee_common::ipc::{self, Domain, Sub};
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Header, Health, MotorState, PlantState, ReferenceSample,
-    RunControl, ServiceId, drive_state, run_command, service_state,
+    EventLog, RunControl, ServiceId, drive_state, event_level, run_command, service_state,
 };
 use polyknee_common::profile::{Arming, Profile, RestartPolicy};
 use polyknee_common::topics;
@@ -26,6 +26,8 @@ pub struct RunOptions {
     pub work_dir: PathBuf,
     /// Print progress to stderr.
     pub progress: bool,
+    /// Record the run with polyknee-recorder into this MCAP file (`None`: no recorder).
+    pub record: Option<PathBuf>,
 }
 
 /// What a finished run produced.
@@ -39,15 +41,17 @@ pub struct RunOutcome {
     pub events: Vec<String>,
 }
 
-struct Recorder {
-    enc: BTreeMap<u64, EncoderSample>,
-    reference: BTreeMap<u64, ReferenceSample>,
-    status: BTreeMap<u64, ControllerStatus>,
-    motor: BTreeMap<u64, MotorState>,
-    plant: BTreeMap<u64, PlantState>,
-    rows: Vec<Row>,
-    next_tick: u64,
-    period_s: f64,
+/// Joins the samples of each tick into a [`Row`] (the supervisor's live recorder; also used to
+/// turn an MCAP recording back into rows).
+pub(crate) struct Recorder {
+    pub(crate) enc: BTreeMap<u64, EncoderSample>,
+    pub(crate) reference: BTreeMap<u64, ReferenceSample>,
+    pub(crate) status: BTreeMap<u64, ControllerStatus>,
+    pub(crate) motor: BTreeMap<u64, MotorState>,
+    pub(crate) plant: BTreeMap<u64, PlantState>,
+    pub(crate) rows: Vec<Row>,
+    pub(crate) next_tick: u64,
+    pub(crate) period_s: f64,
 }
 
 fn latest_le<T: Copy>(m: &BTreeMap<u64, T>, k: u64) -> Option<T> {
@@ -55,9 +59,23 @@ fn latest_le<T: Copy>(m: &BTreeMap<u64, T>, k: u64) -> Option<T> {
 }
 
 impl Recorder {
+    /// An empty recorder for a control period of `period_s`.
+    pub(crate) fn new(period_s: f64) -> Self {
+        Self {
+            enc: BTreeMap::new(),
+            reference: BTreeMap::new(),
+            status: BTreeMap::new(),
+            motor: BTreeMap::new(),
+            plant: BTreeMap::new(),
+            rows: Vec::new(),
+            next_tick: 0,
+            period_s,
+        }
+    }
+
     /// Turns every tick up to `upto` into a row (ticks without encoder, reference or status
     /// sample are skipped: nothing was controlled there).
-    fn finalize(&mut self, upto: u64) {
+    pub(crate) fn finalize(&mut self, upto: u64) {
         while self.next_tick <= upto {
             let k = self.next_tick;
             if let (Some(e), Some(r), Some(s)) = (
@@ -240,13 +258,34 @@ pub fn alive_nodes(domain: &Domain) -> Option<String> {
     }
 }
 
-fn graph_of(profile: &Profile) -> Vec<ServiceId> {
+fn graph_of(opts: &RunOptions) -> Vec<ServiceId> {
     ServiceId::ALL
         .into_iter()
-        .filter(|s| *s != ServiceId::PlantSim || profile.services.plant_sim)
-        // the recorder joins the graph once `polyknee run` gives it a run directory
-        .filter(|s| *s != ServiceId::Recorder)
+        .filter(|s| *s != ServiceId::PlantSim || opts.profile.services.plant_sim)
+        .filter(|s| *s != ServiceId::Recorder || opts.record.is_some())
         .collect()
+}
+
+/// Starts `id`: the recorder gets its output file (a restarted one a file of its own, so the
+/// first recording is kept), a restarted plant-sim the leg's last rod length.
+fn spawn(
+    id: ServiceId,
+    opts: &RunOptions,
+    resolved: &std::path::Path,
+    domain: &Domain,
+    restart: usize,
+    env: &[(&str, String)],
+) -> Result<ServiceProcess, String> {
+    let mut args = Vec::new();
+    if let (ServiceId::Recorder, Some(path)) = (id, &opts.record) {
+        let out = if restart == 0 {
+            path.clone()
+        } else {
+            path.with_extension(format!("restart{restart}.mcap"))
+        };
+        args = vec!["--out".to_string(), out.display().to_string()];
+    }
+    graph::spawn_with(id, resolved, &domain.prefix, &opts.work_dir, &args, env)
 }
 
 fn run_inner(
@@ -278,27 +317,20 @@ fn run_inner(
         health: domain.subscriber(&node, &topics::HEALTH, 256).map_err(e)?,
     };
     let mut run_ctl = domain.publisher(&node, &topics::RUN_CONTROL).map_err(e)?;
+    let mut event_pub = domain.publisher(&node, &topics::EVENTS).map_err(e)?;
+    let mut events_sent = 0usize;
     let end_tick = profile.run.end_tick();
     run_ctl
         .publish(control(run_command::WAIT, lockstep, 0, end_tick, 0, false))
         .map_err(e)?;
 
-    let mut rec = Recorder {
-        enc: BTreeMap::new(),
-        reference: BTreeMap::new(),
-        status: BTreeMap::new(),
-        motor: BTreeMap::new(),
-        plant: BTreeMap::new(),
-        rows: Vec::new(),
-        next_tick: 0,
-        period_s: profile.run.period_s(),
-    };
+    let mut rec = Recorder::new(profile.run.period_s());
     let mut health: HashMap<u32, Health> = HashMap::new();
     let t_wall = Instant::now();
 
     // ordered start: each service must be READY before the next starts
-    for id in graph_of(profile) {
-        procs.push(graph::spawn(id, resolved, &domain.prefix, &opts.work_dir)?);
+    for id in graph_of(opts) {
+        procs.push(spawn(id, opts, resolved, domain, 0, &[])?);
         let t0 = Instant::now();
         loop {
             taps.drain(&mut rec, &mut health)?;
@@ -394,7 +426,7 @@ fn run_inner(
             })
             .map_err(e)?;
         // armed while requested and every service of the graph is up (READY or RUNNING)
-        let all_up = graph_of(profile).into_iter().all(|id| {
+        let all_up = graph_of(opts).into_iter().all(|id| {
             health.get(&(id as u32)).is_some_and(|h| {
                 h.state == service_state::READY
                     || h.state == service_state::RUNNING
@@ -411,7 +443,23 @@ fn run_inner(
             ));
             last_start_sent = Instant::now() - Duration::from_secs(1);
         }
-        let ack = rec.next_tick.saturating_sub(1);
+        // the recorder process must keep up too: its heartbeat's tick is what it has written
+        let ack = match health.get(&(ServiceId::Recorder as u32)) {
+            Some(h) if opts.record.is_some() && lockstep => {
+                rec.next_tick.saturating_sub(1).min(h.header.tick)
+            }
+            _ => rec.next_tick.saturating_sub(1),
+        };
+        // the event log goes to the recorder too
+        for line in &events[events_sent..] {
+            let level = if line.starts_with("WARNING") {
+                event_level::WARNING
+            } else {
+                event_level::INFO
+            };
+            let _ = event_pub.publish(EventLog::new(level, line));
+        }
+        events_sent = events.len();
         // lockstep flow control, and a periodic repeat so that a restarted service sees START
         // (history reaches a new subscriber only with the publisher's next send)
         if (lockstep && ack >= last_ack + 32)
@@ -507,7 +555,8 @@ fn run_inner(
                     }
                     _ => Vec::new(),
                 };
-            *p = graph::spawn_with(id, resolved, &domain.prefix, &opts.work_dir, &[], &env)?;
+            let n = restarts.get(id.name()).copied().unwrap_or(0) as usize + 1;
+            *p = spawn(id, opts, resolved, domain, n, &env)?;
             history.push(Instant::now());
             *restarts.entry(id.name().to_string()).or_default() += 1;
         }

@@ -1,0 +1,289 @@
+//! Wiring: every topic of the domain → [`McapRecorder`] → `--out PATH.mcap`.
+//!
+//! Records from the moment its ports are open (also while waiting for START), then waits on
+//! all topics at once. Each pass drains motor state → motor command → controller status →
+//! reference → encoder → plant state (the last link of a lockstep tick first, so every sample
+//! of an acknowledged tick is already queued), then health, events and run control. Its
+//! heartbeat's `header.tick` is the highest motor-state tick written: in lockstep the
+//! supervisor holds the plant to it, so no sample is lost. In real time it drains at most every
+//! 5 ms (queues hold 2048 samples, 4 s at 500 Hz): waking for every notification cost twice the
+//! CPU, and the recorder's receive ages (`/timing/recorder/<topic>`) include that wait. Leaves
+//! on STOP or SIGINT/SIGTERM after a final drain, and finishes the file; a chunk left open for
+//! 1 s is flushed, so a kill loses at most ~1 s or one chunk.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use iceoryx2::prelude::ZeroCopySend;
+use polyknee_common::clock::now_ns;
+use polyknee_common::ipc::{self, Sub};
+use polyknee_common::msg::{
+    ControllerStatus, EncoderSample, EventLog, Health, MotorCommand, MotorState, PlantState,
+    ReferenceSample, RunControl, ServiceId, service_state,
+};
+use polyknee_common::profile::Profile;
+use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
+use polyknee_common::timing::InputClock;
+use polyknee_common::topics;
+
+use crate::schema::Recorded;
+use crate::{McapRecorder, ProfileInfo, RecorderError};
+
+/// Arguments of `polyknee-recorder`.
+#[derive(Debug, Clone, clap::Parser)]
+#[command(
+    name = "polyknee-recorder",
+    version,
+    about = "Records every topic of a run into an MCAP file (Foxglove, PlotJuggler)"
+)]
+pub struct RecorderArgs {
+    /// Profile and overrides, as every service.
+    #[command(flatten)]
+    pub service: ServiceArgs,
+    /// The MCAP file to write (created or replaced).
+    #[arg(long, value_name = "PATH.mcap")]
+    pub out: PathBuf,
+}
+
+/// Motor-state ticks between two acknowledging heartbeats.
+const ACK_STEP_TICKS: u64 = 128;
+/// Real time: shortest time between two drains, ns (samples queue meanwhile).
+const COALESCE_NS: u64 = 5_000_000;
+/// A chunk left open this long is closed and flushed (slow topics only), ns.
+const MAX_CHUNK_AGE_NS: u64 = 1_000_000_000;
+
+fn model(e: RecorderError) -> ServiceError {
+    ServiceError::Model(e.to_string())
+}
+
+/// The run facts for the metadata record, with the clock offset measured now.
+pub fn profile_info(profile: &Profile, lockstep: bool) -> ProfileInfo {
+    let mono = now_ns();
+    let unix = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos());
+    ProfileInfo {
+        profile: profile.name.clone(),
+        mode: if lockstep { "lockstep" } else { "real-time" }.into(),
+        rate_hz: profile.run.rate_hz,
+        monotonic_to_unix_ns: unix as i128 - i128::from(mono),
+    }
+}
+
+/// The recorder's subscribers, one per topic.
+struct Taps {
+    motor_state: Sub<MotorState>,
+    motor_command: Sub<MotorCommand>,
+    status: Sub<ControllerStatus>,
+    reference: Sub<ReferenceSample>,
+    encoder: Sub<EncoderSample>,
+    plant: Sub<PlantState>,
+    health: Sub<Health>,
+    events: Sub<EventLog>,
+    run: Sub<RunControl>,
+}
+
+/// What the drains have seen.
+struct Progress {
+    /// Highest motor-state tick written.
+    motor_tick: u64,
+    motor_clock: InputClock,
+    encoder_clock: InputClock,
+    health: Vec<Health>,
+}
+
+impl Taps {
+    fn open(ctx: &ServiceContext) -> Result<Self, ServiceError> {
+        let (d, n, buf) = (&ctx.domain, &ctx.node, topics::RECORDER_BUFFER);
+        Ok(Self {
+            motor_state: d.subscriber(n, &topics::MOTOR_STATE, buf)?,
+            motor_command: d.subscriber(n, &topics::MOTOR_COMMAND, buf)?,
+            status: d.subscriber(n, &topics::CONTROLLER_STATUS, buf)?,
+            reference: d.subscriber(n, &topics::REFERENCE, buf)?,
+            encoder: d.subscriber(n, &topics::ENCODER, buf)?,
+            plant: d.subscriber(n, &topics::PLANT_STATE, buf)?,
+            health: d.subscriber(n, &topics::HEALTH, 256)?,
+            events: d.subscriber(n, &topics::EVENTS, topics::EVENTS.max_buffer)?,
+            run: d.subscriber(n, &topics::RUN_CONTROL, 16)?,
+        })
+    }
+
+    fn consume_events(&self) {
+        self.motor_state.consume_events();
+        self.motor_command.consume_events();
+        self.status.consume_events();
+        self.reference.consume_events();
+        self.encoder.consume_events();
+        self.plant.consume_events();
+        self.health.consume_events();
+        self.events.consume_events();
+        self.run.consume_events();
+    }
+
+    /// Writes everything queued, in the order of the module documentation.
+    fn drain(&self, rec: &mut McapRecorder, p: &mut Progress) -> Result<(), ServiceError> {
+        let mut motor_tick = p.motor_tick;
+        let clock = &mut p.motor_clock;
+        data(&self.motor_state, rec, |s, now| {
+            motor_tick = motor_tick.max(s.header.tick);
+            clock.on_sample(s.header.stamp_ns, now);
+        })?;
+        p.motor_tick = motor_tick;
+        data(&self.motor_command, rec, |_, _| {})?;
+        data(&self.status, rec, |_, _| {})?;
+        data(&self.reference, rec, |_, _| {})?;
+        let clock = &mut p.encoder_clock;
+        data(&self.encoder, rec, |s, now| {
+            clock.on_sample(s.header.stamp_ns, now)
+        })?;
+        data(&self.plant, rec, |_, _| {})?;
+        // heartbeats of several publishers: write them in stamp order
+        p.health.clear();
+        self.health.drain(|h| p.health.push(h))?;
+        p.health.sort_by_key(|h| h.header.stamp_ns);
+        for h in &p.health {
+            rec.write_health(h).map_err(model)?;
+        }
+        let mut result = Ok(());
+        self.events.drain(|e| {
+            if result.is_ok() {
+                result = rec.write_event(&e);
+            }
+        })?;
+        result.map_err(model)?;
+        let mut result = Ok(());
+        self.run.drain(|r| {
+            if result.is_ok() {
+                result = rec.write(&r);
+            }
+        })?;
+        result.map_err(model)
+    }
+}
+
+/// Drains one data topic: each sample and its receive age; `seen(sample, receive_ns)` after.
+fn data<T>(
+    sub: &Sub<T>,
+    rec: &mut McapRecorder,
+    mut seen: impl FnMut(&T, u64),
+) -> Result<(), ServiceError>
+where
+    T: Recorded + std::fmt::Debug + ZeroCopySend + Copy + 'static,
+{
+    let mut result = Ok(());
+    sub.drain(|s| {
+        if result.is_ok() {
+            let now = now_ns();
+            let h = *s.header();
+            result = rec
+                .write(&s)
+                .and_then(|_| rec.write_receive_age(T::TOPIC, h.tick, h.stamp_ns, now));
+            seen(&s, now);
+        }
+    })?;
+    result.map_err(model)
+}
+
+/// Runs the recorder until STOP or a signal; the file is finished on every way out but a
+/// write error.
+pub fn run(args: &RecorderArgs) -> Result<(), ServiceError> {
+    let mut ctx = ServiceContext::open(ServiceId::Recorder, &args.service)?;
+    let taps = Taps::open(&ctx)?;
+    let info = profile_info(&ctx.profile, ctx.profile.run.lockstep);
+    let mut rec =
+        McapRecorder::create(&args.out, ctx.profile.recorder.chunk_kib, &info).map_err(model)?;
+    tracing::info!(
+        "recorder: recording domain `{}` into {}",
+        ctx.domain.prefix,
+        args.out.display()
+    );
+    let period = Duration::from_nanos(ctx.profile.run.period_ns());
+    let mut p = Progress {
+        motor_tick: 0,
+        motor_clock: InputClock::new(&topics::MOTOR_STATE, period),
+        encoder_clock: InputClock::new(&topics::ENCODER, period),
+        health: Vec::new(),
+    };
+    let start =
+        ctx.wait_for_start_with(Duration::from_millis(10), || taps.drain(&mut rec, &mut p))?;
+    if let Some(start) = start {
+        let mut m = profile_info(&ctx.profile, start.lockstep == 1).metadata();
+        m.insert("start_ns".into(), start.start_ns.to_string());
+        m.insert("end_tick".into(), start.end_tick.to_string());
+        rec.write_metadata(&m).map_err(model)?;
+        record(&mut ctx, &taps, &mut rec, &mut p, start.lockstep == 1)?;
+    }
+    taps.drain(&mut rec, &mut p)?;
+    ctx.counters.published = rec.total_messages();
+    ctx.send_health(p.motor_tick, service_state::STOPPING);
+    let counts = rec.finish().map_err(model)?;
+    let total: u64 = counts.iter().map(|c| c.messages).sum();
+    tracing::info!(
+        "recorder: {} messages on {} channels in {}",
+        total,
+        counts.len(),
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The running loop: wait on every topic, drain, acknowledge, until STOP or a signal.
+fn record(
+    ctx: &mut ServiceContext,
+    taps: &Taps,
+    rec: &mut McapRecorder,
+    p: &mut Progress,
+    lockstep: bool,
+) -> Result<(), ServiceError> {
+    let ws = ipc::waitset()?;
+    let ctl = ctx.run_control();
+    let listeners = [
+        taps.motor_state.listener(),
+        taps.motor_command.listener(),
+        taps.status.listener(),
+        taps.reference.listener(),
+        taps.encoder.listener(),
+        taps.plant.listener(),
+        taps.health.listener(),
+        taps.events.listener(),
+        taps.run.listener(),
+        ctl.listener(),
+    ];
+    let _guards = listeners
+        .iter()
+        .map(|l| ws.attach_notification(*l))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(|e| ServiceError::Model(format!("recorder: attach to the waitset: {e:?}")))?;
+    let mut acked = 0u64;
+    let (mut flushes, mut flushed_ns) = (rec.flushes(), now_ns());
+    loop {
+        taps.consume_events();
+        ctl.consume_events();
+        taps.drain(rec, p)?;
+        ctx.counters.published = rec.total_messages();
+        ctx.counters.inputs = [p.motor_clock.health(), p.encoder_clock.health()];
+        if p.motor_tick >= acked + ACK_STEP_TICKS {
+            ctx.send_health(p.motor_tick, service_state::RUNNING);
+            acked = p.motor_tick;
+        }
+        ctx.heartbeat(p.motor_tick, service_state::RUNNING);
+        let now = now_ns();
+        if rec.flushes() != flushes {
+            (flushes, flushed_ns) = (rec.flushes(), now);
+        } else if rec.open_chunk_bytes() > 0 && now.saturating_sub(flushed_ns) > MAX_CHUNK_AGE_NS {
+            rec.flush().map_err(model)?;
+        }
+        if ctx.should_stop() {
+            return Ok(());
+        }
+        if !lockstep {
+            // real time: a few periods' samples per wake-up, not one wake-up per sample;
+            // lockstep never waits: the plant waits for our acknowledgement
+            let since = now_ns().saturating_sub(now);
+            std::thread::sleep(Duration::from_nanos(COALESCE_NS.saturating_sub(since)));
+        }
+        if !ipc::wait(&ws, Duration::from_millis(100))? {
+            return Ok(());
+        }
+    }
+}

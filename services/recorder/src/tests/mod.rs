@@ -1,0 +1,27 @@
+//! Unit tests of the writer and the reader on synthetic recordings (no processes, no IPC).
+
+mod roundtrip;
+mod synthetic;
+mod truncation;
+
+use std::path::PathBuf;
+
+/// A file in the temp dir, unique to this process and `name`, removed on drop.
+pub(crate) struct TempFile(pub PathBuf);
+
+impl TempFile {
+    pub(crate) fn new(name: &str) -> Self {
+        let p = std::env::temp_dir().join(format!(
+            "polyknee-recorder-test-{}-{name}",
+            std::process::id()
+        ));
+        let _ = std::fs::remove_file(&p);
+        Self(p)
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}

@@ -1,0 +1,256 @@
+//! The observer's I/O: a node `polyknee-top` in the domain that only subscribes, feeding a
+//! [`TopModel`]; one [`Snapshot`] per interval goes to the view.
+//!
+//! The node exists only while another node of the domain is alive: `polyknee run` refuses a
+//! domain with live processes, so an observer waiting on an empty domain must not be one of
+//! them. It detaches when the supervisor's run control goes away or no other node is left,
+//! and attaches again to the next graph.
+
+use std::time::Duration;
+
+use polyknee_common::clock::now_ns;
+use polyknee_common::ipc::{self, Domain, IpcError, Sub, Wake};
+use polyknee_common::msg::{
+    ControllerStatus, EncoderSample, Health, MotorCommand, MotorState, PlantState, ReferenceSample,
+    RunControl,
+};
+use polyknee_common::topics;
+
+use super::model::{Snapshot, TopModel};
+
+/// The observer's node name (other observers of the domain do not count as a graph).
+pub const NODE_NAME: &str = "polyknee-top";
+
+/// The node name of `polyknee run`'s supervisor (see `run.rs`).
+const SUPERVISOR_NODE: &str = "polyknee-supervisor";
+
+/// Longest wait between two looks at the keyboard, ms.
+const KEY_POLL_MS: u64 = 50;
+
+/// What the view wants after a frame or a look at the keyboard.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Keep watching.
+    Continue,
+    /// Stop watching.
+    Quit,
+}
+
+/// Where the frames go: drawn on a terminal, or printed once.
+pub trait View {
+    /// Shows one frame.
+    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, String>;
+    /// Looks at the keyboard (without blocking).
+    fn keys(&mut self) -> Result<Flow, String>;
+}
+
+/// Names of the live nodes of `domain` other than observers; `None` when there are none.
+pub fn graph_nodes(domain: &Domain) -> Option<Vec<String>> {
+    let all = crate::run::alive_nodes(domain)?;
+    let others: Vec<String> = all
+        .split(", ")
+        .filter(|n| *n != NODE_NAME)
+        .map(str::to_string)
+        .collect();
+    (!others.is_empty()).then_some(others)
+}
+
+fn attached_note(nodes: &[String]) -> String {
+    let short: Vec<&str> = nodes
+        .iter()
+        .map(|n| n.strip_prefix("polyknee-").unwrap_or(n))
+        .collect();
+    format!("attached; {} node(s): {}", nodes.len(), short.join(", "))
+}
+
+/// How a session with a graph ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum End {
+    /// The view or a signal asked to stop.
+    Quit,
+    /// The supervisor's run control went away: the run is over (its services may still be
+    /// stopping; the supervisor removes the domain's files once they are gone).
+    SupervisorLeft,
+    /// No node other than observers is left.
+    GraphGone,
+}
+
+/// Watches `domain` until the view quits or a signal arrives. With `fail_on_attach_error`
+/// an error opening the topics ends the watch; otherwise it is shown and retried.
+pub fn watch(
+    domain: &Domain,
+    interval: Duration,
+    view: &mut dyn View,
+    fail_on_attach_error: bool,
+) -> Result<(), String> {
+    let mut model = TopModel::new(&domain.prefix, now_ns());
+    let waiting = format!(
+        "no graph in domain `{}`; waiting for `polyknee run`",
+        domain.prefix
+    );
+    model.set_note(waiting.clone());
+    // after a run's supervisor left, its services may still be stopping: attaching to them
+    // would re-create the topics just before the supervisor removes the domain's files
+    let mut run_over = false;
+    loop {
+        if polyknee_common::signals::stop_requested() || view.keys()? == Flow::Quit {
+            return Ok(());
+        }
+        match graph_nodes(domain) {
+            None => {
+                if run_over {
+                    model.set_note(waiting.clone());
+                }
+                run_over = false;
+            }
+            Some(nodes) if run_over && !nodes.iter().any(|n| n == SUPERVISOR_NODE) => {}
+            Some(nodes) => match session(domain, interval, &nodes, &mut model, view) {
+                Ok(End::Quit) => return Ok(()),
+                Ok(End::SupervisorLeft) => run_over = true,
+                Ok(End::GraphGone) => {}
+                Err(e) if fail_on_attach_error => return Err(e),
+                Err(e) => model.set_note(format!("{e}; retrying")),
+            },
+        }
+        // no graph (or it just ended): one frame per interval, keys in between
+        if view.frame(&model.snapshot(now_ns()))? == Flow::Quit {
+            return Ok(());
+        }
+        let until = now_ns() + interval.as_nanos() as u64;
+        while now_ns() < until {
+            if polyknee_common::signals::stop_requested() || view.keys()? == Flow::Quit {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(KEY_POLL_MS));
+        }
+    }
+}
+
+/// The observer's subscribers, one per topic.
+struct Taps {
+    enc: Sub<EncoderSample>,
+    reference: Sub<ReferenceSample>,
+    cmd: Sub<MotorCommand>,
+    motor: Sub<MotorState>,
+    plant: Sub<PlantState>,
+    status: Sub<ControllerStatus>,
+    health: Sub<Health>,
+    run: Sub<RunControl>,
+}
+
+impl Taps {
+    /// Consumes the pending notifications; returns the run control's (the supervisor's).
+    fn consume_events(&self) -> Wake {
+        self.enc.consume_events();
+        self.reference.consume_events();
+        self.cmd.consume_events();
+        self.motor.consume_events();
+        self.plant.consume_events();
+        self.status.consume_events();
+        self.health.consume_events();
+        self.run.consume_events()
+    }
+
+    fn drain(&self, model: &mut TopModel) -> Result<(), IpcError> {
+        self.enc
+            .drain(|s| model.on_sample(self.enc.topic(), s.header.stamp_ns, now_ns()))?;
+        self.reference
+            .drain(|s| model.on_sample(self.reference.topic(), s.header.stamp_ns, now_ns()))?;
+        self.cmd
+            .drain(|s| model.on_sample(self.cmd.topic(), s.header.stamp_ns, now_ns()))?;
+        self.motor.drain(|s| {
+            model.on_sample(self.motor.topic(), s.header.stamp_ns, now_ns());
+            model.on_motor(&s);
+        })?;
+        self.plant
+            .drain(|s| model.on_sample(self.plant.topic(), s.header.stamp_ns, now_ns()))?;
+        self.status
+            .drain(|s| model.on_sample(self.status.topic(), s.header.stamp_ns, now_ns()))?;
+        self.health.drain(|h| model.on_health(&h, now_ns()))?;
+        self.run.drain(|r| model.on_run(&r))?;
+        Ok(())
+    }
+}
+
+/// One attachment to a live graph of `nodes`, with a fresh model, until it ends or the view
+/// quits.
+fn session(
+    domain: &Domain,
+    interval: Duration,
+    nodes: &[String],
+    model: &mut TopModel,
+    view: &mut dyn View,
+) -> Result<End, String> {
+    let fail = |e: IpcError| format!("top: cannot watch domain `{}`: {e}", domain.prefix);
+    let node = domain.node(NODE_NAME).map_err(fail)?;
+    let buf = topics::RECORDER_BUFFER;
+    let taps = Taps {
+        enc: domain.subscriber(&node, &topics::ENCODER, buf).map_err(fail)?,
+        reference: domain.subscriber(&node, &topics::REFERENCE, buf).map_err(fail)?,
+        cmd: domain.subscriber(&node, &topics::MOTOR_COMMAND, buf).map_err(fail)?,
+        motor: domain.subscriber(&node, &topics::MOTOR_STATE, buf).map_err(fail)?,
+        plant: domain.subscriber(&node, &topics::PLANT_STATE, buf).map_err(fail)?,
+        status: domain
+            .subscriber(&node, &topics::CONTROLLER_STATUS, buf)
+            .map_err(fail)?,
+        health: domain.subscriber(&node, &topics::HEALTH, 256).map_err(fail)?,
+        run: domain.subscriber(&node, &topics::RUN_CONTROL, 16).map_err(fail)?,
+    };
+    let ws = ipc::waitset().map_err(fail)?;
+    let listeners = [
+        taps.enc.listener(),
+        taps.reference.listener(),
+        taps.cmd.listener(),
+        taps.motor.listener(),
+        taps.plant.listener(),
+        taps.status.listener(),
+        taps.health.listener(),
+        taps.run.listener(),
+    ];
+    let mut guards = Vec::with_capacity(listeners.len());
+    for l in listeners {
+        guards.push(ws.attach_notification(l).map_err(|e| {
+            format!("top: cannot wait on domain `{}`: {e:?}", domain.prefix)
+        })?);
+    }
+    // the first interval starts once every subscriber is in place
+    *model = TopModel::new(&domain.prefix, now_ns());
+    model.set_note(attached_note(nodes));
+    let step = interval.as_nanos() as u64;
+    let mut next = now_ns() + step;
+    loop {
+        let run_wake = taps.consume_events();
+        taps.drain(model).map_err(fail)?;
+        if view.keys()? == Flow::Quit {
+            return Ok(End::Quit);
+        }
+        let ended = format!(
+            "the graph in domain `{}` ended; waiting for the next `polyknee run`",
+            domain.prefix
+        );
+        if run_wake.publisher_gone || run_wake.publisher_dead {
+            // detach at once: the supervisor removes the domain's files after the graph stops
+            model.set_note(ended);
+            return Ok(End::SupervisorLeft);
+        }
+        let now = now_ns();
+        if now >= next {
+            let Some(nodes) = graph_nodes(domain) else {
+                model.set_note(ended);
+                return Ok(End::GraphGone);
+            };
+            model.set_note(attached_note(&nodes));
+            if view.frame(&model.snapshot(now))? == Flow::Quit {
+                return Ok(End::Quit);
+            }
+            next = if next + step > now { next + step } else { now + step };
+        }
+        let left = Duration::from_nanos(next.saturating_sub(now_ns()));
+        if !ipc::wait(&ws, left.min(Duration::from_millis(KEY_POLL_MS))).map_err(fail)? {
+            return Ok(End::Quit);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
