@@ -25,6 +25,7 @@ pub mod ipc;
 pub mod kinematics;
 pub mod msg;
 pub mod profile;
+pub mod rt;
 pub mod service;
 pub mod signals;
 pub mod timing;

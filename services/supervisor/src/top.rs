@@ -17,6 +17,7 @@
 
 pub mod model;
 pub mod names;
+pub mod nodes;
 pub mod render;
 pub mod shell;
 

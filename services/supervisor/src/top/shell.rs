@@ -4,7 +4,7 @@
 //! The node exists only while another node of the domain is alive: `polyknee run` refuses a
 //! domain with live processes, so an observer waiting on an empty domain must not be one of
 //! them. It detaches when the supervisor's run control goes away or no other node is left,
-//! and attaches again to the next graph.
+//! and attaches again to the next graph (see [`super::nodes::Lineage`]).
 
 use std::time::Duration;
 
@@ -17,12 +17,7 @@ use polyknee_common::msg::{
 use polyknee_common::topics;
 
 use super::model::{Snapshot, TopModel};
-
-/// The observer's node name (other observers of the domain do not count as a graph).
-pub const NODE_NAME: &str = "polyknee-top";
-
-/// The node name of `polyknee run`'s supervisor (see `run.rs`).
-const SUPERVISOR_NODE: &str = "polyknee-supervisor";
+use super::nodes::{LiveNode, Lineage, NODE_NAME, attached_note, graph_nodes};
 
 /// Longest wait between two looks at the keyboard, ms.
 const KEY_POLL_MS: u64 = 50;
@@ -44,35 +39,15 @@ pub trait View {
     fn keys(&mut self) -> Result<Flow, String>;
 }
 
-/// Names of the live nodes of `domain` other than observers; `None` when there are none.
-pub fn graph_nodes(domain: &Domain) -> Option<Vec<String>> {
-    let all = crate::run::alive_nodes(domain)?;
-    let others: Vec<String> = all
-        .split(", ")
-        .filter(|n| *n != NODE_NAME)
-        .map(str::to_string)
-        .collect();
-    (!others.is_empty()).then_some(others)
-}
-
-fn attached_note(nodes: &[String]) -> String {
-    let short: Vec<&str> = nodes
-        .iter()
-        .map(|n| n.strip_prefix("polyknee-").unwrap_or(n))
-        .collect();
-    format!("attached; {} node(s): {}", nodes.len(), short.join(", "))
-}
-
 /// How a session with a graph ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum End {
     /// The view or a signal asked to stop.
     Quit,
-    /// The supervisor's run control went away: the run is over (its services may still be
-    /// stopping; the supervisor removes the domain's files once they are gone).
-    SupervisorLeft,
-    /// No node other than observers is left.
-    GraphGone,
+    /// The supervisor's run control went away (the run is over; its services may still be
+    /// stopping, and the supervisor removes the domain's files once they are gone), or no node
+    /// other than observers is left.
+    Over,
 }
 
 /// Watches `domain` until the view quits or a signal arrives. With `fail_on_attach_error`
@@ -89,28 +64,22 @@ pub fn watch(
         domain.prefix
     );
     model.set_note(waiting.clone());
-    // after a run's supervisor left, its services may still be stopping: attaching to them
-    // would re-create the topics just before the supervisor removes the domain's files
-    let mut run_over = false;
+    let mut lineage = Lineage::default();
     loop {
         if polyknee_common::signals::stop_requested() || view.keys()? == Flow::Quit {
             return Ok(());
         }
-        match graph_nodes(domain) {
-            None => {
-                if run_over {
-                    model.set_note(waiting.clone());
-                }
-                run_over = false;
-            }
-            Some(nodes) if run_over && !nodes.iter().any(|n| n == SUPERVISOR_NODE) => {}
-            Some(nodes) => match session(domain, interval, &nodes, &mut model, view) {
+        let nodes = graph_nodes(domain);
+        if nodes.is_empty() {
+            model.set_note(waiting.clone());
+        }
+        if lineage.should_attach(&nodes) {
+            match session(domain, interval, &nodes, &mut model, view) {
                 Ok(End::Quit) => return Ok(()),
-                Ok(End::SupervisorLeft) => run_over = true,
-                Ok(End::GraphGone) => {}
+                Ok(End::Over) => lineage.end(&graph_nodes(domain)),
                 Err(e) if fail_on_attach_error => return Err(e),
                 Err(e) => model.set_note(format!("{e}; retrying")),
-            },
+            }
         }
         // no graph (or it just ended): one frame per interval, keys in between
         if view.frame(&model.snapshot(now_ns()))? == Flow::Quit {
@@ -177,7 +146,7 @@ impl Taps {
 fn session(
     domain: &Domain,
     interval: Duration,
-    nodes: &[String],
+    nodes: &[LiveNode],
     model: &mut TopModel,
     view: &mut dyn View,
 ) -> Result<End, String> {
@@ -231,14 +200,15 @@ fn session(
         if run_wake.publisher_gone || run_wake.publisher_dead {
             // detach at once: the supervisor removes the domain's files after the graph stops
             model.set_note(ended);
-            return Ok(End::SupervisorLeft);
+            return Ok(End::Over);
         }
         let now = now_ns();
         if now >= next {
-            let Some(nodes) = graph_nodes(domain) else {
+            let nodes = graph_nodes(domain);
+            if nodes.is_empty() {
                 model.set_note(ended);
-                return Ok(End::GraphGone);
-            };
+                return Ok(End::Over);
+            }
             model.set_note(attached_note(&nodes));
             if view.frame(&model.snapshot(now))? == Flow::Quit {
                 return Ok(End::Quit);

@@ -94,7 +94,7 @@ fn attaches_to_a_live_graph_counts_its_samples_and_detaches() {
     };
     // a guard against a hang, not a timing assertion
     let t0 = Instant::now();
-    while graph_nodes(&d).is_none() && t0.elapsed() < Duration::from_secs(20) {
+    while graph_nodes(&d).is_empty() && t0.elapsed() < Duration::from_secs(20) {
         std::thread::sleep(Duration::from_millis(10));
     }
     let mut view = Collect {
@@ -132,22 +132,3 @@ fn attaches_to_a_live_graph_counts_its_samples_and_detaches() {
     d.remove_files();
 }
 
-/// TEMP debugging: prints every frame's note.
-struct Log(usize);
-impl View for Log {
-    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, String> {
-        eprintln!("{} {} | {}", now_ns() / 1_000_000, snap.note, crate::run::alive_nodes(&Domain::new(&snap.domain).unwrap()).unwrap_or_default());
-        self.0 -= 1;
-        Ok(if self.0 == 0 { Flow::Quit } else { Flow::Continue })
-    }
-    fn keys(&mut self) -> Result<Flow, String> {
-        Ok(Flow::Continue)
-    }
-}
-
-#[test]
-#[ignore]
-fn temp_follow() {
-    let d = Domain::from_env_or("x").unwrap();
-    watch(&d, Duration::from_millis(500), &mut Log(30), true).unwrap();
-}
