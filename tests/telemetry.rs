@@ -280,3 +280,49 @@ fn sweep_gain_falls_past_the_slew_limit_and_batch_equals_lockstep() {
     assert_eq!(png_size(&out_dir.join("bode.png")).0 > 0, true);
     assert!(out_dir.join("sweep.csv").is_file());
 }
+
+#[test]
+fn top_once_shows_the_running_graph() {
+    let t = TestRun::new("top");
+    let work = t.dir.join("work");
+    let run = t
+        .polyknee()
+        .args(["run", "--quiet", "--no-record", "--duration", "6"])
+        .arg("--work-dir")
+        .arg(&work)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("polyknee run");
+    // the controller starts last: once its pid file is there the graph is up
+    let t0 = Instant::now();
+    while !work.join("controller.pid").is_file() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the graph did not start"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    std::thread::sleep(Duration::from_secs(2));
+    let out = t
+        .polyknee()
+        .args(["top", "--once", "--interval-ms", "1000"])
+        .output()
+        .expect("polyknee top");
+    let _ = run.wait_with_output();
+    assert!(out.status.success(), "{}", text(&out));
+    let frame = String::from_utf8_lossy(&out.stdout);
+    for want in [
+        "polyknee/encoder",
+        "polyknee/motor/command",
+        "controller",
+        "motor",
+        "running",
+    ] {
+        assert!(
+            frame.contains(want),
+            "`{want}` missing from the frame:\n{frame}"
+        );
+    }
+    assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
+}

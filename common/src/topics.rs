@@ -34,7 +34,7 @@ impl<T> Topic<T> {
         Self {
             name,
             max_publishers,
-            max_subscribers: 8,
+            max_subscribers: 12,
             history: 1,
             max_buffer: RECORDER_BUFFER,
             period_ticks: 1,

@@ -18,6 +18,7 @@
 pub mod batch;
 pub mod bench;
 pub mod graph;
+pub mod perf;
 pub mod plot;
 pub mod record;
 pub mod replay;

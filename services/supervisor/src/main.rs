@@ -47,6 +47,9 @@ enum Cmd {
     /// The frequency-response experiment (the paper's Fig. 13): gain and phase per frequency,
     /// the −3 dB frequency, a table, CSV and a Bode PNG.
     Sweep(polyknee_supervisor::sweep::SweepArgs),
+    /// Live terminal view of a running graph: per topic rate, sample age, latency, misses; per
+    /// service liveness, restarts, state (`--once` prints one frame as text).
+    Top(polyknee_supervisor::top::TopArgs),
     /// Remove the shared memory and files a crashed run left in a domain.
     Clean {
         /// Domain (iceoryx2 prefix); default: the default profile's, or POLYKNEE_DOMAIN.
@@ -367,6 +370,7 @@ fn main() -> ExitCode {
         Some(Cmd::Run(a)) => cmd_run(&a),
         Some(Cmd::Batch(a)) => cmd_batch(&a),
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
+        Some(Cmd::Top(a)) => polyknee_supervisor::top::run_top(&a),
         Some(Cmd::Plot(a)) => {
             let read = |p: &std::path::Path| -> Result<Vec<polyknee_supervisor::record::Row>, String> {
                 let r = polyknee_supervisor::replay::load(p)?;

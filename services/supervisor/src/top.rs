@@ -86,7 +86,9 @@ pub fn run_top(args: &TopArgs) -> Result<(), String> {
         return shell::watch(&domain, interval, &mut PrintOnce, true);
     }
     if !std::io::stdout().is_terminal() {
-        return Err("top: stdout is not a terminal; use `polyknee top --once` for plain text".into());
+        return Err(
+            "top: stdout is not a terminal; use `polyknee top --once` for plain text".into(),
+        );
     }
     // restores the terminal when dropped: on return, on error and on unwinding
     let _restore = Restore;

@@ -207,6 +207,11 @@ impl TopModel {
         });
     }
 
+    /// The graph's state from the newest run control; `None` before any.
+    pub fn graph(&self) -> Option<GraphState> {
+        self.graph
+    }
+
     /// The newest motor state.
     pub fn on_motor(&mut self, m: &MotorState) {
         self.drive_state = Some(m.drive_state);
@@ -254,7 +259,13 @@ impl TopModel {
         }
     }
 
-    fn topic_row(&mut self, i: usize, name: &'static str, interval_ns: u64, now_ns: u64) -> TopicRow {
+    fn topic_row(
+        &mut self,
+        i: usize,
+        name: &'static str,
+        interval_ns: u64,
+        now_ns: u64,
+    ) -> TopicRow {
         let reports: Vec<InputHealth> = self
             .services
             .values()

@@ -92,16 +92,25 @@ mod tests {
     #[test]
     fn a_stopping_graph_is_not_attached_again_but_the_next_run_is() {
         let mut l = Lineage::default();
-        let run1 = [node("1", "polyknee-supervisor"), node("2", "polyknee-encoder")];
+        let run1 = [
+            node("1", "polyknee-supervisor"),
+            node("2", "polyknee-encoder"),
+        ];
         assert!(l.should_attach(&run1));
         l.end(&run1[..1]);
         // the supervisor left; the encoder, of the same graph, is still stopping
-        assert!(l.should_attach(&run1[1..]), "not recorded as ended: attaches");
+        assert!(
+            l.should_attach(&run1[1..]),
+            "not recorded as ended: attaches"
+        );
         l.end(&run1);
         assert!(!l.should_attach(&run1[1..]));
         assert!(!l.should_attach(&run1));
         // the next run: a new supervisor while an old node lingers
-        let run2 = [node("2", "polyknee-encoder"), node("3", "polyknee-supervisor")];
+        let run2 = [
+            node("2", "polyknee-encoder"),
+            node("3", "polyknee-supervisor"),
+        ];
         assert!(l.should_attach(&run2));
         // an idle domain forgets
         assert!(!l.should_attach(&[]));

@@ -126,7 +126,10 @@ fn topic_row(t: &TopicRow) -> Row<'static> {
         Cell::from(num(t.latency_p50_us, 0)),
         Cell::from(num(t.latency_p99_us, 0)),
         Cell::from(t.readers.to_string()),
-        Cell::from(t.reader_misses.map_or_else(|| "-".into(), |m| m.to_string())),
+        Cell::from(
+            t.reader_misses
+                .map_or_else(|| "-".into(), |m| m.to_string()),
+        ),
         Cell::from(
             t.reader_slack_min_us
                 .map_or_else(|| "-".into(), |s| s.to_string()),

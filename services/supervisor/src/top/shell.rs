@@ -3,8 +3,9 @@
 //!
 //! The node exists only while another node of the domain is alive: `polyknee run` refuses a
 //! domain with live processes, so an observer waiting on an empty domain must not be one of
-//! them. It detaches when the supervisor's run control goes away or no other node is left,
-//! and attaches again to the next graph (see [`super::nodes::Lineage`]).
+//! them. It detaches as soon as the supervisor sends STOP (the supervisor removes the domain's
+//! files right after the services have left), when its run control goes away or when no other
+//! node is left, and attaches again to the next graph (see [`super::nodes::Lineage`]).
 
 use std::time::Duration;
 
@@ -12,12 +13,12 @@ use polyknee_common::clock::now_ns;
 use polyknee_common::ipc::{self, Domain, IpcError, Sub, Wake};
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Health, MotorCommand, MotorState, PlantState, ReferenceSample,
-    RunControl,
+    RunControl, run_command,
 };
 use polyknee_common::topics;
 
 use super::model::{Snapshot, TopModel};
-use super::nodes::{LiveNode, Lineage, NODE_NAME, attached_note, graph_nodes};
+use super::nodes::{Lineage, LiveNode, NODE_NAME, attached_note, graph_nodes};
 
 /// Longest wait between two looks at the keyboard, ms.
 const KEY_POLL_MS: u64 = 50;
@@ -44,9 +45,9 @@ pub trait View {
 enum End {
     /// The view or a signal asked to stop.
     Quit,
-    /// The supervisor's run control went away (the run is over; its services may still be
-    /// stopping, and the supervisor removes the domain's files once they are gone), or no node
-    /// other than observers is left.
+    /// The supervisor sent STOP or its run control went away (the run is over; its services
+    /// may still be stopping, and the supervisor removes the domain's files once they are
+    /// gone), or no node other than observers is left.
     Over,
 }
 
@@ -150,20 +151,44 @@ fn session(
     model: &mut TopModel,
     view: &mut dyn View,
 ) -> Result<End, String> {
-    let fail = |e: IpcError| format!("top: cannot watch domain `{}`: {e}", domain.prefix);
+    let fail = |e: IpcError| {
+        let text = e.to_string();
+        // iceoryx2's error name is all `IpcError::Iceoryx` carries
+        let hint = if text.contains("ExceedsMaxSupportedSubscribers") {
+            " (every subscriber slot of the topic is taken: is another `polyknee top` watching \
+             this domain? close it)"
+        } else {
+            ""
+        };
+        format!("top: cannot watch domain `{}`: {text}{hint}", domain.prefix)
+    };
     let node = domain.node(NODE_NAME).map_err(fail)?;
     let buf = topics::RECORDER_BUFFER;
     let taps = Taps {
-        enc: domain.subscriber(&node, &topics::ENCODER, buf).map_err(fail)?,
-        reference: domain.subscriber(&node, &topics::REFERENCE, buf).map_err(fail)?,
-        cmd: domain.subscriber(&node, &topics::MOTOR_COMMAND, buf).map_err(fail)?,
-        motor: domain.subscriber(&node, &topics::MOTOR_STATE, buf).map_err(fail)?,
-        plant: domain.subscriber(&node, &topics::PLANT_STATE, buf).map_err(fail)?,
+        enc: domain
+            .subscriber(&node, &topics::ENCODER, buf)
+            .map_err(fail)?,
+        reference: domain
+            .subscriber(&node, &topics::REFERENCE, buf)
+            .map_err(fail)?,
+        cmd: domain
+            .subscriber(&node, &topics::MOTOR_COMMAND, buf)
+            .map_err(fail)?,
+        motor: domain
+            .subscriber(&node, &topics::MOTOR_STATE, buf)
+            .map_err(fail)?,
+        plant: domain
+            .subscriber(&node, &topics::PLANT_STATE, buf)
+            .map_err(fail)?,
         status: domain
             .subscriber(&node, &topics::CONTROLLER_STATUS, buf)
             .map_err(fail)?,
-        health: domain.subscriber(&node, &topics::HEALTH, 256).map_err(fail)?,
-        run: domain.subscriber(&node, &topics::RUN_CONTROL, 16).map_err(fail)?,
+        health: domain
+            .subscriber(&node, &topics::HEALTH, 256)
+            .map_err(fail)?,
+        run: domain
+            .subscriber(&node, &topics::RUN_CONTROL, 16)
+            .map_err(fail)?,
     };
     let ws = ipc::waitset().map_err(fail)?;
     let listeners = [
@@ -178,42 +203,59 @@ fn session(
     ];
     let mut guards = Vec::with_capacity(listeners.len());
     for l in listeners {
-        guards.push(ws.attach_notification(l).map_err(|e| {
-            format!("top: cannot wait on domain `{}`: {e:?}", domain.prefix)
-        })?);
+        guards.push(
+            ws.attach_notification(l)
+                .map_err(|e| format!("top: cannot wait on domain `{}`: {e:?}", domain.prefix))?,
+        );
     }
     // the first interval starts once every subscriber is in place
     *model = TopModel::new(&domain.prefix, now_ns());
     model.set_note(attached_note(nodes));
+    let ended = || {
+        format!(
+            "the graph in domain `{}` ended; waiting for the next `polyknee run`",
+            domain.prefix
+        )
+    };
     let step = interval.as_nanos() as u64;
+    let key_step = KEY_POLL_MS * 1_000_000;
     let mut next = now_ns() + step;
+    let mut next_keys = 0;
     loop {
         let run_wake = taps.consume_events();
         taps.drain(model).map_err(fail)?;
-        if view.keys()? == Flow::Quit {
-            return Ok(End::Quit);
+        // the waitset wakes on every sample: look at the keyboard every KEY_POLL_MS only
+        if now_ns() >= next_keys {
+            if view.keys()? == Flow::Quit {
+                return Ok(End::Quit);
+            }
+            next_keys = now_ns() + key_step;
         }
-        let ended = format!(
-            "the graph in domain `{}` ended; waiting for the next `polyknee run`",
-            domain.prefix
-        );
-        if run_wake.publisher_gone || run_wake.publisher_dead {
-            // detach at once: the supervisor removes the domain's files after the graph stops
-            model.set_note(ended);
+        let stopped = model
+            .graph()
+            .is_some_and(|g| g.command == run_command::STOP);
+        if stopped || run_wake.publisher_gone || run_wake.publisher_dead {
+            // detach at once: the supervisor removes the domain's files right after the
+            // services have left, and the observer must be gone by then
+            model.set_note(ended());
             return Ok(End::Over);
         }
         let now = now_ns();
         if now >= next {
             let nodes = graph_nodes(domain);
             if nodes.is_empty() {
-                model.set_note(ended);
+                model.set_note(ended());
                 return Ok(End::Over);
             }
             model.set_note(attached_note(&nodes));
             if view.frame(&model.snapshot(now))? == Flow::Quit {
                 return Ok(End::Quit);
             }
-            next = if next + step > now { next + step } else { now + step };
+            next = if next + step > now {
+                next + step
+            } else {
+                now + step
+            };
         }
         let left = Duration::from_nanos(next.saturating_sub(now_ns()));
         if !ipc::wait(&ws, left.min(Duration::from_millis(KEY_POLL_MS))).map_err(fail)? {

@@ -93,11 +93,23 @@ fn services_liveness_restarts_and_counters() {
     enc.faults = 1;
     enc.published = 250;
     m.on_health(&enc, T0 + 10 * MS);
-    m.on_health(&health(ServiceId::Controller, 200, T0 + 10 * MS), T0 + 10 * MS);
-    m.on_health(&health(ServiceId::Recorder, 300, T0 + 10 * MS), T0 + 10 * MS);
+    m.on_health(
+        &health(ServiceId::Controller, 200, T0 + 10 * MS),
+        T0 + 10 * MS,
+    );
+    m.on_health(
+        &health(ServiceId::Recorder, 300, T0 + 10 * MS),
+        T0 + 10 * MS,
+    );
     // the controller restarts (new pid) and beats again; the encoder falls silent
-    m.on_health(&health(ServiceId::Controller, 201, T0 + 600 * MS), T0 + 600 * MS);
-    m.on_health(&health(ServiceId::Recorder, 300, T0 + 600 * MS), T0 + 600 * MS);
+    m.on_health(
+        &health(ServiceId::Controller, 201, T0 + 600 * MS),
+        T0 + 600 * MS,
+    );
+    m.on_health(
+        &health(ServiceId::Recorder, 300, T0 + 600 * MS),
+        T0 + 600 * MS,
+    );
     // an unknown id and an unstamped beat (receive time used)
     m.on_health(&health(ServiceId::Planner, 400, 0), T0 + 650 * MS);
     let mut odd = health(ServiceId::Planner, 9, T0 + 650 * MS);
@@ -106,12 +118,18 @@ fn services_liveness_restarts_and_counters() {
 
     let s = m.snapshot(T0 + 700 * MS);
     let names: Vec<&str> = s.services.iter().map(|r| r.name.as_str()).collect();
-    assert_eq!(names, ["recorder", "encoder", "planner", "controller", "#42"]);
+    assert_eq!(
+        names,
+        ["recorder", "encoder", "planner", "controller", "#42"]
+    );
     let enc = &s.services[1];
     assert_eq!(enc.liveness_ms, 690.0);
     assert!(enc.dead, "690 ms without a heartbeat");
     assert_eq!((enc.pid, enc.restarts), (100, 0));
-    assert_eq!((enc.deadline_misses, enc.faults, enc.published), (3, 1, 250));
+    assert_eq!(
+        (enc.deadline_misses, enc.faults, enc.published),
+        (3, 1, 250)
+    );
     assert_eq!(enc.state, service_state::RUNNING);
     let ctl = &s.services[3];
     assert_eq!((ctl.pid, ctl.restarts, ctl.dead), (201, 1, false));
@@ -149,7 +167,10 @@ fn reader_misses_add_up_and_the_smallest_slack_wins() {
     assert_eq!(enc.reader_slack_min_us, Some(1_200));
     let reference = row(topics::REFERENCE.name);
     assert_eq!((reference.readers, reference.reader_misses), (1, Some(0)));
-    assert_eq!(reference.reader_slack_min_us, None, "fewer than two samples");
+    assert_eq!(
+        reference.reader_slack_min_us, None,
+        "fewer than two samples"
+    );
     let cmd = row(topics::MOTOR_COMMAND.name);
     assert_eq!(cmd.reader_slack_min_us, Some(-800));
     let plant = row(topics::PLANT_STATE.name);

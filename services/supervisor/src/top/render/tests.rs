@@ -82,7 +82,10 @@ fn frame_shows_topics_rates_services_and_a_dead_marker() {
     let plant = line_with(&text, "polyknee/plant/state");
     assert!(plant.contains("no data"), "silent topic: {plant}");
     let planner = line_with(&text, "planner");
-    assert!(planner.contains("DEAD? 800"), "planner is silent: {planner}");
+    assert!(
+        planner.contains("DEAD? 800"),
+        "planner is silent: {planner}"
+    );
     let encoder = line_with(&text, "running    ");
     assert!(encoder.contains("encoder") && !encoder.contains("DEAD"));
     assert!(text.contains("lab-1"));

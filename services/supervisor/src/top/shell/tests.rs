@@ -5,8 +5,8 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use polyknee_common::msg::{EncoderSample, Health, RunControl, ServiceId, run_command};
 use polyknee_common::msg::service_state;
+use polyknee_common::msg::{EncoderSample, Health, RunControl, ServiceId, run_command};
 
 use super::*;
 
@@ -46,7 +46,7 @@ fn fake_graph(domain: Domain, stop: Arc<AtomicBool>) -> Result<(), IpcError> {
     let mut k = 0u64;
     while !stop.load(Ordering::SeqCst) {
         enc.publish(EncoderSample::default())?;
-        if k % 25 == 0 {
+        if k.is_multiple_of(25) {
             health.publish(Health {
                 service: ServiceId::Encoder as u32,
                 state: service_state::RUNNING,
@@ -80,7 +80,11 @@ fn an_empty_domain_gives_a_no_data_frame_and_leaves_no_files() {
     assert!(f.note.contains("no graph"), "{}", f.note);
     assert!(f.services.is_empty() && f.graph.is_none());
     assert!(f.topics.iter().all(|t| t.samples == 0));
-    assert_eq!(d.files(), Vec::<std::path::PathBuf>::new(), "the observer created nothing");
+    assert_eq!(
+        d.files(),
+        Vec::<std::path::PathBuf>::new(),
+        "the observer created nothing"
+    );
     d.remove_files();
 }
 
@@ -107,10 +111,17 @@ fn attaches_to_a_live_graph_counts_its_samples_and_detaches() {
     let published = graph.join();
     assert!(matches!(published, Ok(Ok(()))), "fake graph: {published:?}");
     assert_eq!(r, Ok(()));
-    assert!(!names.contains(NODE_NAME), "observer detached on quit: {names}");
+    assert!(
+        !names.contains(NODE_NAME),
+        "observer detached on quit: {names}"
+    );
 
     let last = &view.frames[1];
-    assert!(last.note.starts_with("attached; 1 node(s): fake-graph"), "{}", last.note);
+    assert!(
+        last.note.starts_with("attached; 1 node(s): fake-graph"),
+        "{}",
+        last.note
+    );
     let enc = &last.topics[0];
     assert_eq!(enc.topic, topics::ENCODER.name);
     assert!(enc.samples > 0 && enc.rate_hz > 0.0, "{enc:?}");
@@ -119,16 +130,25 @@ fn attaches_to_a_live_graph_counts_its_samples_and_detaches() {
     assert_eq!(last.services.len(), 1);
     let s = &last.services[0];
     assert_eq!((s.name.as_str(), s.pid, s.restarts), ("encoder", 4242, 0));
-    assert_eq!(last.graph.map(|g| (g.command, g.armed)), Some((run_command::START, true)));
+    assert_eq!(
+        last.graph.map(|g| (g.command, g.armed)),
+        Some((run_command::START, true))
+    );
 
     // the graph is gone: the next look finds an empty domain
     let mut view = Collect {
         frames: Vec::new(),
         want: 1,
     };
-    assert_eq!(watch(&d, Duration::from_millis(100), &mut view, true), Ok(()));
-    assert!(view.frames[0].note.contains("no graph"), "{}", view.frames[0].note);
+    assert_eq!(
+        watch(&d, Duration::from_millis(100), &mut view, true),
+        Ok(())
+    );
+    assert!(
+        view.frames[0].note.contains("no graph"),
+        "{}",
+        view.frames[0].note
+    );
     d.cleanup_dead_nodes();
     d.remove_files();
 }
-

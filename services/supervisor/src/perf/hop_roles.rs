@@ -1,0 +1,293 @@
+//! One hop, inside the two processes: ping sends an [`EncoderSample`], pong answers with a
+//! [`MotorCommand`] of the same tick; ping records round trip / 2. Over our topic helpers, over
+//! iceoryx2 used directly, or over a Unix stream socket; blocking or spinning on the input.
+
+use std::fmt::Debug;
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::{Notifier, NotifierNotifyError};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use polyknee_common::clock::now_ns;
+use polyknee_common::ipc::{self as pk_ipc, Domain, Pub, Sub};
+use polyknee_common::msg::{EncoderSample, HasHeader, MotorCommand};
+use polyknee_common::topics;
+
+use super::peer::{PeerResult, PeerSpec, Role, Transport, handshake};
+use super::roles::{Meter, out_file};
+use super::stats::write_samples;
+use super::wire::{self, FrameReader, Pod};
+
+/// Tick of the last message: the pong leaves.
+const STOP_TICK: u64 = u64::MAX;
+/// How long an answer may take before the bench gives up.
+const PATIENCE: Duration = Duration::from_secs(5);
+
+fn s(e: impl Debug) -> String {
+    format!("{e:?}")
+}
+
+/// One side of the hop: sends `Tx`, receives `Rx`.
+trait End<Tx, Rx> {
+    fn send(&mut self, v: Tx) -> Result<(), String>;
+    /// The next message, or `None` after `PATIENCE` (or when the peer left).
+    fn recv(&mut self) -> Result<Option<Rx>, String>;
+}
+
+struct Ours<'a, Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + 'static> {
+    tx: Pub<Tx>,
+    rx: &'a Sub<Rx>,
+    ws: &'a WaitSet<ipc::Service>,
+    spin: bool,
+}
+
+impl<Tx, Rx> End<Tx, Rx> for Ours<'_, Tx, Rx>
+where
+    Tx: Debug + ZeroCopySend + Copy + HasHeader + 'static,
+    Rx: Debug + ZeroCopySend + Copy + 'static,
+{
+    fn send(&mut self, v: Tx) -> Result<(), String> {
+        self.tx.publish(v).map_err(|e| e.to_string())
+    }
+    fn recv(&mut self) -> Result<Option<Rx>, String> {
+        let end = now_ns() + PATIENCE.as_nanos() as u64;
+        loop {
+            if let Some(v) = self.rx.latest().map_err(|e| e.to_string())? {
+                self.rx.consume_events();
+                return Ok(Some(v));
+            }
+            if now_ns() > end {
+                return Ok(None);
+            }
+            if self.spin {
+                std::hint::spin_loop();
+            } else if !pk_ipc::wait(self.ws, PATIENCE).map_err(|e| e.to_string())? {
+                return Ok(None);
+            }
+        }
+    }
+}
+
+struct Raw<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + 'static> {
+    publisher: Publisher<ipc::Service, Tx, ()>,
+    notifier: Notifier<ipc::Service>,
+    subscriber: Subscriber<ipc::Service, Rx, ()>,
+    listener: Listener<ipc::Service>,
+    spin: bool,
+}
+
+impl<Tx, Rx> End<Tx, Rx> for Raw<Tx, Rx>
+where
+    Tx: Debug + ZeroCopySend + Copy + 'static,
+    Rx: Debug + ZeroCopySend + Copy + 'static,
+{
+    fn send(&mut self, v: Tx) -> Result<(), String> {
+        let sample = self.publisher.loan_uninit().map_err(s)?;
+        sample.write_payload(v).send().map_err(s)?;
+        if !self.spin {
+            match self.notifier.notify() {
+                Ok(_) | Err(NotifierNotifyError::MissedDeadline) => {}
+                Err(e) => return Err(s(e)),
+            }
+        }
+        Ok(())
+    }
+    fn recv(&mut self) -> Result<Option<Rx>, String> {
+        let end = now_ns() + PATIENCE.as_nanos() as u64;
+        loop {
+            if let Some(v) = self.subscriber.receive().map_err(s)? {
+                return Ok(Some(*v.payload()));
+            }
+            if now_ns() > end {
+                return Ok(None);
+            }
+            if self.spin {
+                std::hint::spin_loop();
+            } else {
+                self.listener.timed_wait(|_| {}, PATIENCE).map_err(s)?;
+            }
+        }
+    }
+}
+
+fn raw<Tx, Rx>(spec: &PeerSpec, tx_name: &str, rx_name: &str) -> Result<Raw<Tx, Rx>, String>
+where
+    Tx: Debug + ZeroCopySend + Copy + 'static,
+    Rx: Debug + ZeroCopySend + Copy + 'static,
+{
+    let domain = Domain::new(&spec.domain).map_err(|e| e.to_string())?;
+    let node = NodeBuilder::new()
+        .config(&domain.config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(s)?;
+    let name = |n: &str| ServiceName::new(n).map_err(s);
+    // both processes open_or_create at once: retry the rare creation race
+    let retry = |f: &mut dyn FnMut() -> Result<(), String>| {
+        let mut last = Ok(());
+        for _ in 0..50 {
+            last = f();
+            if last.is_ok() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        last
+    };
+    let (mut pubsub_tx, mut pubsub_rx, mut ev_tx, mut ev_rx) = (None, None, None, None);
+    retry(&mut || {
+        pubsub_tx = Some(
+            node.service_builder(&name(tx_name)?)
+                .publish_subscribe::<Tx>()
+                .open_or_create()
+                .map_err(s)?,
+        );
+        pubsub_rx = Some(
+            node.service_builder(&name(rx_name)?)
+                .publish_subscribe::<Rx>()
+                .open_or_create()
+                .map_err(s)?,
+        );
+        ev_tx = Some(node.service_builder(&name(tx_name)?).event().open_or_create().map_err(s)?);
+        ev_rx = Some(node.service_builder(&name(rx_name)?).event().open_or_create().map_err(s)?);
+        Ok(())
+    })?;
+    let missing = || "raw iceoryx2: service not opened".to_string();
+    let (ptx, prx) = (pubsub_tx.ok_or_else(missing)?, pubsub_rx.ok_or_else(missing)?);
+    let (etx, erx) = (ev_tx.ok_or_else(missing)?, ev_rx.ok_or_else(missing)?);
+    Ok(Raw {
+        publisher: ptx.publisher_builder().create().map_err(s)?,
+        notifier: etx.notifier_builder().create().map_err(s)?,
+        subscriber: prx.subscriber_builder().create().map_err(s)?,
+        listener: erx.listener_builder().create().map_err(s)?,
+        spin: spec.spin,
+    })
+}
+
+struct Uds {
+    stream: UnixStream,
+    reader: Option<FrameReader>,
+}
+
+impl<Tx: Pod, Rx: Pod> End<Tx, Rx> for Uds {
+    fn send(&mut self, v: Tx) -> Result<(), String> {
+        wire::send(&self.stream, &v).map_err(|e| e.to_string())
+    }
+    fn recv(&mut self) -> Result<Option<Rx>, String> {
+        let Some(reader) = self.reader.as_mut() else {
+            return wire::recv_blocking(&self.stream, PATIENCE).map_err(|e| e.to_string());
+        };
+        let end = now_ns() + PATIENCE.as_nanos() as u64;
+        loop {
+            if let Some(v) = reader.try_recv(&self.stream).map_err(|e| e.to_string())? {
+                return Ok(Some(v));
+            }
+            if reader.closed || now_ns() > end {
+                return Ok(None);
+            }
+            std::hint::spin_loop();
+        }
+    }
+}
+
+fn uds(spec: &PeerSpec) -> Result<Uds, String> {
+    let path = spec.dir.join("hop.sock");
+    let stream = if spec.role == Role::Pong {
+        let l = UnixListener::bind(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+        l.accept().map_err(|e| e.to_string())?.0
+    } else {
+        wire::connect(&path, Duration::from_secs(10))?
+    };
+    let reader = if spec.spin {
+        Some(FrameReader::new(&stream).map_err(|e| e.to_string())?)
+    } else {
+        None
+    };
+    Ok(Uds { stream, reader })
+}
+
+pub(crate) fn run(spec: &PeerSpec) -> Result<PeerResult, String> {
+    const PING: &str = "polyknee-bench/raw/ping";
+    const PONG: &str = "polyknee-bench/raw/pong";
+    let ours = |spec: &PeerSpec| -> Result<_, String> {
+        let domain = Domain::new(&spec.domain).map_err(|e| e.to_string())?;
+        let node = domain.node(&format!("bench-{:?}", spec.role).to_lowercase());
+        Ok((domain, node.map_err(|e| e.to_string())?))
+    };
+    match (spec.role, spec.transport) {
+        (Role::Ping, Transport::Ours) => {
+            let (d, n) = ours(spec)?;
+            let e = |e: pk_ipc::IpcError| e.to_string();
+            let tx = d.publisher(&n, &topics::ENCODER).map_err(e)?;
+            let rx = d.subscriber(&n, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER).map_err(e)?;
+            let ws = pk_ipc::waitset().map_err(e)?;
+            let _g = ws.attach_notification(rx.listener()).map_err(s)?;
+            let (rx, ws) = (&rx, &ws);
+            ping(spec, Ours { tx, rx, ws, spin: spec.spin })
+        }
+        (Role::Pong, Transport::Ours) => {
+            let (d, n) = ours(spec)?;
+            let e = |e: pk_ipc::IpcError| e.to_string();
+            let tx = d.publisher(&n, &topics::MOTOR_COMMAND).map_err(e)?;
+            let rx = d.subscriber(&n, &topics::ENCODER, topics::CONTROL_BUFFER).map_err(e)?;
+            let ws = pk_ipc::waitset().map_err(e)?;
+            let _g = ws.attach_notification(rx.listener()).map_err(s)?;
+            let (rx, ws) = (&rx, &ws);
+            pong(Ours { tx, rx, ws, spin: spec.spin })
+        }
+        (Role::Ping, Transport::Raw) => ping(spec, raw(spec, PING, PONG)?),
+        (Role::Pong, Transport::Raw) => pong(raw(spec, PONG, PING)?),
+        (Role::Ping, Transport::Uds) => ping(spec, uds(spec)?),
+        (Role::Pong, Transport::Uds) => pong(uds(spec)?),
+        (r, _) => Err(format!("role {r:?} is not a hop role")),
+    }
+}
+
+fn ping(spec: &PeerSpec, mut end: impl End<EncoderSample, MotorCommand>) -> Result<PeerResult, String> {
+    let total = spec.warmup + spec.count;
+    let mut one_way = Vec::with_capacity(spec.count as usize);
+    handshake()?;
+    let meter = Meter::start();
+    for i in 0..total {
+        let mut v = EncoderSample::default();
+        v.header.tick = i;
+        let t0 = now_ns();
+        end.send(v)?;
+        loop {
+            match end.recv()? {
+                Some(c) if c.header.tick == i => break,
+                Some(_) => {}
+                None => return Err(format!("no answer to round trip {i} within {PATIENCE:?}")),
+            }
+        }
+        if i >= spec.warmup {
+            one_way.push((now_ns() - t0) / 2);
+        }
+    }
+    let mut r = meter.finish();
+    let mut v = EncoderSample::default();
+    v.header.tick = STOP_TICK;
+    end.send(v)?;
+    r.samples = one_way.len() as u64;
+    write_samples(&out_file(spec, "latency"), &one_way)?;
+    Ok(r)
+}
+
+fn pong(mut end: impl End<MotorCommand, EncoderSample>) -> Result<PeerResult, String> {
+    handshake()?;
+    let meter = Meter::start();
+    let mut n = 0;
+    while let Some(v) = end.recv()? {
+        if v.header.tick == STOP_TICK {
+            break;
+        }
+        end.send(MotorCommand::hold(v.header.tick))?;
+        n += 1;
+    }
+    let mut r = meter.finish();
+    r.samples = n;
+    Ok(r)
+}
