@@ -277,7 +277,7 @@ fn sweep_gain_falls_past_the_slew_limit_and_batch_equals_lockstep() {
             c[0]
         );
     }
-    assert_eq!(png_size(&out_dir.join("bode.png")).0 > 0, true);
+    assert_eq!(png_size(&out_dir.join("bode.png")), (1200, 900));
     assert!(out_dir.join("sweep.csv").is_file());
 }
 
