@@ -84,7 +84,10 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
         // sample ages and slack are wall-clock transport figures, not simulation results
         o.remove("inputs");
     }
-    assert_eq!(sa, sb, "summaries differ apart from wall time and transport timing");
+    assert_eq!(
+        sa, sb,
+        "summaries differ apart from wall time and transport timing"
+    );
     let a = std::fs::read_to_string(&a_csv).expect("csv a");
     let b = std::fs::read_to_string(&b_csv).expect("csv b");
     if let Some((i, (la, lb))) = a

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use polyknee_common::clock::now_ns;
 use polyknee_common::ipc::{self, Domain, Sub};
 use polyknee_common::msg::{
-    ControllerStatus, EncoderSample, Header, Health, MotorState, PlantState, ReferenceSample,
-    EventLog, RunControl, ServiceId, drive_state, event_level, run_command, service_state,
+    ControllerStatus, EncoderSample, EventLog, Header, Health, MotorState, PlantState,
+    ReferenceSample, RunControl, ServiceId, drive_state, event_level, run_command, service_state,
 };
 use polyknee_common::profile::{Arming, Profile, RestartPolicy};
 use polyknee_common::topics;

@@ -149,6 +149,9 @@ mod tests {
         let file = base.path().join("a-file");
         std::fs::write(&file, "x").expect("file");
         let err = create(&file.join("runs"), "sim", "lockstep", 100).unwrap_err();
-        assert!(err.contains("recorder.dir") && err.contains("--no-record"), "{err}");
+        assert!(
+            err.contains("recorder.dir") && err.contains("--no-record"),
+            "{err}"
+        );
     }
 }
