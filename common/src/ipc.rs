@@ -427,6 +427,11 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
         })
     }
 
+    /// Whether a sample is queued (nothing is taken; an error counts as "no").
+    pub fn has_samples(&self) -> bool {
+        self.subscriber.has_samples().unwrap_or(false)
+    }
+
     /// Takes every queued sample and returns the newest.
     pub fn latest(&self) -> Result<Option<T>, IpcError> {
         let mut last = None;

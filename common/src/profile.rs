@@ -58,6 +58,8 @@ pub struct Profile {
     pub supervisor: SupervisorConfig,
     /// The MCAP recording of a run.
     pub recorder: RecorderConfig,
+    /// Real-time options of each service process (`[rt.encoder]`, `[rt.controller]`, …).
+    pub rt: crate::rt::RtProfile,
 }
 
 /// `[recorder]`: where and how `polyknee run` records (polyknee-recorder, MCAP).
@@ -701,6 +703,7 @@ impl Profile {
         self.inject.validate()?;
         self.supervisor.validate("supervisor")?;
         self.recorder.validate("recorder")?;
+        self.rt.validate("rt")?;
         if self.run.lockstep && !self.services.plant_sim {
             return Err(crate::validate::relation_error(
                 "run",

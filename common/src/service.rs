@@ -78,6 +78,11 @@ impl ServiceContext {
         crate::signals::install();
         crate::ipc::init_iceoryx_logging();
         let profile = Profile::load(args.profile.as_deref(), &args.set)?;
+        // real-time options first (affinity, SCHED_FIFO, mlockall): without the privilege a
+        // warning, and the service runs on with the normal settings
+        for w in crate::rt::apply(profile.rt.for_service(id), id.name()) {
+            tracing::warn!("{w}");
+        }
         let domain = Domain::from_env_or(&profile.run.domain)?;
         let node = domain.node(&format!("polyknee-{}", id.name()))?;
         let health = domain.publisher(&node, &topics::HEALTH)?;

@@ -55,6 +55,13 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     if let Some(at) = nan_at_s {
         tracing::warn!("controller: injected fault armed: NaN speed commands from t = {at} s");
     }
+    let period_ns = ctx.profile.run.period_ns();
+    let mut waiter = polyknee_common::rt::Waiter::new(
+        ctx.profile
+            .rt
+            .for_service(polyknee_common::msg::ServiceId::Controller)
+            .strategy(),
+    );
     let mut enc_clock = InputClock::new(&topics::ENCODER, period);
     let mut ref_clock = InputClock::new(&topics::REFERENCE, period);
     // the first sample is due one period after the start time
@@ -120,7 +127,22 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         } else {
             deadline
         };
-        if ctx.should_stop() || !ipc::wait(&ws, timeout)? {
+        if ctx.should_stop() {
+            break;
+        }
+        let go_on = if lockstep {
+            ipc::wait(&ws, timeout)?
+        } else {
+            // the next encoder sample is due at the start of the next tick (rt.controller.wait)
+            let expected = start.start_ns + (last_done.map_or(0, |t| t) + 1) * period_ns;
+            waiter.wait(
+                Some(expected),
+                timeout,
+                || encoder.has_samples() || reference.has_samples(),
+                |t| ipc::wait(&ws, t),
+            )?
+        };
+        if !go_on {
             break;
         }
     }

@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use polyknee_common::clock::{now_ns, sleep_until_ns};
+use polyknee_common::clock::now_ns;
 use polyknee_common::ipc;
 use polyknee_common::msg::{PlantState, RunControl, ServiceId, service_state};
 use polyknee_common::profile::EncoderBackend as Backend;
@@ -273,10 +273,16 @@ fn real_time(
     let mut tick = now_ns().saturating_sub(start.start_ns) / period;
     let mut plant_clock = plant_clock(ctx);
     let mut truth = None;
+    let wait = ctx
+        .profile
+        .rt
+        .for_service(polyknee_common::msg::ServiceId::Encoder)
+        .strategy();
     loop {
         tick += 1;
         let due = start.start_ns + tick * period;
-        sleep_until_ns(due);
+        // the clock of the graph: an absolute sleep, or sleep-then-spin (rt.encoder.wait)
+        polyknee_common::rt::sleep_until(wait, due);
         let now = now_ns();
         if now > due + period {
             // overran a whole period: count the missed samples and realign

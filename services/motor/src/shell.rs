@@ -120,6 +120,12 @@ fn run_with<B: MotorBackend>(
         Duration::from_nanos(deadline_ns),
     );
     let mut enc_clock = InputClock::new(&topics::ENCODER, period);
+    let mut waiter = polyknee_common::rt::Waiter::new(
+        ctx.profile
+            .rt
+            .for_service(polyknee_common::msg::ServiceId::Motor)
+            .strategy(),
+    );
     // the first sample is due one period after the start time
     let first_due_ns = now_ns().max(start.start_ns + period_ns);
     cmd_clock.arm(first_due_ns);
@@ -179,7 +185,22 @@ fn run_with<B: MotorBackend>(
         } else {
             Duration::from_nanos(period_ns)
         };
-        if ctx.should_stop() || !ipc::wait(&ws, timeout)? {
+        if ctx.should_stop() {
+            break;
+        }
+        let go_on = if lockstep {
+            ipc::wait(&ws, timeout)?
+        } else {
+            // the next command follows the next encoder tick (rt.motor.wait)
+            let expected = start.start_ns + (last_tick.map_or(0, |t| t) + 1) * period_ns;
+            waiter.wait(
+                Some(expected),
+                timeout,
+                || commands.has_samples(),
+                |t| ipc::wait(&ws, t),
+            )?
+        };
+        if !go_on {
             break;
         }
     }
