@@ -101,7 +101,14 @@ impl RtConfig {
             check_range_u64(p, "cpus", c as u64, 0, MAX_CPU as u64, "")?;
         }
         check_range_u64(p, "fifo_priority", self.fifo_priority.into(), 0, 99, "")?;
-        check_range_u64(p, "timer_slack_ns", self.timer_slack_ns, 0, 10_000_000, "ns")?;
+        check_range_u64(
+            p,
+            "timer_slack_ns",
+            self.timer_slack_ns,
+            0,
+            10_000_000,
+            "ns",
+        )?;
         check_range_u64(p, "lead_us", self.lead_us, 0, 100_000, "µs")?;
         check_range_u64(p, "poll_us", self.poll_us, 0, 100_000, "µs")
     }
@@ -141,7 +148,8 @@ impl RtProfile {
     pub fn validate(&self, p: &str) -> Result<(), ConfigError> {
         use crate::msg::ServiceId;
         for id in ServiceId::ALL {
-            self.for_service(id).validate(&key(p, id.name().replace('-', "_").as_str()))?;
+            self.for_service(id)
+                .validate(&key(p, id.name().replace('-', "_").as_str()))?;
         }
         Ok(())
     }
@@ -247,7 +255,9 @@ pub fn allowed_cpus() -> Vec<usize> {
         if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
             return Vec::new();
         }
-        (0..=MAX_CPU).filter(|&c| libc::CPU_ISSET(c, &set)).collect()
+        (0..=MAX_CPU)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
     }
 }
 
@@ -257,7 +267,8 @@ pub fn apply(cfg: &RtConfig, who: &str) -> Vec<String> {
     let mut warnings = Vec::new();
     if cfg.timer_slack_ns > 0 {
         // SAFETY: PR_SET_TIMERSLACK takes one integer argument.
-        let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, cfg.timer_slack_ns as libc::c_ulong) };
+        let rc =
+            unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, cfg.timer_slack_ns as libc::c_ulong) };
         if rc != 0 {
             warnings.push(format!(
                 "{who}: timer slack {} ns refused: {}; running with the kernel's",
@@ -542,7 +553,10 @@ mod tests {
         assert!(fifo_warning("motor", 80, libc::EINVAL, None).contains("refused"));
         let w = affinity_warning("controller", &[3], libc::EINVAL, &[0, 1]);
         assert!(w.starts_with("controller: cannot pin to CPU 3 ("), "{w}");
-        assert!(w.ends_with("this process may use CPU 0-1); running unpinned"), "{w}");
+        assert!(
+            w.ends_with("this process may use CPU 0-1); running unpinned"),
+            "{w}"
+        );
         let w = mlock_warning("motor", libc::ENOMEM, Some(8 << 20));
         assert!(w.contains("RLIMIT_MEMLOCK is 8192 KiB"), "{w}");
         assert!(w.ends_with("running with pageable memory"));
@@ -564,12 +578,16 @@ mod tests {
         .join()
         .unwrap();
         assert!(
-            w.iter().any(|w| w.starts_with("test: cannot pin to CPU 1023")),
+            w.iter()
+                .any(|w| w.starts_with("test: cannot pin to CPU 1023")),
             "{w:?}"
         );
         // SAFETY: geteuid has no preconditions.
         if unsafe { libc::geteuid() } != 0 {
-            assert!(w.iter().any(|w| w.contains("SCHED_FIFO priority 10")), "{w:?}");
+            assert!(
+                w.iter().any(|w| w.contains("SCHED_FIFO priority 10")),
+                "{w:?}"
+            );
         }
         assert!(apply(&RtConfig::default(), "test").is_empty());
     }
@@ -634,12 +652,23 @@ mod tests {
         assert_eq!(r, Ok(true));
         assert!(blocked_for.is_some_and(|t| t <= Duration::from_secs(1)));
         // input already there: no sleep, no poll
-        assert_eq!(w.wait::<()>(Some(u64::MAX), Duration::from_secs(1), || true, |_| Ok(true)), Ok(true));
+        assert_eq!(
+            w.wait::<()>(
+                Some(u64::MAX),
+                Duration::from_secs(1),
+                || true,
+                |_| Ok(true)
+            ),
+            Ok(true)
+        );
         let st = w.stats();
         assert_eq!((st.waits, st.ready_at_once, st.blocked), (3, 1, 1));
         // Block: straight to the blocking wait
         let mut b = Waiter::new(WaitStrategy::Block);
-        assert_eq!(b.wait::<()>(Some(0), Duration::ZERO, || true, |_| Ok(false)), Ok(false));
+        assert_eq!(
+            b.wait::<()>(Some(0), Duration::ZERO, || true, |_| Ok(false)),
+            Ok(false)
+        );
         assert_eq!(b.stats().blocked, 1);
     }
 }

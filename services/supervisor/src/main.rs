@@ -76,6 +76,9 @@ enum BenchCmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
     },
+    /// Latency, jitter, memory and start-up benches of issue #6 (hop, chain, jitter, startup).
+    #[command(flatten)]
+    Perf(polyknee_supervisor::perf::PerfCmd),
     /// EPOS4 driver ↔ simulated EPOS4 over cannelloni on 127.0.0.1: RPDO sent → TPDO received.
     CanLoopback {
         /// Cycle rate, Hz.
@@ -420,6 +423,9 @@ fn main() -> ExitCode {
             }
             Ok(())
         }),
+        Some(Cmd::Bench {
+            which: BenchCmd::Perf(c),
+        }) => polyknee_supervisor::perf::run(&c),
         Some(Cmd::Bench {
             which: BenchCmd::CanLoopback { rate, seconds, json },
         }) => polyknee_supervisor::bench::can_loopback(rate, seconds).map(|l| {

@@ -13,15 +13,19 @@
 //! CLOCK_MONOTONIC time, writes its raw samples and reports CPU time and wait counters. Every
 //! group runs in its own iceoryx2 domain and temp directory, removed afterwards. Figures are
 //! printed as tables, or with `--json` as JSON (latencies in µs); [`stats`] computes them.
-//! Tests never assert on timing.
+//! `POLYKNEE_BENCH_KEEP=1` keeps each group's directory (raw sample files, the peers' logs) in
+//! `$TMPDIR/polyknee-bench-*`. Until `polyknee bench` is wired, `polyknee-bench-peer bench …`
+//! runs the same subcommands. Tests never assert on timing.
 
 pub mod chain;
+mod chain_measure;
 mod chain_roles;
 mod group;
 pub mod hop;
 mod hop_roles;
 pub mod jitter;
 pub mod peer;
+mod raw;
 mod roles;
 pub mod startup;
 pub mod stats;

@@ -15,6 +15,7 @@ use polyknee_common::rt::{self, WaitStrategy, Waiter, tick_due_ns};
 use polyknee_common::topics;
 
 use super::peer::{PeerResult, PeerSpec, Role, Transport, handshake};
+use super::raw::{self, RawRx, RawTx};
 use super::roles::{Meter, out_file};
 use super::stats::write_samples;
 use super::wire::{self, FrameReader};
@@ -29,7 +30,38 @@ fn s(e: impl std::fmt::Display) -> String {
 pub(crate) fn run(spec: &PeerSpec) -> Result<PeerResult, String> {
     let sock = |name: &str| spec.dir.join(format!("{name}.sock"));
     match spec.transport {
-        Transport::Ours | Transport::Raw => {
+        Transport::Raw => {
+            let node = raw::node(&spec.domain)?;
+            // the receivers poll: a notify only when they block
+            let notify = spec.rt.strategy() == WaitStrategy::Block;
+            match spec.role {
+                Role::Encoder => {
+                    let tx = RawTx::open(&node, topics::ENCODER.name, notify)?;
+                    encoder(spec, |mut v| {
+                        v.header.stamp_ns = now_ns();
+                        tx.send(v)
+                    })
+                }
+                Role::Controller => {
+                    let rx = RawRx::<EncoderSample>::open(&node, topics::ENCODER.name)?;
+                    let tx = RawTx::open(&node, topics::MOTOR_COMMAND.name, notify)?;
+                    let mut input = || rx.try_recv().ok().flatten();
+                    let block = |t| rx.wait(t).map(|_| true);
+                    relay(spec, &mut input, block, |v| {
+                        let mut c = relay_command(&v);
+                        c.header.stamp_ns = now_ns();
+                        tx.send(c)
+                    })
+                }
+                _ => {
+                    let rx = RawRx::<MotorCommand>::open(&node, topics::MOTOR_COMMAND.name)?;
+                    let mut input = || rx.try_recv().ok().flatten();
+                    let block = |t| rx.wait(t).map(|_| true);
+                    motor(spec, &mut input, block, || {})
+                }
+            }
+        }
+        Transport::Ours => {
             let domain = Domain::new(&spec.domain).map_err(s)?;
             let node = domain
                 .node(&format!("bench-{:?}", spec.role).to_lowercase())
@@ -49,7 +81,11 @@ pub(crate) fn run(spec: &PeerSpec) -> Result<PeerResult, String> {
                         .attach_notification(sub.listener())
                         .map_err(|e| format!("attach: {e:?}"))?;
                     let mut input = || sub.latest().ok().flatten();
-                    let block = |t| ipc::wait(&ws, t).map_err(s);
+                    let block = |t| {
+                        let go = ipc::wait(&ws, t).map_err(s);
+                        sub.consume_events();
+                        go
+                    };
                     relay(spec, &mut input, block, |v| {
                         let r = p.publish(relay_command(&v)).map_err(s);
                         sub.consume_events();
@@ -65,7 +101,11 @@ pub(crate) fn run(spec: &PeerSpec) -> Result<PeerResult, String> {
                         .attach_notification(sub.listener())
                         .map_err(|e| format!("attach: {e:?}"))?;
                     let mut input = || sub.latest().ok().flatten();
-                    let block = |t| ipc::wait(&ws, t).map_err(s);
+                    let block = |t| {
+                        let go = ipc::wait(&ws, t).map_err(s);
+                        sub.consume_events();
+                        go
+                    };
                     motor(spec, &mut input, block, || {
                         sub.consume_events();
                     })
@@ -115,7 +155,8 @@ fn uds_input<T: wire::Pod>(
     match spec.rt.strategy() {
         WaitStrategy::Block => {
             // the blocking read is the wait: `input` reads with a timeout, `block` does nothing
-            let mut input = || wire::recv_blocking::<T>(up, BLOCK_SLICE).ok().flatten();
+            wire::set_timeout(up, BLOCK_SLICE).map_err(s)?;
+            let mut input = || wire::recv_blocking::<T>(up).ok().flatten();
             f(&mut input, &mut |_| Ok(true))
         }
         WaitStrategy::SleepThenPoll { .. } => {
@@ -145,6 +186,7 @@ fn encoder(
     let total = spec.warmup + spec.count;
     let mut lateness = Vec::with_capacity(spec.count as usize);
     let mut period_error = Vec::with_capacity(spec.count as usize);
+    let mut publish = Vec::with_capacity(spec.count as usize);
     let start = handshake()?;
     let meter = Meter::start();
     let (mut k, mut misses, mut sent) = (0u64, 0u64, 0u64);
@@ -166,6 +208,7 @@ fn encoder(
             misses += late / period;
             k += late / period;
         }
+        let t0 = now_ns();
         send(EncoderSample {
             header: Header {
                 tick: k,
@@ -174,6 +217,9 @@ fn encoder(
             knee_deg: 45.0,
             ..EncoderSample::default()
         })?;
+        if k > spec.warmup {
+            publish.push(now_ns().saturating_sub(t0));
+        }
         sent += 1;
     }
     let mut r = meter.finish();
@@ -181,6 +227,7 @@ fn encoder(
     r.misses = misses;
     write_samples(&out_file(spec, "lateness"), &lateness)?;
     write_samples(&out_file(spec, "period"), &period_error)?;
+    write_samples(&out_file(spec, "publish"), &publish)?;
     Ok(r)
 }
 
@@ -249,6 +296,8 @@ fn motor(
     mut after: impl FnMut(),
 ) -> Result<PeerResult, String> {
     let mut latency = Vec::with_capacity(spec.count as usize);
+    let mut to_ctl = Vec::with_capacity(spec.count as usize);
+    let mut to_motor = Vec::with_capacity(spec.count as usize);
     let warmup = spec.warmup;
     let r = follow(
         spec,
@@ -257,12 +306,19 @@ fn motor(
         |c| c.header.tick,
         |c, rx_ns| {
             if c.header.tick > warmup {
-                latency.push(u64::from((rx_ns as u32).wrapping_sub(c.reserved)));
+                let total = u64::from((rx_ns as u32).wrapping_sub(c.reserved));
+                let enc_stamp = rx_ns.saturating_sub(total);
+                latency.push(total);
+                // the stages: encoder publish → controller publish → motor receive
+                to_ctl.push(c.header.stamp_ns.saturating_sub(enc_stamp));
+                to_motor.push(rx_ns.saturating_sub(c.header.stamp_ns));
             }
             after();
             Ok(())
         },
     )?;
     write_samples(&out_file(spec, "latency"), &latency)?;
+    write_samples(&out_file(spec, "stage1"), &to_ctl)?;
+    write_samples(&out_file(spec, "stage2"), &to_motor)?;
     Ok(r)
 }

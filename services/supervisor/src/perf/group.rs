@@ -34,7 +34,9 @@ impl Drop for Scratch {
         if let Ok(d) = polyknee_common::ipc::Domain::new(&self.domain) {
             d.remove_files();
         }
-        let _ = std::fs::remove_dir_all(&self.dir);
+        if std::env::var_os("POLYKNEE_BENCH_KEEP").is_none() {
+            let _ = std::fs::remove_dir_all(&self.dir);
+        }
     }
 }
 
@@ -55,6 +57,12 @@ pub(crate) struct Files {
     pub lateness: Vec<u64>,
     /// Encoder: |period − nominal|.
     pub period: Vec<u64>,
+    /// Encoder: duration of the publish call (send and notify / socket write).
+    pub publish: Vec<u64>,
+    /// Motor: encoder publish stamp → controller publish stamp.
+    pub stage1: Vec<u64>,
+    /// Motor: controller publish stamp → motor receive.
+    pub stage2: Vec<u64>,
 }
 
 /// Runs `specs` (their `domain`, `dir` and `out` are filled in here) for up to `run_for`.
@@ -86,6 +94,9 @@ pub(crate) fn measure(
             latency: read(s, "latency")?,
             lateness: read(s, "lateness")?,
             period: read(s, "period")?,
+            publish: read(s, "publish")?,
+            stage1: read(s, "stage1")?,
+            stage2: read(s, "stage2")?,
         });
     }
     drop(scratch);

@@ -153,13 +153,19 @@ pub fn run_hop(a: &HopArgs) -> Result<HopReport, String> {
     let variants = variants
         .into_iter()
         .zip(pooled)
-        .map(|((transport, wait, placement), (mut lat, cpu, wall))| HopFigures {
-            transport,
-            wait,
-            placement,
-            latency: Percentiles::of_ns(&mut lat),
-            cpu_pct: if wall == 0 { 0.0 } else { cpu as f64 / wall as f64 * 100.0 },
-        })
+        .map(
+            |((transport, wait, placement), (mut lat, cpu, wall))| HopFigures {
+                transport,
+                wait,
+                placement,
+                latency: Percentiles::of_ns(&mut lat),
+                cpu_pct: if wall == 0 {
+                    0.0
+                } else {
+                    cpu as f64 / wall as f64 * 100.0
+                },
+            },
+        )
         .collect();
     Ok(HopReport { variants, warnings })
 }

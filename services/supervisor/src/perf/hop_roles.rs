@@ -6,10 +6,6 @@ use std::fmt::Debug;
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::Duration;
 
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::{Notifier, NotifierNotifyError};
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use polyknee_common::clock::now_ns;
 use polyknee_common::ipc::{self as pk_ipc, Domain, Pub, Sub};
@@ -17,6 +13,7 @@ use polyknee_common::msg::{EncoderSample, HasHeader, MotorCommand};
 use polyknee_common::topics;
 
 use super::peer::{PeerResult, PeerSpec, Role, Transport, handshake};
+use super::raw::{self, Iox, RawRx, RawTx};
 use super::roles::{Meter, out_file};
 use super::stats::write_samples;
 use super::wire::{self, FrameReader, Pod};
@@ -50,13 +47,15 @@ where
     Rx: Debug + ZeroCopySend + Copy + 'static,
 {
     fn send(&mut self, v: Tx) -> Result<(), String> {
-        self.tx.publish(v).map_err(|e| e.to_string())
+        self.tx.publish(v).map_err(|e| e.to_string())?;
+        // the notifications of what was received so far, after the answer is out
+        self.rx.consume_events();
+        Ok(())
     }
     fn recv(&mut self) -> Result<Option<Rx>, String> {
         let end = now_ns() + PATIENCE.as_nanos() as u64;
         loop {
             if let Some(v) = self.rx.latest().map_err(|e| e.to_string())? {
-                self.rx.consume_events();
                 return Ok(Some(v));
             }
             if now_ns() > end {
@@ -66,17 +65,18 @@ where
                 std::hint::spin_loop();
             } else if !pk_ipc::wait(self.ws, PATIENCE).map_err(|e| e.to_string())? {
                 return Ok(None);
+            } else {
+                self.rx.consume_events();
             }
         }
     }
 }
 
 struct Raw<Tx: Debug + ZeroCopySend + 'static, Rx: Debug + ZeroCopySend + 'static> {
-    publisher: Publisher<ipc::Service, Tx, ()>,
-    notifier: Notifier<ipc::Service>,
-    subscriber: Subscriber<ipc::Service, Rx, ()>,
-    listener: Listener<ipc::Service>,
+    tx: RawTx<Tx>,
+    rx: RawRx<Rx>,
     spin: bool,
+    _node: Node<Iox>,
 }
 
 impl<Tx, Rx> End<Tx, Rx> for Raw<Tx, Rx>
@@ -85,21 +85,13 @@ where
     Rx: Debug + ZeroCopySend + Copy + 'static,
 {
     fn send(&mut self, v: Tx) -> Result<(), String> {
-        let sample = self.publisher.loan_uninit().map_err(s)?;
-        sample.write_payload(v).send().map_err(s)?;
-        if !self.spin {
-            match self.notifier.notify() {
-                Ok(_) | Err(NotifierNotifyError::MissedDeadline) => {}
-                Err(e) => return Err(s(e)),
-            }
-        }
-        Ok(())
+        self.tx.send(v)
     }
     fn recv(&mut self) -> Result<Option<Rx>, String> {
         let end = now_ns() + PATIENCE.as_nanos() as u64;
         loop {
-            if let Some(v) = self.subscriber.receive().map_err(s)? {
-                return Ok(Some(*v.payload()));
+            if let Some(v) = self.rx.try_recv()? {
+                return Ok(Some(v));
             }
             if now_ns() > end {
                 return Ok(None);
@@ -107,7 +99,7 @@ where
             if self.spin {
                 std::hint::spin_loop();
             } else {
-                self.listener.timed_wait(|_| {}, PATIENCE).map_err(s)?;
+                self.rx.wait(PATIENCE)?;
             }
         }
     }
@@ -118,52 +110,12 @@ where
     Tx: Debug + ZeroCopySend + Copy + 'static,
     Rx: Debug + ZeroCopySend + Copy + 'static,
 {
-    let domain = Domain::new(&spec.domain).map_err(|e| e.to_string())?;
-    let node = NodeBuilder::new()
-        .config(&domain.config)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(s)?;
-    let name = |n: &str| ServiceName::new(n).map_err(s);
-    // both processes open_or_create at once: retry the rare creation race
-    let retry = |f: &mut dyn FnMut() -> Result<(), String>| {
-        let mut last = Ok(());
-        for _ in 0..50 {
-            last = f();
-            if last.is_ok() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        last
-    };
-    let (mut pubsub_tx, mut pubsub_rx, mut ev_tx, mut ev_rx) = (None, None, None, None);
-    retry(&mut || {
-        pubsub_tx = Some(
-            node.service_builder(&name(tx_name)?)
-                .publish_subscribe::<Tx>()
-                .open_or_create()
-                .map_err(s)?,
-        );
-        pubsub_rx = Some(
-            node.service_builder(&name(rx_name)?)
-                .publish_subscribe::<Rx>()
-                .open_or_create()
-                .map_err(s)?,
-        );
-        ev_tx = Some(node.service_builder(&name(tx_name)?).event().open_or_create().map_err(s)?);
-        ev_rx = Some(node.service_builder(&name(rx_name)?).event().open_or_create().map_err(s)?);
-        Ok(())
-    })?;
-    let missing = || "raw iceoryx2: service not opened".to_string();
-    let (ptx, prx) = (pubsub_tx.ok_or_else(missing)?, pubsub_rx.ok_or_else(missing)?);
-    let (etx, erx) = (ev_tx.ok_or_else(missing)?, ev_rx.ok_or_else(missing)?);
+    let node = raw::node(&spec.domain)?;
     Ok(Raw {
-        publisher: ptx.publisher_builder().create().map_err(s)?,
-        notifier: etx.notifier_builder().create().map_err(s)?,
-        subscriber: prx.subscriber_builder().create().map_err(s)?,
-        listener: erx.listener_builder().create().map_err(s)?,
+        tx: RawTx::open(&node, tx_name, !spec.spin)?,
+        rx: RawRx::open(&node, rx_name)?,
         spin: spec.spin,
+        _node: node,
     })
 }
 
@@ -178,7 +130,7 @@ impl<Tx: Pod, Rx: Pod> End<Tx, Rx> for Uds {
     }
     fn recv(&mut self) -> Result<Option<Rx>, String> {
         let Some(reader) = self.reader.as_mut() else {
-            return wire::recv_blocking(&self.stream, PATIENCE).map_err(|e| e.to_string());
+            return wire::recv_blocking(&self.stream).map_err(|e| e.to_string());
         };
         let end = now_ns() + PATIENCE.as_nanos() as u64;
         loop {
@@ -204,6 +156,7 @@ fn uds(spec: &PeerSpec) -> Result<Uds, String> {
     let reader = if spec.spin {
         Some(FrameReader::new(&stream).map_err(|e| e.to_string())?)
     } else {
+        wire::set_timeout(&stream, PATIENCE).map_err(|e| e.to_string())?;
         None
     };
     Ok(Uds { stream, reader })
@@ -222,21 +175,38 @@ pub(crate) fn run(spec: &PeerSpec) -> Result<PeerResult, String> {
             let (d, n) = ours(spec)?;
             let e = |e: pk_ipc::IpcError| e.to_string();
             let tx = d.publisher(&n, &topics::ENCODER).map_err(e)?;
-            let rx = d.subscriber(&n, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER).map_err(e)?;
+            let rx = d
+                .subscriber(&n, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER)
+                .map_err(e)?;
             let ws = pk_ipc::waitset().map_err(e)?;
             let _g = ws.attach_notification(rx.listener()).map_err(s)?;
             let (rx, ws) = (&rx, &ws);
-            ping(spec, Ours { tx, rx, ws, spin: spec.spin })
+            ping(
+                spec,
+                Ours {
+                    tx,
+                    rx,
+                    ws,
+                    spin: spec.spin,
+                },
+            )
         }
         (Role::Pong, Transport::Ours) => {
             let (d, n) = ours(spec)?;
             let e = |e: pk_ipc::IpcError| e.to_string();
             let tx = d.publisher(&n, &topics::MOTOR_COMMAND).map_err(e)?;
-            let rx = d.subscriber(&n, &topics::ENCODER, topics::CONTROL_BUFFER).map_err(e)?;
+            let rx = d
+                .subscriber(&n, &topics::ENCODER, topics::CONTROL_BUFFER)
+                .map_err(e)?;
             let ws = pk_ipc::waitset().map_err(e)?;
             let _g = ws.attach_notification(rx.listener()).map_err(s)?;
             let (rx, ws) = (&rx, &ws);
-            pong(Ours { tx, rx, ws, spin: spec.spin })
+            pong(Ours {
+                tx,
+                rx,
+                ws,
+                spin: spec.spin,
+            })
         }
         (Role::Ping, Transport::Raw) => ping(spec, raw(spec, PING, PONG)?),
         (Role::Pong, Transport::Raw) => pong(raw(spec, PONG, PING)?),
@@ -246,7 +216,10 @@ pub(crate) fn run(spec: &PeerSpec) -> Result<PeerResult, String> {
     }
 }
 
-fn ping(spec: &PeerSpec, mut end: impl End<EncoderSample, MotorCommand>) -> Result<PeerResult, String> {
+fn ping(
+    spec: &PeerSpec,
+    mut end: impl End<EncoderSample, MotorCommand>,
+) -> Result<PeerResult, String> {
     let total = spec.warmup + spec.count;
     let mut one_way = Vec::with_capacity(spec.count as usize);
     handshake()?;

@@ -81,8 +81,14 @@ pub fn jitter_text(r: &JitterReport) -> String {
         r.chain.latency.row(),
         r.chain.cpu_pct
     );
-    s += &format!("target jitter p99 ≤ 50 µs: {}\n", ok(r.jitter_p99_us <= 50.0));
-    s += &format!("target misses ≤ 1 per 100 000: {}\n", ok(r.misses_per_100k <= 1.0));
+    s += &format!(
+        "target jitter p99 ≤ 50 µs: {}\n",
+        ok(r.jitter_p99_us <= 50.0)
+    );
+    s += &format!(
+        "target misses ≤ 1 per 100 000: {}\n",
+        ok(r.misses_per_100k <= 1.0)
+    );
     for w in &r.warnings {
         s += &format!("warning: {w}\n");
     }

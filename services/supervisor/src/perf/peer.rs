@@ -101,6 +101,8 @@ pub struct PeerResult {
     pub misses: u64,
     /// The wait's counters (controller, motor).
     pub wait: WaitStats,
+    /// Resident memory at the end of the loop.
+    pub memory: super::stats::Memory,
 }
 
 /// Finds `polyknee-bench-peer`: in `POLYKNEE_BIN_DIR`, next to the running executable, or one
@@ -110,7 +112,10 @@ pub fn peer_binary() -> Result<PathBuf, String> {
     if let Some(d) = std::env::var_os("POLYKNEE_BIN_DIR") {
         dirs.push(PathBuf::from(d));
     }
-    if let Some(d) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+    if let Some(d) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
         dirs.push(d.clone());
         if let Some(up) = d.parent() {
             dirs.push(up.to_path_buf());
@@ -202,7 +207,10 @@ impl Peer {
         if l == "ready" {
             Ok(())
         } else {
-            Err(format!("bench peer {:?}: expected `ready`, got `{l}`", self.role))
+            Err(format!(
+                "bench peer {:?}: expected `ready`, got `{l}`",
+                self.role
+            ))
         }
     }
 
@@ -288,7 +296,9 @@ pub fn peer_main() -> std::process::ExitCode {
     polyknee_common::ipc::init_iceoryx_logging();
     let spec: Result<PeerSpec, String> = std::env::args()
         .nth(1)
-        .ok_or_else(|| "usage: polyknee-bench-peer '<spec as JSON>' (started by `polyknee bench`)".to_string())
+        .ok_or_else(|| {
+            "usage: polyknee-bench-peer '<spec as JSON>' (started by `polyknee bench`)".to_string()
+        })
         .and_then(|a| serde_json::from_str(&a).map_err(|e| format!("bad spec: {e}")));
     let outcome = spec.and_then(|s| super::roles::run(&s));
     match outcome {

@@ -18,6 +18,7 @@ pub(crate) fn run(spec: &PeerSpec) -> Result<PeerResult, String> {
         Role::Ping | Role::Pong => super::hop_roles::run(spec)?,
     };
     r.warnings = warnings;
+    r.memory = super::stats::memory(std::process::id()).unwrap_or_default();
     Ok(r)
 }
 

@@ -72,7 +72,10 @@ fn polyknee_binary() -> Result<PathBuf, String> {
     if let Some(d) = std::env::var_os("POLYKNEE_BIN_DIR") {
         dirs.push(PathBuf::from(d));
     }
-    if let Some(d) = std::env::current_exe().ok().and_then(|e| e.parent().map(Path::to_path_buf)) {
+    if let Some(d) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
         dirs.push(d.clone());
         if let Some(up) = d.parent() {
             dirs.push(up.to_path_buf());
@@ -143,8 +146,12 @@ pub fn startup_once(a: &StartupArgs) -> Result<StartupRun, String> {
     {
         let domain = Domain::new(&scratch.domain).map_err(|e| e.to_string())?;
         let node = domain.node("bench-startup").map_err(|e| e.to_string())?;
-        let state = domain.subscriber(&node, &topics::MOTOR_STATE, 64).map_err(|e| e.to_string())?;
-        let cmds = domain.subscriber(&node, &topics::MOTOR_COMMAND, 64).map_err(|e| e.to_string())?;
+        let state = domain
+            .subscriber(&node, &topics::MOTOR_STATE, 64)
+            .map_err(|e| e.to_string())?;
+        let cmds = domain
+            .subscriber(&node, &topics::MOTOR_COMMAND, 64)
+            .map_err(|e| e.to_string())?;
         let mut last_mem = Instant::now();
         while child.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
             let _ = state.drain(|m| {
@@ -214,7 +221,10 @@ pub fn run_startup(a: &StartupArgs) -> Result<StartupReport, String> {
         }
     }
     Ok(StartupReport {
-        first_command_p50_ms: firsts.get(firsts.len().saturating_sub(1) / 2).copied().unwrap_or(f64::NAN),
+        first_command_p50_ms: firsts
+            .get(firsts.len().saturating_sub(1) / 2)
+            .copied()
+            .unwrap_or(f64::NAN),
         first_command_max_ms: firsts.last().copied().unwrap_or(f64::NAN),
         runs,
         rss_max_kib: rss,
@@ -225,15 +235,30 @@ pub fn run_startup(a: &StartupArgs) -> Result<StartupReport, String> {
 /// The report as text.
 pub fn startup_text(r: &StartupReport) -> String {
     let ok = |b: bool| if b { "met" } else { "NOT met" };
-    let mut s = String::from("| process | VmRSS max (KiB) | VmHWM max (KiB) | ≤ 10 MiB |\n|---|---|---|---|\n");
+    let mut s = String::from(
+        "| process | VmRSS max (KiB) | VmHWM max (KiB) | last run: anon / file / shmem (KiB) | ≤ 10 MiB |\n|---|---|---|---|---|\n",
+    );
     for (k, v) in &r.rss_max_kib {
         let h = r.hwm_max_kib.get(k).copied().unwrap_or(0);
-        s += &format!("| {k} | {v} | {h} | {} |\n", ok(h.max(*v) <= 10 * 1024));
+        let parts = r
+            .runs
+            .last()
+            .and_then(|x| x.memory.get(k))
+            .map_or("-".into(), |m| {
+                format!("{} / {} / {}", m.anon_kib, m.file_kib, m.shmem_kib)
+            });
+        s += &format!(
+            "| {k} | {v} | {h} | {parts} | {} |\n",
+            ok(h.max(*v) <= 10 * 1024)
+        );
     }
     let list: Vec<String> = r
         .runs
         .iter()
-        .map(|x| x.first_command_ms.map_or("not seen".into(), |v| format!("{v:.0}")))
+        .map(|x| {
+            x.first_command_ms
+                .map_or("not seen".into(), |v| format!("{v:.0}"))
+        })
         .collect();
     s += &format!(
         "\nspawn of `polyknee run` → first motor state RUNNING: p50 {:.0} ms, max {:.0} ms (runs: {} ms); target ≤ 300 ms: {}\n",

@@ -112,6 +112,12 @@ pub struct Memory {
     pub rss_kib: u64,
     /// VmHWM: the largest resident size so far, KiB.
     pub hwm_kib: u64,
+    /// RssAnon: of VmRSS, private memory (heap, stacks), KiB.
+    pub anon_kib: u64,
+    /// RssFile: of VmRSS, mapped files (the executable's and libraries' pages), KiB.
+    pub file_kib: u64,
+    /// RssShmem: of VmRSS, shared memory (iceoryx2's segments), KiB.
+    pub shmem_kib: u64,
 }
 
 /// VmRSS and VmHWM of `pid`.
@@ -132,6 +138,9 @@ pub fn parse_status(text: &str) -> Option<Memory> {
     Some(Memory {
         rss_kib: field("VmRSS:")?,
         hwm_kib: field("VmHWM:")?,
+        anon_kib: field("RssAnon:").unwrap_or(0),
+        file_kib: field("RssFile:").unwrap_or(0),
+        shmem_kib: field("RssShmem:").unwrap_or(0),
     })
 }
 
@@ -176,7 +185,9 @@ mod tests {
     #[test]
     fn nearest_rank_percentiles_of_known_data() {
         // 1..=1000 µs in a shuffled order
-        let mut ns: Vec<u64> = (1..=1000u64).map(|i| (i * 7919 % 1000 + 1) * 1000).collect();
+        let mut ns: Vec<u64> = (1..=1000u64)
+            .map(|i| (i * 7919 % 1000 + 1) * 1000)
+            .collect();
         let p = Percentiles::of_ns(&mut ns);
         assert_eq!(p.samples, 1000);
         assert_eq!(
@@ -185,7 +196,9 @@ mod tests {
         );
         assert!((p.mean_us - 500.5).abs() < 1e-9);
         // one outlier in 100 does not move the median, and the p99 sits below it
-        let mut ns: Vec<u64> = (0..100).map(|i| if i == 42 { 5_000_000 } else { 2000 }).collect();
+        let mut ns: Vec<u64> = (0..100)
+            .map(|i| if i == 42 { 5_000_000 } else { 2000 })
+            .collect();
         let p = Percentiles::of_ns(&mut ns);
         assert_eq!((p.p50_us, p.p99_us, p.max_us), (2.0, 2.0, 5000.0));
         let p = Percentiles::of_ns(&mut [7000]);
@@ -199,12 +212,15 @@ mod tests {
         let stat = "1234 (polyknee bench) S 1 2 3 4 5 6 7 8 9 10 250 31 0 0 20 0 1 0 99";
         assert_eq!(parse_stat_ticks(stat), Some(281));
         assert_eq!(parse_stat_ticks("garbage"), None);
-        let status = "Name:\tx\nVmHWM:\t  5120 kB\nVmRSS:\t  4096 kB\n";
+        let status = "Name:\tx\nVmHWM:\t  5120 kB\nVmRSS:\t  4096 kB\nRssAnon:\t 1000 kB\nRssFile:\t 3000 kB\nRssShmem:\t 96 kB\n";
         assert_eq!(
             parse_status(status),
             Some(Memory {
                 rss_kib: 4096,
-                hwm_kib: 5120
+                hwm_kib: 5120,
+                anon_kib: 1000,
+                file_kib: 3000,
+                shmem_kib: 96,
             })
         );
         assert_eq!(parse_status("Name: x\n"), None);

@@ -26,19 +26,34 @@ fn json_keys(v: &impl serde::Serialize, keys: &[&str]) {
 
 #[test]
 fn defaults_parse_and_name_the_measured_configuration() {
-    let PerfCmd::Chain(a) = parse("chain") else { panic!() };
+    let PerfCmd::Chain(a) = parse("chain") else {
+        panic!()
+    };
     assert_eq!((a.seconds, a.rate_hz, a.rounds), (10.0, 1000, 2));
     assert_eq!(a.rt.wait, chain::ChainWait::Poll);
     let PerfCmd::Hop(h) = parse("hop --placements cross --transports ours,uds --waits spin") else {
         panic!()
     };
-    assert_eq!(h.transports, vec![peer::Transport::Ours, peer::Transport::Uds]);
+    assert_eq!(
+        h.transports,
+        vec![peer::Transport::Ours, peer::Transport::Uds]
+    );
     assert_eq!(h.placements, vec![hop::HopPlacement::Cross]);
-    let PerfCmd::Jitter(j) = parse("jitter --wait block --fifo 0") else { panic!() };
-    assert_eq!((j.seconds, j.rt.fifo, j.rt.wait), (600.0, 0, chain::ChainWait::Block));
-    assert!(matches!(parse("startup --runs 1 --no-record"), PerfCmd::Startup(_)));
+    let PerfCmd::Jitter(j) = parse("jitter --wait block --fifo 0") else {
+        panic!()
+    };
+    assert_eq!(
+        (j.seconds, j.rt.fifo, j.rt.wait),
+        (600.0, 0, chain::ChainWait::Block)
+    );
+    assert!(matches!(
+        parse("startup --runs 1 --no-record"),
+        PerfCmd::Startup(_)
+    ));
     // spin on one CPU is not measured: nothing left is an error, not an empty table
-    let PerfCmd::Hop(h) = parse("hop --placements same --waits spin") else { panic!() };
+    let PerfCmd::Hop(h) = parse("hop --placements same --waits spin") else {
+        panic!()
+    };
     assert!(run_hop(&h).unwrap_err().contains("across CPUs"));
 }
 
@@ -55,16 +70,22 @@ fn hop_counts_every_round_trip_of_every_transport() {
         assert_eq!(v.latency.samples, 200, "{:?}", v.transport);
         assert!(v.latency.min_us <= v.latency.p50_us && v.latency.p50_us <= v.latency.max_us);
     }
-    json_keys(&r.variants[0], &["transport", "wait", "placement", "latency", "cpu_pct"]);
-    json_keys(&r.variants[0].latency, &["samples", "min_us", "p50_us", "p99_us", "p999_us", "max_us"]);
+    json_keys(
+        &r.variants[0],
+        &["transport", "wait", "placement", "latency", "cpu_pct"],
+    );
+    json_keys(
+        &r.variants[0].latency,
+        &["samples", "min_us", "p50_us", "p99_us", "p999_us", "max_us"],
+    );
     assert!(hop::hop_table(&r).contains("unix socket"));
 }
 
 #[test]
 fn chain_counts_periods_of_both_transports_and_reports_the_keys() {
-    let PerfCmd::Chain(a) = parse(
-        "chain --seconds 0.2 --warmup 20 --rounds 1 --placement none --fifo 0 --wait poll",
-    ) else {
+    let PerfCmd::Chain(a) =
+        parse("chain --seconds 0.2 --warmup 20 --rounds 1 --placement none --fifo 0 --wait poll")
+    else {
         panic!()
     };
     let r = run_chain(&a).unwrap();
@@ -81,9 +102,20 @@ fn chain_counts_periods_of_both_transports_and_reports_the_keys() {
     json_keys(
         &r,
         &[
-            "p50_us", "p99_us", "p999_us", "max_us", "cpu_pct", "baseline_p50_us",
-            "baseline_p99_us", "baseline_cpu_pct", "speedup_p50", "speedup_p99",
-            "jitter_p99_us", "misses", "lost", "variants",
+            "p50_us",
+            "p99_us",
+            "p999_us",
+            "max_us",
+            "cpu_pct",
+            "baseline_p50_us",
+            "baseline_p99_us",
+            "baseline_cpu_pct",
+            "speedup_p50",
+            "speedup_p99",
+            "jitter_p99_us",
+            "misses",
+            "lost",
+            "variants",
         ],
     );
     let text = chain::chain_text(&r);
@@ -104,7 +136,14 @@ fn jitter_counts_the_encoder_periods() {
     assert_eq!(r.period_jitter.samples, r.lateness.samples);
     json_keys(
         &r,
-        &["periods", "misses", "misses_per_100k", "jitter_p99_us", "lateness", "chain"],
+        &[
+            "periods",
+            "misses",
+            "misses_per_100k",
+            "jitter_p99_us",
+            "lateness",
+            "chain",
+        ],
     );
 }
 
@@ -116,12 +155,67 @@ fn startup_sees_the_motor_running_and_the_memory_of_each_service() {
     let r = run_startup(&a).unwrap();
     assert_eq!(r.runs.len(), 1);
     assert!(r.runs[0].first_command_ms.is_some(), "{:?}", r.runs[0]);
-    for name in ["polyknee", "encoder", "controller", "motor", "planner", "plant-sim"] {
+    for name in [
+        "polyknee",
+        "encoder",
+        "controller",
+        "motor",
+        "planner",
+        "plant-sim",
+    ] {
         let m = r.runs[0].memory.get(name);
-        assert!(m.is_some_and(|m| m.rss_kib > 0 && m.hwm_kib >= m.rss_kib), "{name}: {m:?}");
+        assert!(
+            m.is_some_and(|m| m.rss_kib > 0 && m.hwm_kib >= m.rss_kib),
+            "{name}: {m:?}"
+        );
     }
     json_keys(
         &r,
-        &["runs", "first_command_p50_ms", "first_command_max_ms", "rss_max_kib", "hwm_max_kib"],
+        &[
+            "runs",
+            "first_command_p50_ms",
+            "first_command_max_ms",
+            "rss_max_kib",
+            "hwm_max_kib",
+        ],
     );
+}
+
+#[test]
+fn raw_iceoryx2_chain_runs_blocking_and_polling() {
+    let PerfCmd::Chain(a) = parse(
+        "chain --seconds 0.1 --warmup 10 --rounds 1 --placement none --fifo 0 --matrix \
+         --matrix-transports raw --matrix-waits block,poll --matrix-placements none --matrix-fifos 0",
+    ) else {
+        panic!()
+    };
+    let r = run_chain(&a).unwrap();
+    // configuration and baseline, then raw × (block, poll)
+    assert_eq!(r.variants.len(), 4);
+    for f in &r.variants {
+        assert_eq!(f.periods, 100, "{}", f.variant.label());
+        assert!(f.latency.samples > 0, "{}", f.variant.label());
+        assert!(f.encoder_publish.samples > 0);
+    }
+    assert!(chain::chain_table(&r.variants).contains("raw iceoryx2, poll"));
+}
+
+/// The wiring the lead applies in main.rs: `PerfCmd` flattened into `polyknee bench`.
+#[test]
+fn perf_commands_flatten_into_another_subcommand_enum() {
+    #[derive(clap::Subcommand)]
+    enum BenchCmd {
+        Faults,
+        #[command(flatten)]
+        Perf(PerfCmd),
+    }
+    #[derive(Parser)]
+    struct Bench {
+        #[command(subcommand)]
+        which: BenchCmd,
+    }
+    let b = Bench::try_parse_from(["bench", "chain", "--json", "--placement", "pair"]).unwrap();
+    assert!(matches!(b.which, BenchCmd::Perf(PerfCmd::Chain(ref a)) if a.json));
+    let b = Bench::try_parse_from(["bench", "faults"]).unwrap();
+    assert!(matches!(b.which, BenchCmd::Faults));
 }

@@ -43,12 +43,15 @@ fn decode<T: Pod>(bytes: &[u8]) -> T {
     v
 }
 
-/// Reads one frame, blocking up to `timeout`; `Ok(None)` on timeout or when the peer closed.
-pub(crate) fn recv_blocking<T: Pod>(
-    mut s: &UnixStream,
-    timeout: Duration,
-) -> std::io::Result<Option<T>> {
-    s.set_read_timeout(Some(timeout.max(Duration::from_micros(1))))?;
+/// Sets how long [`recv_blocking`] may block (once, not per read: a `setsockopt` per frame
+/// would bias the baseline).
+pub(crate) fn set_timeout(s: &UnixStream, timeout: Duration) -> std::io::Result<()> {
+    s.set_read_timeout(Some(timeout.max(Duration::from_micros(1))))
+}
+
+/// Reads one frame, blocking up to the stream's read timeout ([`set_timeout`]); `Ok(None)` on
+/// timeout or when the peer closed.
+pub(crate) fn recv_blocking<T: Pod>(mut s: &UnixStream) -> std::io::Result<Option<T>> {
     let mut buf = [0u8; MAX_FRAME];
     let n = std::mem::size_of::<T>();
     match s.read_exact(&mut buf[..n]) {
@@ -142,7 +145,8 @@ mod tests {
         s.header.stamp_ns = u64::MAX - 3;
         s.knee_deg = -12.5;
         send(&a, &s).unwrap();
-        let got: EncoderSample = recv_blocking(&b, Duration::from_secs(1)).unwrap().unwrap();
+        set_timeout(&b, Duration::from_secs(1)).unwrap();
+        let got: EncoderSample = recv_blocking(&b).unwrap().unwrap();
         assert_eq!(got, s);
         // a frame that arrives in two parts is assembled
         let mut r = FrameReader::new(&b).unwrap();
