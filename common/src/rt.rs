@@ -66,8 +66,11 @@ impl Default for RtConfig {
             mlockall: false,
             timer_slack_ns: 0,
             wait: WaitKind::Block,
-            lead_us: 50,
-            poll_us: 100,
+            // measured with `polyknee bench chain`: 30 µs covers the timer's usual lateness on
+            // the 2-vCPU VM; polling up to 500 µs past the due time costs CPU only when the
+            // sample is late, and keeps late samples off the (cross-CPU) event wake-up
+            lead_us: 30,
+            poll_us: 500,
         }
     }
 }
