@@ -5,7 +5,7 @@
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use polyknee_tests::{TestRun, read_csv, signal};
+use polyknee_tests::{TestRun, read_csv, signal, wait_for_pid};
 
 /// Real-time runs of this file take turns: six processes each on a 2-core machine.
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -54,22 +54,7 @@ fn disturb(service: &str, act: impl FnOnce(u32)) -> (serde_json::Value, String) 
         .spawn()
         .expect("polyknee run");
     // wait until the run is 3 s in (the pid files exist from the start), then kill -9
-    let pid_file = work.join(format!("{service}.pid"));
-    let t0 = Instant::now();
-    let pid = loop {
-        if let Some(pid) = std::fs::read_to_string(&pid_file)
-            .ok()
-            .and_then(|s| s.trim().parse().ok())
-        {
-            break pid;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "no pid file {}",
-            pid_file.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let pid = wait_for_pid(&work, service);
     std::thread::sleep(Duration::from_secs(3));
     act(pid);
     let out = run.wait_with_output().expect("run");

@@ -119,6 +119,27 @@ pub fn text(out: &Output) -> String {
     )
 }
 
+/// The pid of `service` of a run whose work directory is `work` (its `<service>.pid` file),
+/// waiting up to 20 s for the graph to start it.
+pub fn wait_for_pid(work: &std::path::Path, service: &str) -> u32 {
+    let pid_file = work.join(format!("{service}.pid"));
+    let t0 = std::time::Instant::now();
+    loop {
+        if let Some(pid) = std::fs::read_to_string(&pid_file)
+            .ok()
+            .and_then(|s| s.trim().parse().ok())
+        {
+            return pid;
+        }
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(20),
+            "no pid file {}",
+            pid_file.display()
+        );
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
 /// Sends `sig` to `pid` (a process this test started).
 pub fn signal(pid: u32, sig: i32) {
     unsafe extern "C" {

@@ -6,7 +6,7 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use polyknee_recorder::reader::read_recording;
-use polyknee_tests::{TestRun, read_csv, signal, text};
+use polyknee_tests::{TestRun, read_csv, signal, text, wait_for_pid};
 
 const DATA_TOPICS: [&str; 6] = [
     "polyknee/encoder",
@@ -197,18 +197,7 @@ fn a_killed_recorder_leaves_a_readable_file_and_is_restarted() {
         .stderr(Stdio::piped())
         .spawn()
         .expect("polyknee run");
-    let pid_file = work.join("recorder.pid");
-    let t0 = Instant::now();
-    let pid: u32 = loop {
-        if let Some(p) = std::fs::read_to_string(&pid_file)
-            .ok()
-            .and_then(|s| s.trim().parse().ok())
-        {
-            break p;
-        }
-        assert!(t0.elapsed() < Duration::from_secs(20), "no recorder pid");
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let pid = wait_for_pid(&work, "recorder");
     std::thread::sleep(Duration::from_secs(3));
     signal(pid, 9);
     let out = run.wait_with_output().expect("run");
