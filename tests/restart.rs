@@ -2,7 +2,6 @@
 //! cleans the dead node, restarts it by policy, the run completes and tracking recovers; no
 //! stale shared memory afterwards.
 
-use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use polyknee_tests::{TestRun, read_csv, signal, wait_for_pid};
@@ -35,24 +34,18 @@ fn disturb(service: &str, act: impl FnOnce(u32)) -> (serde_json::Value, String) 
     let t = TestRun::new(&format!("rs_{}", service.replace('-', "")));
     let work = t.dir.join("work");
     let summary = t.dir.join("summary.json");
-    let run = t
-        .polyknee()
-        .args([
-            "run",
-            "--quiet",
+    let summary_arg = summary.display().to_string();
+    let run = t.spawn_run(
+        &work,
+        &[
             "--duration",
             "10",
             "--set",
             "run.settle_s=7.5",
-        ])
-        .arg("--work-dir")
-        .arg(&work)
-        .arg("--summary")
-        .arg(&summary)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("polyknee run");
+            "--summary",
+            &summary_arg,
+        ],
+    );
     // wait until the run is 3 s in (the pid files exist from the start), then kill -9
     let pid = wait_for_pid(&work, service);
     std::thread::sleep(Duration::from_secs(3));
@@ -132,24 +125,18 @@ fn with_manual_arming_the_motor_holds_until_polyknee_arm() {
     let t = TestRun::new("arm");
     let work = t.dir.join("work");
     let csv = t.dir.join("run.csv");
-    let run = t
-        .polyknee()
-        .args([
-            "run",
-            "--quiet",
+    let csv_arg = csv.display().to_string();
+    let run = t.spawn_run(
+        &work,
+        &[
             "--duration",
             "6",
             "--set",
             "run.arming=manual",
-        ])
-        .arg("--work-dir")
-        .arg(&work)
-        .arg("--csv")
-        .arg(&csv)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("polyknee run");
+            "--csv",
+            &csv_arg,
+        ],
+    );
     let t0 = Instant::now();
     while !work.join("controller.pid").exists() && t0.elapsed() < Duration::from_secs(20) {
         std::thread::sleep(Duration::from_millis(20));

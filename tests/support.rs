@@ -60,6 +60,20 @@ impl TestRun {
         c
     }
 
+    /// Starts `polyknee run --quiet --work-dir WORK ARGS…` in the background (real time unless
+    /// ARGS say otherwise); stdout discarded, stderr piped for the assertion messages.
+    pub fn spawn_run(&self, work: &Path, args: &[&str]) -> std::process::Child {
+        self.polyknee()
+            .args(["run", "--quiet"])
+            .arg("--work-dir")
+            .arg(work)
+            .args(args)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("polyknee run")
+    }
+
     /// A service binary in this test's domain.
     pub fn service(&self, name: &str) -> Command {
         let mut c = Command::new(bin_dir().join(format!("polyknee-{name}")));

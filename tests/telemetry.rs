@@ -2,8 +2,7 @@
 //! `polyknee plot` and `polyknee sweep`.
 
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use polyknee_recorder::reader::read_recording;
 use polyknee_tests::{TestRun, read_csv, signal, text, wait_for_pid};
@@ -181,22 +180,10 @@ fn a_recording_cut_off_mid_write_is_read_up_to_its_last_complete_chunk() {
 fn a_killed_recorder_leaves_a_readable_file_and_is_restarted() {
     let t = TestRun::new("reckill");
     let work = t.dir.join("work");
-    let run = t
-        .polyknee()
-        .args([
-            "run",
-            "--quiet",
-            "--duration",
-            "6",
-            "--set",
-            "recorder.chunk_kib=16",
-        ])
-        .arg("--work-dir")
-        .arg(&work)
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("polyknee run");
+    let run = t.spawn_run(
+        &work,
+        &["--duration", "6", "--set", "recorder.chunk_kib=16"],
+    );
     let pid = wait_for_pid(&work, "recorder");
     std::thread::sleep(Duration::from_secs(3));
     signal(pid, 9);
@@ -274,24 +261,9 @@ fn sweep_gain_falls_past_the_slew_limit_and_batch_equals_lockstep() {
 fn top_once_shows_the_running_graph() {
     let t = TestRun::new("top");
     let work = t.dir.join("work");
-    let run = t
-        .polyknee()
-        .args(["run", "--quiet", "--no-record", "--duration", "6"])
-        .arg("--work-dir")
-        .arg(&work)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("polyknee run");
+    let run = t.spawn_run(&work, &["--no-record", "--duration", "6"]);
     // the controller starts last: once its pid file is there the graph is up
-    let t0 = Instant::now();
-    while !work.join("controller.pid").is_file() {
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the graph did not start"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    wait_for_pid(&work, "controller");
     std::thread::sleep(Duration::from_secs(2));
     let out = t
         .polyknee()
