@@ -29,6 +29,27 @@ fn smc_tracks_the_paper_sine_in_lockstep() {
     );
     assert!(rms < max);
     assert_eq!(s["deadline_misses"], 0);
+    // ordered shutdown: the motor's last word was a commanded hold
+    assert_eq!(s["shutdown_hold_confirmed"], true, "{s}");
+    // every reader reports the timing of its inputs (the control chain's topics at least)
+    let inputs = s["inputs"].as_array().expect("inputs");
+    for (svc, topic) in [
+        ("controller", "polyknee/encoder"),
+        ("controller", "polyknee/reference"),
+        ("motor", "polyknee/motor/command"),
+        ("planner", "polyknee/encoder"),
+        ("plant-sim", "polyknee/motor/state"),
+    ] {
+        let i = inputs
+            .iter()
+            .find(|i| i["service"] == svc && i["topic"] == topic)
+            .unwrap_or_else(|| panic!("no timing for {svc} <- {topic}: {s}"));
+        assert!(
+            i["samples"].as_u64().unwrap_or(0) >= 15000,
+            "{svc} <- {topic}: {i}"
+        );
+        assert_eq!(i["misses"], 0, "lockstep never checks deadlines: {i}");
+    }
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }
 
