@@ -76,6 +76,16 @@ impl ServiceContext {
     /// Loads the profile, joins the domain and opens health and run control.
     pub fn open(id: ServiceId, args: &ServiceArgs) -> Result<Self, ServiceError> {
         crate::signals::install();
+        match crate::signals::stop_with_supervisor() {
+            Ok(crate::signals::SupervisorWatch::AlreadyGone) => {
+                tracing::warn!(
+                    "the supervisor that started {} is gone: stopping",
+                    id.name()
+                )
+            }
+            Ok(_) => {}
+            Err(e) => tracing::warn!("{e}; this service will not stop with its supervisor"),
+        }
         crate::ipc::init_iceoryx_logging();
         let profile = Profile::load(args.profile.as_deref(), &args.set)?;
         // real-time options first (affinity, SCHED_FIFO, mlockall): without the privilege a
@@ -237,8 +247,19 @@ pub fn service_main(
         Ok(c) => c,
         Err(e) => e.exit(),
     };
-    match run(&parsed.args) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+    exit_code(name, run(&parsed.args))
+}
+
+/// A service's result as its exit code: errors logged and printed with the service's name, a
+/// stop by a signal (not by the supervisor's STOP) logged.
+pub fn exit_code(name: &str, result: Result<(), impl std::fmt::Display>) -> std::process::ExitCode {
+    match result {
+        Ok(()) => {
+            if let Some(sig) = crate::signals::stop_signal() {
+                tracing::warn!("polyknee-{name}: stopped by {sig}");
+            }
+            std::process::ExitCode::SUCCESS
+        }
         Err(e) => {
             tracing::error!("{name}: {e}");
             eprintln!("polyknee-{name}: {e}");

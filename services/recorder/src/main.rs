@@ -6,12 +6,5 @@ use clap::Parser;
 fn main() -> std::process::ExitCode {
     polyknee_common::service::init_tracing();
     let args = polyknee_recorder::shell::RecorderArgs::parse();
-    match polyknee_recorder::shell::run(&args) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("recorder: {e}");
-            eprintln!("polyknee-recorder: {e}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    polyknee_common::service::exit_code("recorder", polyknee_recorder::shell::run(&args))
 }

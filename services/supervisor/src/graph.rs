@@ -71,6 +71,11 @@ pub fn spawn_with(
         .args(args)
         .envs(env.iter().map(|(k, v)| (*k, v.as_str())))
         .env(DOMAIN_ENV, domain)
+        // the service stops (SIGTERM, its normal stop) if this process dies
+        .env(
+            polyknee_common::signals::SUPERVISOR_PID_ENV,
+            std::process::id().to_string(),
+        )
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::from(file))
