@@ -7,25 +7,30 @@
 //! start → NMT Reset Communication → boot-up → SDO script (identity, limits, reactions,
 //!   heartbeat consumer 0x1016, 0x1017, 0x60C2, mode 9, PDO mapping, unused RPDOs off)
 //!   → host heartbeat on → NMT start → Enabling (0x06 → 0x07 → 0x0F, target 0) → Running
+//! Enabling finds the drive in Fault at start-up (`reset_fault_at_start`): FaultResetAtStart
+//!   event (0x603F decoded) → cw 0x0000 ×2 cycles → 0x0080 until not Fault, up to
+//!   `fault_reset_attempts` times → Enabling; still Fault → Faulted (FaultResetRefused)
 //! Running: each cycle RPDO1 (controlword 0x000F + target rpm) then SYNC
 //! fault (EMCY, statusword, heartbeat or feedback lost) → Faulted (cw 0x0000, target 0)
 //! fault_reset → [NMT Reset Communication + script for 0x8130/0x8120 or a lost drive]
 //!   → cw 0x0000 ×2 cycles → 0x0080 until not Fault → Enabling → Running
 //! shutdown → cw 0x0006 until Ready to switch on → 0x1016:01 = 0 (disarm the drive's
 //!   watchdog) → NMT Stop → host heartbeat off → Stopped
+//!   not confirmed in `shutdown_timeout_ms` → cw 0x0002 (quick stop) → NMT Enter
+//!   Pre-operational → host heartbeat off, 0x1016 left armed → ShutdownUnconfirmed → Stopped
 //! ```
 
 use std::collections::VecDeque;
 
-use super::cia402::{Cia402State, Controlword, controlword_toward_enabled};
+use super::cia402::{controlword_toward_enabled, Cia402State, Controlword};
 use super::emcy::{self, Emcy};
-use super::frame::{CanFrame, CobFunction, NodeId, PdoNum, classify};
+use super::frame::{classify, CanFrame, CobFunction, NodeId, PdoNum};
 use super::host_config::DriveHostConfig;
 use super::host_script::{self as script, Step};
 use super::nmt::{Heartbeat, NmtCommand, NmtCommandSpecifier, NmtState, Sync};
 use super::pdo::{Rpdo1, Tpdo1, Tpdo2};
 use super::sdo::SdoResponse;
-use crate::validate::{ConfigError, relation_error};
+use crate::validate::{relation_error, ConfigError};
 
 pub use super::host_events::{DriveEvent, DriveHostError, DriveStatus, FaultKind, HostPhase};
 
@@ -84,6 +89,12 @@ pub struct DriveHost {
     pub(super) last_fault: Option<(FaultKind, u32)>,
     pub(super) feedback_seen: bool,
     pub(super) synced_last_cycle: bool,
+    /// From `start` until Running: a drive found in Fault gets the start-up fault reset.
+    pub(super) starting: bool,
+    /// Fault-reset edges tried since `start`.
+    pub(super) start_resets: u32,
+    /// A start-up fault reset began: report it (with TPDO2's 0x603F) when the edge is sent.
+    pub(super) announce_start_fault: bool,
     pub(super) outbox: VecDeque<CanFrame>,
     pub(super) events: VecDeque<DriveEvent>,
 }
@@ -129,6 +140,9 @@ impl DriveHost {
             last_fault: None,
             feedback_seen: false,
             synced_last_cycle: false,
+            starting: false,
+            start_resets: 0,
+            announce_start_fault: false,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
         })
@@ -148,6 +162,9 @@ impl DriveHost {
             _ => return Err(self.wrong("start")),
         }
         self.fault_reported = false;
+        self.starting = true;
+        self.start_resets = 0;
+        self.announce_start_fault = false;
         self.begin_boot(AfterConfig::Enable);
         Ok(())
     }
@@ -189,6 +206,9 @@ impl DriveHost {
             Phase::ResetLow { cycles } => {
                 if cycles + 1 >= 2 {
                     self.phase = Phase::ResetHigh;
+                    if std::mem::take(&mut self.announce_start_fault) {
+                        self.report_start_fault();
+                    }
                 } else {
                     self.phase = Phase::ResetLow { cycles: cycles + 1 };
                 }
@@ -275,6 +295,8 @@ impl DriveHost {
             return Err(self.wrong("fault_reset"));
         }
         self.target_rpm = 0;
+        self.starting = false;
+        self.announce_start_fault = false;
         let comm_lost = match self.last_fault {
             Some((FaultKind::Emcy | FaultKind::DriveFault, code)) => {
                 emcy::needs_reset_communication(code as u16)
@@ -310,10 +332,12 @@ impl DriveHost {
         Ok(())
     }
 
-    /// Clean shutdown: target 0, Shutdown (0x0006) until Ready to switch on (or
-    /// `shutdown_timeout_ms`), disarm the drive's heartbeat consumer (0x1016:01 = 0, so the
-    /// host's silence is not a fault), NMT Stop, host heartbeat off, `ShutdownComplete`. Keep
-    /// calling `cycle` until then. Idle/Stopped: no effect.
+    /// Clean shutdown: target 0, Shutdown (0x0006) until Ready to switch on, then disarm the
+    /// drive's heartbeat consumer (0x1016:01 = 0, so the host's silence is not a fault), NMT
+    /// Stop, host heartbeat off, `ShutdownComplete`. If the drive does not confirm the disable
+    /// within `shutdown_timeout_ms`, the consumer stays armed: quick stop (0x0002), NMT Enter
+    /// Pre-operational, host heartbeat off (so the drive's watchdog acts),
+    /// `ShutdownUnconfirmed`. Keep calling `cycle` until Stopped. Idle/Stopped: no effect.
     pub fn shutdown(&mut self, now_ns: u64) -> Result<(), DriveHostError> {
         self.tick(now_ns);
         self.target_rpm = 0;

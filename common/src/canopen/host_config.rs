@@ -1,6 +1,6 @@
 //! [`DriveHostConfig`]: the motor service's CANopen settings (section e.g. `motor.epos4`).
 
-use crate::validate::{ConfigError, check_range_u64, relation_error};
+use crate::validate::{check_range_u64, relation_error, ConfigError};
 
 /// How the host talks to the EPOS4 and what it writes to it at start-up (notes §5, §6).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -50,6 +50,15 @@ pub struct DriveHostConfig {
     pub comm_error_behaviour: u8,
     /// Consecutive cycles without TPDO1 before the host declares the feedback lost (default 5).
     pub feedback_timeout_cycles: u32,
+    /// A drive found in Fault at start-up (e.g. it quick-stopped with 0x8130 because the
+    /// previous motor-service instance died) gets the fault-reset edge (controlword 0x0000 →
+    /// 0x0080) up to `fault_reset_attempts` times before enabling (default true). Enabling
+    /// only reaches Operation enabled at 0 rpm; on hardware the supervisor's arming gate
+    /// (`run.arming = "manual"`) still holds the motor until `polyknee arm`. false: a drive in
+    /// Fault at start-up is an error (reset it with EPOS Studio or a power cycle).
+    pub reset_fault_at_start: bool,
+    /// Fault-reset edges tried at start-up, each within `enable_timeout_ms` (default 3).
+    pub fault_reset_attempts: u32,
 }
 
 impl Default for DriveHostConfig {
@@ -74,6 +83,8 @@ impl Default for DriveHostConfig {
             fault_reaction_option: 2,
             comm_error_behaviour: 0,
             feedback_timeout_cycles: 5,
+            reset_fault_at_start: true,
+            fault_reset_attempts: 3,
         }
     }
 }
@@ -205,6 +216,13 @@ impl DriveHostConfig {
             1,
             10_000,
             "cycles",
+        )?;
+        r(
+            "fault_reset_attempts",
+            self.fault_reset_attempts.into(),
+            1,
+            100,
+            "",
         )?;
         if self.host_heartbeat_id == self.node_id {
             return Err(relation_error(

@@ -88,6 +88,22 @@ pub enum DriveEvent {
     },
     /// `shutdown` finished: the drive is disabled and NMT Stopped, the host heartbeat off.
     ShutdownComplete,
+    /// The drive was in Fault at start-up; the host sends the fault-reset edge
+    /// (`reset_fault_at_start`). The motor stays at 0 rpm.
+    FaultResetAtStart {
+        /// Error code 0x603F the drive reported, 0 if none seen yet.
+        code: u16,
+        /// Which attempt this is, 1..=`fault_reset_attempts`.
+        attempt: u32,
+        /// Readable message naming the node, the code and its meaning.
+        text: String,
+    },
+    /// `shutdown` ended without the drive confirming the disable: quick stop and NMT Enter
+    /// Pre-operational were sent and its heartbeat consumer left armed (phase Stopped).
+    ShutdownUnconfirmed {
+        /// Readable warning: the state seen and what was done.
+        text: String,
+    },
 }
 
 /// The drive as the host last saw it (TPDO1, TPDO2, heartbeat).

@@ -1,12 +1,12 @@
 //! [`DriveHost`]'s reactions to frames and timers: the SDO client running the start-up
 //! script, heartbeat, EMCY and TPDO handling, phase deadlines and fault reporting.
 
-use super::cia402::Cia402State;
+use super::cia402::{Cia402State, Controlword};
 use super::emcy::{self, Emcy, ErrorReaction};
 use super::host::{AfterConfig, DriveEvent, DriveHost, FaultKind, Phase};
 use super::host_script::{self as script, StepKind};
-use super::nmt::{NmtCommandSpecifier, NmtState};
-use super::pdo::Tpdo1;
+use super::nmt::{NmtCommandSpecifier, NmtState, Sync};
+use super::pdo::{Rpdo1, Tpdo1};
 use super::sdo::{SdoCommand, SdoData, SdoReply, SdoRequest, SdoResponse};
 
 const MS: u64 = 1_000_000;
@@ -49,6 +49,9 @@ impl DriveHost {
                     text,
                 );
             }
+            Phase::ResetLow { .. } | Phase::ResetHigh if self.starting => {
+                self.begin_start_reset();
+            }
             Phase::ResetLow { .. } | Phase::ResetHigh => {
                 let code = self.status.error_code;
                 let text = format!(
@@ -58,9 +61,80 @@ impl DriveHost {
                 );
                 self.fault(FaultKind::FaultResetRefused, u32::from(code), text);
             }
-            Phase::Disabling => self.begin_disarm(),
+            Phase::Disabling if self.nmt_started => self.unconfirmed_disable(),
+            Phase::Disabling => self.begin_disarm(), // never NMT started: nothing enabled
             _ => {}
         }
+    }
+
+    /// Start-up found the drive in Fault: one more fault-reset edge, or give up after
+    /// `fault_reset_attempts`.
+    pub(super) fn begin_start_reset(&mut self) {
+        if self.start_resets >= self.cfg.fault_reset_attempts {
+            let code = self.status.error_code;
+            let text = format!(
+                "{} was in fault at start-up and stayed in fault after {} fault resets (statusword 0x{:04X}, error 0x{code:04X}: {}); remove the cause, then restart the motor service, or power-cycle the drive",
+                self.node,
+                self.start_resets,
+                self.status.statusword,
+                emcy::describe(code)
+            );
+            self.starting = false;
+            self.fault(FaultKind::FaultResetRefused, u32::from(code), text);
+            return;
+        }
+        self.start_resets += 1;
+        self.announce_start_fault = true;
+        self.set_phase(
+            Phase::ResetLow { cycles: 0 },
+            Some(self.cfg.enable_timeout_ms),
+        );
+    }
+
+    /// Reports the start-up fault reset with the error code TPDO2 brought meanwhile.
+    pub(super) fn report_start_fault(&mut self) {
+        let code = self.status.error_code;
+        let text = format!(
+            "{} is in fault at start-up (error 0x{code:04X}: {}); fault reset {}/{} (drive.reset_fault_at_start), then enabling at 0 rpm",
+            self.node,
+            emcy::describe(code),
+            self.start_resets,
+            self.cfg.fault_reset_attempts
+        );
+        self.events.push_back(DriveEvent::FaultResetAtStart {
+            code,
+            attempt: self.start_resets,
+            text,
+        });
+    }
+
+    /// The drive did not confirm the disable: quick stop, NMT Enter Pre-operational, host
+    /// heartbeat off, its heartbeat consumer left armed.
+    pub(super) fn unconfirmed_disable(&mut self) {
+        let state = self
+            .status
+            .state
+            .map_or("unknown".to_string(), |s| s.to_string());
+        let rpdo = Rpdo1 {
+            node: self.node,
+            controlword: Controlword::QUICK_STOP,
+            target_velocity_rpm: 0,
+        };
+        self.outbox.push_back(rpdo.emit());
+        self.outbox.push_back(Sync::default().emit());
+        self.status.target_rpm = 0;
+        self.send_nmt(NmtCommandSpecifier::EnterPreOperational);
+        self.sdo_deadline_ns = None;
+        self.host_hb_on = false;
+        self.nmt_started = false;
+        self.drive_hb_deadline_ns = None;
+        self.set_phase(Phase::Stopped, None);
+        let text = format!(
+            "{} did not confirm the disable within {} ms (state {state}, statusword 0x{:04X}): sent quick stop (controlword 0x0002) and NMT Enter Pre-operational; its heartbeat consumer 0x1016 stays armed, so it faults when the host heartbeat stops. Check the drive is disabled before touching the joint",
+            self.node, self.cfg.shutdown_timeout_ms, self.status.statusword
+        );
+        self.events
+            .push_back(DriveEvent::ShutdownUnconfirmed { text });
     }
 
     pub(super) fn on_drive_heartbeat(&mut self, state: NmtState) {
@@ -136,11 +210,22 @@ impl DriveHost {
             Some(Cia402State::Fault | Cia402State::FaultReactionActive)
         );
         match self.phase {
+            Phase::Enabling if is_fault && self.starting && self.cfg.reset_fault_at_start => {
+                // Fault reaction active: let it end in Fault (the enable timeout bounds it)
+                if state == Some(Cia402State::Fault) {
+                    self.begin_start_reset();
+                }
+            }
             Phase::Enabling | Phase::Running if is_fault => {
                 if !self.fault_reported {
                     let code = self.status.error_code;
+                    let hint = if self.starting {
+                        "; drive.reset_fault_at_start is off: remove the cause and reset it (EPOS Studio or a power cycle), or set it to true"
+                    } else {
+                        ""
+                    };
                     let text = format!(
-                        "{} is in fault (statusword 0x{:04X}, error 0x{code:04X}: {})",
+                        "{} is in fault (statusword 0x{:04X}, error 0x{code:04X}: {}){hint}",
                         self.node,
                         t.statusword.0,
                         emcy::describe(code)
@@ -151,6 +236,7 @@ impl DriveHost {
                 }
             }
             Phase::Enabling if state == Some(Cia402State::OperationEnabled) => {
+                self.starting = false;
                 self.set_phase(Phase::Running, None);
                 self.events.push_back(DriveEvent::Enabled);
             }

@@ -79,6 +79,14 @@ impl Pair {
         p
     }
 
+    /// A new host process in place of the old one (which is dead or done): frames queued for
+    /// the old one are lost with its socket.
+    pub fn replace_host(&mut self, host_cfg: &DriveHostConfig) {
+        while let Ok(Some(_)) = self.host_ep.recv() {}
+        self.host = DriveHost::new(host_cfg).unwrap();
+        self.host_alive = true;
+    }
+
     /// Moves frames until both sides are quiet.
     fn deliver(&mut self) {
         let now = self.now_ns;

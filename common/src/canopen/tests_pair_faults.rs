@@ -1,15 +1,16 @@
 //! Pair stories about failures: a dead host (heartbeat consumer, RPDO timeout), a drive left
 //! at factory defaults, EMCY and fault reset, heartbeat recovery, clean shutdown, an unplugged
-//! drive, SDO aborts and identity mismatch, and determinism.
+//! drive, SDO aborts and identity mismatch, a restarted host finding the drive in Fault, an
+//! unconfirmed shutdown, and determinism.
 
-use super::Cia402State;
 use super::device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
 use super::emcy::Emcy;
 use super::frame::CanFrame;
 use super::host::{DriveEvent, FaultKind, HostPhase};
 use super::host_config::DriveHostConfig;
 use super::nmt::NmtState;
-use super::tests_pair::{MS, Pair};
+use super::tests_pair::{Pair, MS};
+use super::Cia402State;
 
 fn cfg_without_rpdo_timeout() -> DriveHostConfig {
     DriveHostConfig {
@@ -81,8 +82,8 @@ fn silent_host_trips_the_rpdo_timeout_first_in_csv() {
 fn drive_left_at_factory_defaults_keeps_running_when_its_host_dies() {
     // A host that skips the start-up script: mode 9 by SDO, NMT start, then the factory RPDO4
     // (controlword + target velocity, applied on reception) to enable at 1000 rpm.
-    use super::pdo::MapEntry;
     use super::pdo::pack;
+    use super::pdo::MapEntry;
     use super::sdo::{SdoCommand, SdoData, SdoRequest};
     let mut dev = DriveDevice::new(&DriveDeviceConfig::default()).unwrap();
     dev.power_on(0);
@@ -341,4 +342,195 @@ fn the_same_story_twice_gives_the_same_bus_trace() {
         panic!("first difference at frame {i}: {:?} vs {:?}", a[i], b[i]);
     }
     assert_eq!(a.len(), b.len());
+}
+
+/// A pair whose first host died (SIGKILL) while running at 1000 rpm: the drive's heartbeat
+/// consumer made it quick-stop into Fault (0x8130). A new host is started against it.
+fn restarted_host_against_a_faulted_drive(cfg: &DriveHostConfig) -> (Pair, usize) {
+    let mut p = Pair::enabled(&cfg_without_rpdo_timeout());
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(100);
+    p.host_alive = false;
+    p.run_ms(300);
+    assert_eq!(p.dev.state(), Cia402State::Fault);
+    assert_eq!(p.dev.error_code(), 0x8130);
+    // the supervisor restarts the motor service: a fresh host
+    p.replace_host(cfg);
+    let seen = p.host_events.len();
+    p.host.start(p.now_ns).unwrap();
+    (p, seen)
+}
+
+#[test]
+fn a_restarted_host_resets_the_drive_it_finds_in_fault_and_enables_at_zero() {
+    let (mut p, seen) = restarted_host_against_a_faulted_drive(&cfg_without_rpdo_timeout());
+    p.run_until_event(3000 * MS, |e| *e == DriveEvent::Enabled);
+    let events: Vec<&DriveEvent> = p.host_events[seen..].iter().map(|(_, e)| e).collect();
+    let resets: Vec<_> = events
+        .iter()
+        .filter_map(|e| match e {
+            DriveEvent::FaultResetAtStart {
+                code,
+                attempt,
+                text,
+            } => Some((*code, *attempt, text.clone())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(resets.len(), 1, "{events:?}");
+    let (code, attempt, text) = &resets[0];
+    assert_eq!((*code, *attempt), (0x8130, 1));
+    assert_eq!(
+        text,
+        "node 1 is in fault at start-up (error 0x8130: CAN heartbeat error (heartbeat consumer or life guarding timeout)); fault reset 1/3 (drive.reset_fault_at_start), then enabling at 0 rpm"
+    );
+    assert!(
+        !events.iter().any(|e| matches!(e, DriveEvent::Fault { .. })),
+        "{events:?}"
+    );
+    assert_eq!(p.host.phase(), HostPhase::Running);
+    assert_eq!(p.dev.state(), Cia402State::OperationEnabled);
+    assert_eq!(p.dev.error_code(), 0);
+    assert_eq!(p.host.status().target_rpm, 0);
+    assert_eq!(p.dev.read_object(0x1016, 1).unwrap(), 0x007F_0064); // armed again
+                                                                    // the edge: 0x0000 then 0x0080 in RPDO1
+    let cws: Vec<u16> = p
+        .log
+        .iter()
+        .filter(|(_, f)| f.id() == 0x201)
+        .map(|(_, f)| u16::from_le_bytes([f.data()[0], f.data()[1]]))
+        .collect();
+    let edge = cws.windows(2).position(|w| w == [0x0000, 0x0080]);
+    assert!(edge.is_some(), "no fault-reset edge in {cws:04X?}");
+    p.host.set_target_rpm(500.0);
+    p.run_ms(300);
+    assert!((p.host.status().velocity_rpm - 500).abs() <= 5);
+}
+
+#[test]
+fn a_fault_that_does_not_clear_at_start_up_gives_a_clear_error_after_three_resets() {
+    let mut p = Pair::new(&DriveHostConfig::default());
+    // the drive reports Fault (statusword 0x0008) and 0x7320 whatever the host sends
+    p.tamper = Some(|f| match f.id() {
+        0x181 => {
+            let mut d = f.data().to_vec();
+            d[..2].copy_from_slice(&0x0008u16.to_le_bytes());
+            CanFrame::new(0x181, &d).ok()
+        }
+        0x281 => {
+            let mut d = f.data().to_vec();
+            d[6..8].copy_from_slice(&0x7320u16.to_le_bytes());
+            CanFrame::new(0x281, &d).ok()
+        }
+        _ => Some(*f),
+    });
+    p.host.start(0).unwrap();
+    let t = p.run_until_event(5000 * MS, |e| matches!(e, DriveEvent::Fault { .. }));
+    let attempts = p
+        .host_events
+        .iter()
+        .filter(|(_, e)| matches!(e, DriveEvent::FaultResetAtStart { .. }))
+        .count();
+    assert_eq!(attempts, 3);
+    let Some((_, DriveEvent::Fault { kind, code, text })) = p.host_events.last() else {
+        panic!("no fault")
+    };
+    assert_eq!((*kind, *code), (FaultKind::FaultResetRefused, 0x7320));
+    assert_eq!(
+        text,
+        "node 1 was in fault at start-up and stayed in fault after 3 fault resets (statusword 0x0008, error 0x7320: position sensor error); remove the cause, then restart the motor service, or power-cycle the drive"
+    );
+    assert_eq!(p.host.phase(), HostPhase::Faulted);
+    // three resets of at most enable_timeout_ms (500 ms) each, after a start-up of < 200 ms
+    assert!(t <= 1800 * MS, "gave up after {} ms", t / MS);
+    p.run_ms(100);
+    assert!(
+        !p.log
+            .iter()
+            .any(|(_, f)| f.id() == 0x201 && f.data()[0] == 0x0F),
+        "never asked for operation enabled"
+    );
+}
+
+#[test]
+fn with_reset_fault_at_start_off_a_faulted_drive_is_an_error_naming_the_option() {
+    let cfg = DriveHostConfig {
+        reset_fault_at_start: false,
+        ..cfg_without_rpdo_timeout()
+    };
+    let (mut p, seen) = restarted_host_against_a_faulted_drive(&cfg);
+    p.run_until_event(3000 * MS, |e| matches!(e, DriveEvent::Fault { .. }));
+    let fault = p.host_events[seen..].iter().find_map(|(_, e)| match e {
+        DriveEvent::Fault { kind, text, .. } => Some((*kind, text.clone())),
+        _ => None,
+    });
+    let (kind, text) = fault.expect("a fault");
+    assert_eq!(kind, FaultKind::DriveFault);
+    assert!(text.contains("drive.reset_fault_at_start is off"), "{text}");
+    assert_eq!(p.host.phase(), HostPhase::Faulted);
+    assert_eq!(p.dev.state(), Cia402State::Fault);
+}
+
+#[test]
+fn a_disable_the_drive_never_confirms_quick_stops_and_leaves_the_watchdog_armed() {
+    let mut p = Pair::enabled(&cfg_without_rpdo_timeout());
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(100);
+    // from now on the drive's TPDO1 always says Operation enabled (0x0637)
+    p.tamper = Some(|f| {
+        if f.id() == 0x181 {
+            let mut d = f.data().to_vec();
+            d[..2].copy_from_slice(&0x0637u16.to_le_bytes());
+            CanFrame::new(0x181, &d).ok()
+        } else {
+            Some(*f)
+        }
+    });
+    let from = p.log.len();
+    p.host.shutdown(p.now_ns).unwrap();
+    let t0 = p.now_ns;
+    let t = p.run_until_event(1000 * MS, |e| {
+        matches!(e, DriveEvent::ShutdownUnconfirmed { .. })
+    });
+    assert!(t - t0 >= 200 * MS, "gave up after {} ms", (t - t0) / MS);
+    let Some((_, DriveEvent::ShutdownUnconfirmed { text })) = p.host_events.last() else {
+        panic!("no warning")
+    };
+    assert!(
+        text.starts_with(
+            "node 1 did not confirm the disable within 200 ms (state operation enabled"
+        ),
+        "{text}"
+    );
+    assert!(
+        text.contains("heartbeat consumer 0x1016 stays armed"),
+        "{text}"
+    );
+    assert!(!p
+        .host_events
+        .iter()
+        .any(|(_, e)| *e == DriveEvent::ShutdownComplete));
+    assert_eq!(p.host.phase(), HostPhase::Stopped);
+    let sent: Vec<String> = p.log[from..].iter().map(|(_, f)| f.to_string()).collect();
+    let qs = sent.iter().position(|f| f == "201#020000000000");
+    let preop = sent.iter().position(|f| f == "000#8001");
+    assert!(
+        matches!((qs, preop), (Some(a), Some(b)) if a < b),
+        "quick stop then NMT Enter Pre-operational: {sent:?}"
+    );
+    assert!(
+        !sent.iter().any(|f| f.starts_with("601#23161001")),
+        "0x1016:01 must not be disarmed"
+    );
+    assert_eq!(p.dev.read_object(0x1016, 1).unwrap(), 0x007F_0064);
+    assert_eq!(p.dev.nmt_state(), NmtState::PreOperational);
+    // the host is silent now: the armed consumer trips
+    let t1 = p.now_ns;
+    p.run_ms(300);
+    assert!(
+        p.emcys().iter().any(|&(t, c)| t >= t1 && c == 0x8130),
+        "EMCY {:?}",
+        p.emcys()
+    );
+    assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 0.0);
 }
