@@ -210,12 +210,15 @@ impl DriveHost {
             Some(Cia402State::Fault | Cia402State::FaultReactionActive)
         );
         match self.phase {
-            Phase::Enabling if is_fault && self.starting && self.cfg.reset_fault_at_start => {
-                // Fault reaction active: let it end in Fault (the enable timeout bounds it)
-                if state == Some(Cia402State::Fault) {
-                    self.begin_start_reset();
-                }
+            Phase::Enabling
+                if state == Some(Cia402State::Fault)
+                    && self.starting
+                    && self.cfg.reset_fault_at_start =>
+            {
+                self.begin_start_reset();
             }
+            // Fault reaction active: let it end in Fault (the enable timeout bounds it)
+            Phase::Enabling if is_fault && self.starting && self.cfg.reset_fault_at_start => {}
             Phase::Enabling | Phase::Running if is_fault => {
                 if !self.fault_reported {
                     let code = self.status.error_code;

@@ -9,8 +9,11 @@ pub struct DriveReport {
     pub speed_start_rpm: f64,
     /// Speed at the end of the period, rpm.
     pub speed_rpm: f64,
-    /// Drive fault code (0 = none).
+    /// Drive fault code (0 = none): the EPOS4's 0x603F error code when it has one.
     pub fault_code: u32,
+    /// The drive's own state as a `msg::drive_state` code (RUNNING = power stage enabled,
+    /// DISABLED, FAULT), `None` when the backend has no separate drive (the model motor).
+    pub drive_state: Option<u32>,
 }
 
 /// A motor drive that follows a speed command.
@@ -54,6 +57,7 @@ impl MotorBackend for SimMotor {
             speed_start_rpm: start,
             speed_rpm: self.model.speed_rpm(),
             fault_code: 0,
+            drive_state: None,
         }
     }
 }

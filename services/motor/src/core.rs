@@ -13,6 +13,21 @@ pub struct MotorCore<B> {
     backend: B,
 }
 
+/// The state `MotorState` reports: the drive's own when it has one (a fault, or a power stage
+/// that is off, wins over the guard's intent); while the drive is enabled the guard's RUNNING
+/// or HOLDING (a guard DISABLED is a hold at 0 rpm on an enabled drive).
+fn merged_state(guard: u32, drive: Option<u32>, fault_code: u32) -> u32 {
+    use polyknee_common::msg::drive_state::{DISABLED, FAULT, HOLDING, RUNNING};
+    match drive {
+        Some(FAULT) => FAULT,
+        Some(RUNNING) if guard == DISABLED => HOLDING,
+        Some(RUNNING) => guard,
+        Some(_) => DISABLED,
+        None if fault_code != 0 => FAULT,
+        None => guard,
+    }
+}
+
 impl<B: MotorBackend> MotorCore<B> {
     /// Core over `backend` with the guard of the profile's `[safety]`.
     pub fn new(backend: B, safety: &polyknee_common::profile::SafetyConfig) -> Self {
@@ -42,11 +57,7 @@ impl<B: MotorBackend> MotorCore<B> {
             speed_start_rpm: r.speed_start_rpm,
             speed_rpm: r.speed_rpm,
             applied_rpm: g.speed_rpm,
-            drive_state: if r.fault_code != 0 {
-                polyknee_common::msg::drive_state::FAULT
-            } else {
-                g.drive_state
-            },
+            drive_state: merged_state(g.drive_state, r.drive_state, r.fault_code),
             fault_code: r.fault_code,
             rejected_commands: self.guard.rejected,
             stale_holds: self.guard.stale_holds + self.guard.rom_holds,
@@ -66,5 +77,22 @@ impl<B: MotorBackend> MotorCore<B> {
     /// Keeps the drive alive between runs (see [`MotorBackend::idle`]).
     pub fn idle(&mut self, now_ns: u64) {
         self.backend.idle(now_ns);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::merged_state;
+    use polyknee_common::msg::drive_state::{DISABLED, FAULT, HOLDING, RUNNING};
+
+    #[test]
+    fn the_drive_own_state_wins_over_the_guard_intent() {
+        assert_eq!(merged_state(RUNNING, None, 0), RUNNING); // model motor: the guard's
+        assert_eq!(merged_state(RUNNING, None, 7), FAULT);
+        assert_eq!(merged_state(RUNNING, Some(RUNNING), 0), RUNNING);
+        assert_eq!(merged_state(HOLDING, Some(RUNNING), 0), HOLDING);
+        assert_eq!(merged_state(DISABLED, Some(RUNNING), 0), HOLDING); // enabled at 0 rpm
+        assert_eq!(merged_state(RUNNING, Some(DISABLED), 0), DISABLED); // power stage off
+        assert_eq!(merged_state(RUNNING, Some(FAULT), 0x8130), FAULT);
     }
 }

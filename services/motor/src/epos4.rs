@@ -2,6 +2,11 @@
 //! on a CAN transport. Each period: RPDO1 (controlword + target velocity), SYNC, then the
 //! TPDOs are decoded into the drive report. In lockstep it waits for the TPDO answering the
 //! SYNC before returning, so the chain stays deterministic.
+//!
+//! Start-up ([`Epos4::connect`]) also recovers a drive that a previous instance left in
+//! Fault (its heartbeat consumer tripped when that instance died): the host sends the
+//! fault-reset edge up to `drive.fault_reset_attempts` times (`drive.reset_fault_at_start`)
+//! and enables at 0 rpm; the supervisor's arming gate still decides when the motor moves.
 
 use std::time::{Duration, Instant};
 
@@ -10,6 +15,7 @@ use polyknee_common::canopen::host_config::DriveHostConfig;
 use polyknee_common::canopen::{CanFrame, CanTransport, Cia402State};
 use polyknee_common::clock::now_ns;
 use polyknee_common::msg::drive_state;
+use polyknee_common::profile::Profile;
 
 use crate::backend::{DriveReport, MotorBackend};
 
@@ -25,6 +31,61 @@ impl CanLink for polyknee_common::canopen::cannelloni::UdpCannelloni {
     }
 }
 
+/// Fault texts kept in [`Epos4::faults`]; older ones are only counted.
+pub const MAX_FAULTS_KEPT: usize = 16;
+
+/// The profile's `[drive]` for this run: `drive.interpolation_period_ms` (0x60C2, the period
+/// the drive expects RPDOs at and interpolates over) must be the control period of
+/// `run.rate_hz`. Left at its default (2 ms) it is derived (`1000 / rate_hz` ms, as
+/// `polyknee bench can-loopback` does); 0 keeps the drive's RPDO timeout off. Any other value
+/// must match, except with the simulated drive (`services.sim_epos4`), where a longer period
+/// only loosens the RPDO watchdog for loaded test machines (warned). Errors name both keys.
+pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, String> {
+    let mut cfg = p.drive.clone();
+    let period_ns = p.run.period_ns();
+    let set = cfg.interpolation_period_ms;
+    if set == 0 {
+        tracing::warn!(
+            "motor: drive.interpolation_period_ms = 0: the drive's RPDO timeout (0x8250) is off; only its heartbeat consumer (0x1016) watches this host"
+        );
+        return Ok(cfg);
+    }
+    let whole_ms =
+        period_ns.is_multiple_of(1_000_000) && (1..=100).contains(&(period_ns / 1_000_000));
+    if !whole_ms {
+        return Err(format!(
+            "drive.interpolation_period_ms = {set} ms cannot match run.rate_hz = {} Hz (control period {} µs): the EPOS4's 0x60C2 is set in whole ms here; choose run.rate_hz = 1000, 500, 250, 200 or 100, or set drive.interpolation_period_ms = 0 to turn the drive's RPDO timeout off",
+            p.run.rate_hz,
+            period_ns / 1000
+        ));
+    }
+    let want = (period_ns / 1_000_000) as u8;
+    let default = DriveHostConfig::default().interpolation_period_ms;
+    if set == want {
+        return Ok(cfg);
+    }
+    if set == default {
+        tracing::info!(
+            "motor: drive.interpolation_period_ms = {want} ms from run.rate_hz = {} Hz (the default {default} ms is for 500 Hz)",
+            p.run.rate_hz
+        );
+        cfg.interpolation_period_ms = want;
+        return Ok(cfg);
+    }
+    if p.services.sim_epos4 && set > want {
+        tracing::warn!(
+            "motor: drive.interpolation_period_ms = {set} ms, but run.rate_hz = {} Hz is a {want} ms period: accepted for the simulated drive only (RPDO timeout {} ms)",
+            p.run.rate_hz,
+            3 * u32::from(set)
+        );
+        return Ok(cfg);
+    }
+    Err(format!(
+        "drive.interpolation_period_ms = {set} ms does not match run.rate_hz = {} Hz (control period {want} ms): set drive.interpolation_period_ms = {want}, leave it out (derived), or 0 to turn the drive's RPDO timeout off",
+        p.run.rate_hz
+    ))
+}
+
 /// The EPOS4 over CANopen.
 pub struct Epos4<T> {
     host: DriveHost,
@@ -33,8 +94,11 @@ pub struct Epos4<T> {
     lockstep: bool,
     tpdo1_seen: u64,
     last_now_ns: u64,
-    /// Faults the host reported (EMCY, lost heartbeat, SDO aborts), as readable text.
+    /// The last [`MAX_FAULTS_KEPT`] faults the host reported (EMCY, lost heartbeat, SDO
+    /// aborts), oldest first, as readable text.
     pub faults: Vec<String>,
+    /// Faults reported but no longer in `faults`.
+    pub faults_dropped: u64,
 }
 
 impl<T: CanLink> Epos4<T> {
@@ -56,6 +120,7 @@ impl<T: CanLink> Epos4<T> {
             tpdo1_seen: 0,
             last_now_ns: 0,
             faults: Vec::new(),
+            faults_dropped: 0,
         };
         let t0 = Instant::now();
         let now = me.now(now_ns());
@@ -68,7 +133,7 @@ impl<T: CanLink> Epos4<T> {
             me.pump(now)?;
             match me.host.status().phase {
                 HostPhase::Running => return Ok(me),
-                HostPhase::Enabling if now >= next_cycle => {
+                HostPhase::Enabling | HostPhase::FaultResetting if now >= next_cycle => {
                     me.host.set_target_rpm(0.0);
                     me.host.cycle(now);
                     me.flush()?;
@@ -78,7 +143,7 @@ impl<T: CanLink> Epos4<T> {
                     return Err(format!(
                         "EPOS4 node {} start-up failed: {}",
                         me.node_id,
-                        me.faults.join("; ")
+                        me.fault_text()
                     ));
                 }
                 _ => {}
@@ -91,12 +156,30 @@ impl<T: CanLink> Epos4<T> {
                     if me.faults.is_empty() {
                         String::new()
                     } else {
-                        format!(", {}", me.faults.join("; "))
+                        format!(", {}", me.fault_text())
                     }
                 ));
             }
             me.bus.wait(Duration::from_micros(500));
         }
+    }
+
+    /// The kept faults joined, with the number of older ones.
+    fn fault_text(&self) -> String {
+        let kept = self.faults.join("; ");
+        if self.faults_dropped == 0 {
+            kept
+        } else {
+            format!("{} earlier faults not shown; {kept}", self.faults_dropped)
+        }
+    }
+
+    fn record_fault(&mut self, text: String) {
+        if self.faults.len() >= MAX_FAULTS_KEPT {
+            self.faults.remove(0);
+            self.faults_dropped += 1;
+        }
+        self.faults.push(text);
     }
 
     fn now(&mut self, t: u64) -> u64 {
@@ -133,10 +216,21 @@ impl<T: CanLink> Epos4<T> {
         self.flush()?;
         while let Some(ev) = self.host.poll_event() {
             match ev {
-                DriveEvent::Fault { .. } | DriveEvent::HeartbeatLost { .. } => {
-                    let text = format!("{ev:?}");
+                DriveEvent::Fault { text, .. } => {
                     tracing::error!("motor: drive fault: {text}");
-                    self.faults.push(text);
+                    self.record_fault(text);
+                }
+                DriveEvent::HeartbeatLost { silent_ms } => {
+                    let text = format!("node {} heartbeat silent for {silent_ms} ms", self.node_id);
+                    tracing::error!("motor: drive fault: {text}");
+                    self.record_fault(text);
+                }
+                DriveEvent::FaultResetAtStart { text, .. } => {
+                    tracing::warn!("motor: {text}");
+                }
+                DriveEvent::ShutdownUnconfirmed { text } => {
+                    tracing::error!("motor: {text}");
+                    self.record_fault(text);
                 }
                 other => tracing::info!("motor: drive {other:?}"),
             }
@@ -147,18 +241,26 @@ impl<T: CanLink> Epos4<T> {
     fn report(&self) -> DriveReport {
         let st = self.host.status();
         let v = f64::from(st.velocity_rpm);
+        let faulted = st.phase == HostPhase::Faulted;
         DriveReport {
             speed_start_rpm: v,
             speed_rpm: v,
-            fault_code: if st.phase == HostPhase::Faulted {
-                u32::from(st.error_code.max(1))
-            } else {
-                0
+            // 0x603F from TPDO2 (or the last EMCY) whenever the drive has one; 1 for a host-side
+            // fault without a drive code (heartbeat or feedback lost)
+            fault_code: match st.error_code {
+                0 if faulted => 1,
+                c => u32::from(c),
             },
+            drive_state: Some(if faulted {
+                drive_state::FAULT
+            } else {
+                self.drive_state()
+            }),
         }
     }
 
-    /// The drive's CiA 402 state as a [`drive_state`] code.
+    /// The drive's CiA 402 state as a [`drive_state`] code: RUNNING = Operation enabled,
+    /// FAULT = Fault or Fault reaction active, DISABLED = any other state (or none seen).
     pub fn drive_state(&self) -> u32 {
         match self.host.status().state {
             Some(Cia402State::OperationEnabled) => drive_state::RUNNING,
@@ -237,5 +339,38 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
 impl CanLink for crate::socketcan::SocketCanTransport {
     fn wait(&self, timeout: Duration) {
         self.wait_readable(timeout);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn profile(rate_hz: u64, period_ms: u8, sim: bool) -> Profile {
+        let mut p = Profile::default();
+        p.run.rate_hz = rate_hz;
+        p.drive.interpolation_period_ms = period_ms;
+        p.services.sim_epos4 = sim;
+        p
+    }
+
+    #[test]
+    fn interpolation_period_is_derived_from_the_rate_or_checked_against_it() {
+        let ms = |p: &Profile| drive_config(p).map(|c| c.interpolation_period_ms);
+        assert_eq!(ms(&profile(1000, 2, false)), Ok(1)); // default → derived
+        assert_eq!(ms(&profile(500, 2, false)), Ok(2));
+        assert_eq!(ms(&profile(250, 4, false)), Ok(4));
+        assert_eq!(ms(&profile(1000, 0, false)), Ok(0)); // RPDO timeout off
+        assert_eq!(ms(&profile(500, 50, true)), Ok(50)); // simulated drive: looser watchdog
+        let err = ms(&profile(500, 5, false)).unwrap_err();
+        assert_eq!(
+            err,
+            "drive.interpolation_period_ms = 5 ms does not match run.rate_hz = 500 Hz (control period 2 ms): set drive.interpolation_period_ms = 2, leave it out (derived), or 0 to turn the drive's RPDO timeout off"
+        );
+        let err = ms(&profile(2000, 2, false)).unwrap_err();
+        assert!(
+            err.contains("run.rate_hz = 2000 Hz") && err.contains("drive.interpolation_period_ms"),
+            "{err}"
+        );
     }
 }

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use polyknee_common::clock::now_ns;
 use polyknee_common::ipc;
-use polyknee_common::msg::{MotorCommand, ServiceId, service_state};
+use polyknee_common::msg::{service_state, MotorCommand, ServiceId};
 use polyknee_common::profile::{CanTransportKind, MotorBackend as Backend};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
@@ -38,8 +38,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
                 let bus =
                     polyknee_common::canopen::cannelloni::UdpCannelloni::open(&p.can.cannelloni)
                         .map_err(|e| ServiceError::Model(format!("motor: cannelloni link: {e}")))?;
+                let drive_cfg = crate::epos4::drive_config(p).map_err(ServiceError::Model)?;
                 let drive = crate::epos4::Epos4::connect(
-                    &p.drive,
+                    &drive_cfg,
                     bus,
                     p.run.period_ns(),
                     Duration::from_secs(10),
@@ -54,8 +55,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             CanTransportKind::Socketcan => {
                 let bus = crate::socketcan::SocketCanTransport::open(&p.can.interface)
                     .map_err(|e| ServiceError::Model(e.to_string()))?;
+                let drive_cfg = crate::epos4::drive_config(p).map_err(ServiceError::Model)?;
                 let drive = crate::epos4::Epos4::connect(
-                    &p.drive,
+                    &drive_cfg,
                     bus,
                     p.run.period_ns(),
                     Duration::from_secs(10),

@@ -9,7 +9,8 @@
 //! ip link set can0 up
 //! ```
 //! A full transmit queue (ENOBUFS: nobody acknowledges, bus unpowered or congested) is
-//! [`CanError::Congested`]; a bus-off error frame is [`CanError::BusOff`]. Other error frames
+//! [`CanError::Congested`]; a bus-off error frame is [`CanError::BusOff`], whether `recv` or
+//! `wait_readable` reads it (the latter hands it to the next `recv`). Other error frames
 //! are counted and skipped. Extended and remote frames are skipped (the CANopen subset uses
 //! 11-bit data frames).
 
@@ -26,7 +27,7 @@ const SETUP_HINT: &str = "on the onboard computer: `ip link set can0 up type can
 
 #[cfg(all(target_os = "linux", feature = "socketcan"))]
 mod imp {
-    use std::cell::RefCell;
+    use std::cell::{Cell, RefCell};
     use std::collections::VecDeque;
     use std::io;
     use std::time::Duration;
@@ -47,7 +48,9 @@ mod imp {
         interface: String,
         /// Frames read by `wait_readable`, handed out first by `recv`.
         pending: RefCell<VecDeque<CanFrame>>,
-        skipped: u64,
+        /// A bus-off read by `wait_readable`, returned by the next `recv`.
+        pending_error: RefCell<Option<CanError>>,
+        skipped: Cell<u64>,
     }
 
     impl SocketCanTransport {
@@ -70,24 +73,38 @@ mod imp {
                 socket,
                 interface: interface.to_string(),
                 pending: RefCell::new(VecDeque::new()),
-                skipped: 0,
+                pending_error: RefCell::new(None),
+                skipped: Cell::new(0),
             })
         }
 
         /// Blocks until a frame is readable or `timeout` passed; true if one is. For shells
-        /// that wait on the bus. A frame read here is returned by the next `recv`.
+        /// that wait on the bus. A frame read here is returned by the next `recv`; so is a
+        /// bus-off error frame, as [`CanError::BusOff`] (true is returned at once).
         pub fn wait_readable(&self, timeout: Duration) -> bool {
-            if !self.pending.borrow().is_empty() {
+            if !self.pending.borrow().is_empty() || self.pending_error.borrow().is_some() {
                 return true;
             }
             match self.socket.read_frame_timeout(timeout) {
                 Ok(::socketcan::CanFrame::Data(d)) => {
-                    if let Some(f) = convert(&d) {
-                        self.pending.borrow_mut().push_back(f);
+                    match convert(&d) {
+                        Some(f) => self.pending.borrow_mut().push_back(f),
+                        None => self.skipped.set(self.skipped.get() + 1),
                     }
                     true
                 }
-                Ok(_) => true, // let `recv` see the next one
+                Ok(::socketcan::CanFrame::Error(e)) => {
+                    if e.into_error().is_bus_off() {
+                        *self.pending_error.borrow_mut() = Some(self.bus_off());
+                    } else {
+                        self.skipped.set(self.skipped.get() + 1);
+                    }
+                    true
+                }
+                Ok(::socketcan::CanFrame::Remote(_)) => {
+                    self.skipped.set(self.skipped.get() + 1);
+                    true
+                }
                 Err(e) => !matches!(
                     e.kind(),
                     io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock
@@ -97,7 +114,11 @@ mod imp {
 
         /// Frames skipped so far (extended, remote, non-bus-off error frames).
         pub fn skipped(&self) -> u64 {
-            self.skipped
+            self.skipped.get()
+        }
+
+        fn bus_off(&self) -> CanError {
+            CanError::BusOff(format!("SocketCAN {}", self.interface))
         }
     }
 
@@ -158,19 +179,24 @@ mod imp {
             if let Some(f) = self.pending.get_mut().pop_front() {
                 return Ok(Some(f));
             }
+            if let Some(e) = self.pending_error.get_mut().take() {
+                return Err(e);
+            }
             loop {
                 match self.socket.read_frame() {
                     Ok(::socketcan::CanFrame::Data(d)) => match convert(&d) {
                         Some(f) => return Ok(Some(f)),
-                        None => self.skipped += 1,
+                        None => self.skipped.set(self.skipped.get() + 1),
                     },
                     Ok(::socketcan::CanFrame::Error(e)) => {
                         if e.into_error().is_bus_off() {
-                            return Err(CanError::BusOff(format!("SocketCAN {}", self.interface)));
+                            return Err(self.bus_off());
                         }
-                        self.skipped += 1;
+                        self.skipped.set(self.skipped.get() + 1);
                     }
-                    Ok(::socketcan::CanFrame::Remote(_)) => self.skipped += 1,
+                    Ok(::socketcan::CanFrame::Remote(_)) => {
+                        self.skipped.set(self.skipped.get() + 1)
+                    }
                     Err(e) if e.kind() == io::ErrorKind::WouldBlock => return Ok(None),
                     Err(e) => {
                         return Err(CanError::Io {
