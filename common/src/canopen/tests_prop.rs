@@ -9,13 +9,13 @@ use proptest::prelude::*;
 use super::cannelloni;
 use super::device::DriveDevice;
 use super::emcy::Emcy;
-use super::frame::{CanFrame, NodeId, classify};
+use super::frame::{classify, CanFrame, NodeId};
 use super::host::DriveHost;
 use super::host_config::DriveHostConfig;
 use super::nmt::{Heartbeat, NmtCommand, Sync};
 use super::pdo::{Rpdo1, Tpdo1, Tpdo2};
 use super::sdo::{SdoAbortCode, SdoCommand, SdoData, SdoReply, SdoRequest, SdoResponse};
-use super::tests_pair::{MS, Pair};
+use super::tests_pair::{Pair, MS};
 use super::{Cia402State, Controlword, Statusword};
 
 fn arb_frame() -> impl Strategy<Value = CanFrame> {
@@ -71,6 +71,47 @@ fn enabled_snapshot() -> &'static (DriveHost, DriveDevice, u64) {
         assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 1000.0);
         (p.host.clone(), p.dev.clone(), p.now_ns)
     })
+}
+
+/// One cannelloni frame record (id u32 BE, length, data), biased towards node 1's
+/// identifiers and with lengths and ids that are sometimes invalid.
+fn arb_record() -> impl Strategy<Value = Vec<u8>> {
+    let id = prop_oneof![
+        Just(0x000u32),
+        Just(0x080),
+        Just(0x201),
+        Just(0x501),
+        Just(0x601),
+        Just(0x77F),
+        0u32..=0x7FF,
+        any::<u32>()
+    ];
+    let len = prop_oneof![9 => 0u8..=8, 1 => any::<u8>()];
+    (id, len, proptest::collection::vec(any::<u8>(), 0..=8)).prop_map(|(id, len, data)| {
+        let mut r = id.to_be_bytes().to_vec();
+        r.push(len);
+        r.extend_from_slice(&data);
+        r
+    })
+}
+
+/// Datagrams with a valid header (sometimes a wrong count: `extra` 1 is right) and arbitrary
+/// records, most of which decode.
+fn arb_datagram() -> impl Strategy<Value = Vec<u8>> {
+    (
+        any::<u8>(),
+        prop_oneof![8 => Just(1u16), 1 => Just(0), 1 => Just(2)],
+        proptest::collection::vec(arb_record(), 0..12),
+    )
+        .prop_map(|(seq, extra, records)| {
+            let count = records.len() as u16 + extra;
+            let mut d = vec![2u8, 0, seq];
+            d.extend_from_slice(&count.saturating_sub(1).to_be_bytes());
+            for r in records {
+                d.extend_from_slice(&r);
+            }
+            d
+        })
 }
 
 proptest! {
@@ -188,6 +229,38 @@ proptest! {
                 }
             }
             while host.poll_event().is_some() {}
+        }
+    }
+
+    #[test]
+    fn decoded_arbitrary_datagrams_never_enable_the_drive_nor_move_the_host(
+        datagrams in proptest::collection::vec(arb_datagram(), 1..8)
+    ) {
+        let mut dev = DriveDevice::new(&super::device::DriveDeviceConfig::default()).unwrap();
+        dev.power_on(0);
+        let (host0, _, now) = enabled_snapshot();
+        let mut host = host0.clone();
+        let node = NodeId::new(1).unwrap();
+        for (i, d) in datagrams.iter().enumerate() {
+            let Ok(dg) = cannelloni::decode(d) else { continue };
+            let t = (i as u64 + 1) * MS;
+            for f in &dg.frames {
+                dev.handle_frame(t, f);
+                dev.handle_timeout(t);
+                while dev.poll_transmit().is_some() {}
+                prop_assert_ne!(dev.state(), Cia402State::OperationEnabled);
+                prop_assert_eq!(dev.velocity_command_rpm(t), 0.0);
+                let ht = *now + t;
+                host.handle_frame(ht, f);
+                host.cycle(ht);
+                while let Some(out) = host.poll_transmit() {
+                    if let Ok(r) = Rpdo1::parse(&out, node) {
+                        prop_assert!(matches!(r.target_velocity_rpm, 0 | 1000), "target {}", r.target_velocity_rpm);
+                        prop_assert!(r.controlword.0 == 0x000F || r.target_velocity_rpm == 0);
+                    }
+                }
+                while host.poll_event().is_some() {}
+            }
         }
     }
 }
