@@ -7,22 +7,38 @@ use std::time::{Duration, Instant};
 
 use polyknee_common::ipc::Domain;
 use polyknee_common::msg::{
-    Header, Health, MotorCommand, PlantState, RunControl, ServiceId, run_command, service_state,
-    sim_drive,
+    run_command, service_state, sim_drive, Header, Health, MotorCommand, PlantState, RunControl,
+    ServiceId,
 };
 use polyknee_common::topics;
-use polyknee_tests::{TestRun, signal, text};
+use polyknee_tests::{signal, text, TestRun};
 
-/// Free UDP ports on 127.0.0.1 (bound, then released) so parallel tests never share a port.
+/// Free UDP ports on 127.0.0.1 so parallel tests never share a port: bound, then released,
+/// and never handed out twice by this process (another process may still take one between
+/// the release and the service's bind; the services then fail with the address in the error).
 fn free_ports<const N: usize>() -> [u16; N] {
-    let socks: Vec<UdpSocket> = (0..N)
-        .map(|_| UdpSocket::bind("127.0.0.1:0").expect("bind"))
-        .collect();
+    static HANDED_OUT: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
+    let mut handed = HANDED_OUT.lock().unwrap_or_else(|p| p.into_inner());
+    let mut socks = Vec::new();
     let mut out = [0u16; N];
-    for (o, s) in out.iter_mut().zip(&socks) {
-        *o = s.local_addr().expect("addr").port();
+    let mut n = 0;
+    while n < N {
+        let s = UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let port = s.local_addr().expect("addr").port();
+        socks.push(s); // held until all N are chosen, so the OS gives N different ports
+        if !handed.contains(&port) {
+            handed.push(port);
+            out[n] = port;
+            n += 1;
+        }
     }
     out
+}
+
+/// Real-time tests of this file take turns: five processes each on a 2-core machine.
+fn real_time() -> std::sync::MutexGuard<'static, ()> {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LOCK.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 fn wire_sets() -> Vec<String> {
@@ -59,28 +75,49 @@ fn sim_wire_tracks_the_paper_sine_in_lockstep_like_the_model_level_profile() {
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }
 
-#[test]
-fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_time() {
-    let t = TestRun::new("kill");
+/// What [`kill_the_motor_service`] saw.
+struct Killed {
+    /// From the kill to the drive standing (quick stop or fault, |speed| < 5 rpm).
+    after: Duration,
+    /// The plant's last state then.
+    last: PlantState,
+    /// plant-sim's log (the simulated EPOS4's EMCYs, in hex).
+    plant_log: String,
+    /// The restarted motor service's log and the plant after 1 s at 1000 rpm, if restarted.
+    restarted: Option<(String, PlantState)>,
+}
+
+/// This test is the supervisor and the controller of a real-time sim-wire run: plant-sim and
+/// the motor service with `extra` settings, 1000 rpm for 1 s, kill -9 the motor service, wait
+/// until the simulated drive stands; with `restart`, start a new motor service as the
+/// supervisor would, run again and command 1000 rpm for 1 s.
+fn kill_the_motor_service(tag: &str, extra: &[&str], restart: bool) -> Killed {
+    let _one_at_a_time = real_time();
+    let t = TestRun::new(tag);
     let mut sets = wire_sets();
-    // parallel tests load this 2-core machine: watchdogs with room for scheduling hiccups
-    // (RPDO watchdog 3 × 50 ms, 50 cycles without TPDO, heartbeat consumer 250 ms)
-    sets.push("drive.interpolation_period_ms=50".into());
-    sets.push("drive.feedback_timeout_cycles=50".into());
-    sets.push("drive.consumer_heartbeat_ms=250".into());
-    let spawn = |name: &str| {
+    sets.extend(extra.iter().map(|s| s.to_string()));
+    let spawn = |name: &str, log: &str| {
         let mut c = t.service(name);
         c.arg("--profile").arg("profiles/sim-wire.toml");
         for s in &sets {
             c.arg("--set").arg(s);
         }
         c.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+            .env("RUST_LOG", "info,iceoryx2_bb_loggers=warn")
             .stdout(Stdio::null())
-            .stderr(std::fs::File::create(t.dir.join(format!("{name}.log"))).expect("log"))
+            .stderr(std::fs::File::create(t.dir.join(log)).expect("log"))
             .spawn()
             .expect("spawn")
     };
-    // this test is the supervisor and the controller
+    let read = |log: &str| std::fs::read_to_string(t.dir.join(log)).unwrap_or_default();
+    let logs = || {
+        format!(
+            "--- motor\n{}\n--- motor (restarted)\n{}\n--- plant-sim\n{}",
+            read("motor.log"),
+            read("motor-2.log"),
+            read("plant-sim.log")
+        )
+    };
     let domain = Domain::new(&t.domain).expect("domain");
     let node = domain.node("test-supervisor").expect("node");
     let mut run_ctl = domain
@@ -105,8 +142,6 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
         armed: 1,
         reserved: 0,
     };
-    run_ctl.publish(ctl(run_command::WAIT)).expect("wait");
-    let mut plant_sim = spawn("plant-sim");
     let wait_ready = |id: ServiceId| {
         let t0 = Instant::now();
         let mut ready = false;
@@ -118,26 +153,24 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
                 .expect("health");
             std::thread::sleep(Duration::from_millis(5));
         }
-        let log =
-            std::fs::read_to_string(t.dir.join(format!("{}.log", id.name()))).unwrap_or_default();
-        assert!(ready, "{} not ready; its log:\n{log}", id.name());
+        assert!(ready, "{} not ready\n{}", id.name(), logs());
     };
+    // 1000 rpm for 1 s at 500 Hz; the plant's last state
+    let mut command_1000_rpm = |last: &mut PlantState| {
+        for k in 0..500u64 {
+            cmd.publish(MotorCommand::run(k, 1000.0)).expect("command");
+            std::thread::sleep(Duration::from_millis(2));
+            plant.drain(|p| *last = p).expect("plant");
+        }
+    };
+    run_ctl.publish(ctl(run_command::WAIT)).expect("wait");
+    let mut plant_sim = spawn("plant-sim", "plant-sim.log");
     wait_ready(ServiceId::PlantSim);
-    let mut motor = spawn("motor");
+    let mut motor = spawn("motor", "motor.log");
     wait_ready(ServiceId::Motor);
     run_ctl.publish(ctl(run_command::START)).expect("start");
-    // command 1000 rpm for 1 s at 500 Hz, then kill the motor service
     let mut last = PlantState::default();
-    for k in 0..500u64 {
-        cmd.publish(MotorCommand::run(k, 1000.0)).expect("command");
-        std::thread::sleep(Duration::from_millis(2));
-        plant.drain(|p| last = p).expect("plant");
-    }
-    let logs = || {
-        let m = std::fs::read_to_string(t.dir.join("motor.log")).unwrap_or_default();
-        let p = std::fs::read_to_string(t.dir.join("plant-sim.log")).unwrap_or_default();
-        format!("--- motor\n{m}\n--- plant-sim\n{p}")
-    };
+    command_1000_rpm(&mut last);
     assert_eq!(
         last.drive_state,
         sim_drive::OPERATION_ENABLED,
@@ -167,16 +200,24 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
     }
     let after =
         stopped_after.unwrap_or_else(|| panic!("the drive kept running: {last:?}\n{}", logs()));
-    eprintln!(
-        "motor service killed: the simulated EPOS4 stopped the motor after {after:?} (state {})",
-        last.drive_state
-    );
-    // the first watchdog to expire (RPDO 150 ms, heartbeat consumer 250 ms) + the 60,000 rpm/s
-    // ramp from 1000 rpm (17 ms); generous for a loaded machine
-    assert!(
-        after < Duration::from_millis(1000),
-        "stopped only after {after:?}"
-    );
+    let stopped = last;
+    let mut restarted = None;
+    if restart {
+        // the supervisor's restart: a new instance, then the run goes on
+        let mut motor = spawn("motor", "motor-2.log");
+        wait_ready(ServiceId::Motor);
+        run_ctl.publish(ctl(run_command::START)).expect("start");
+        let mut again = PlantState::default();
+        command_1000_rpm(&mut again);
+        restarted = Some((read("motor-2.log"), again));
+        run_ctl.publish(ctl(run_command::STOP)).expect("stop");
+        let t0 = Instant::now();
+        while t0.elapsed() < Duration::from_secs(5) && motor.try_wait().ok().flatten().is_none() {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        let _ = motor.kill();
+        let _ = motor.wait();
+    }
     run_ctl.publish(ctl(run_command::STOP)).expect("stop");
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(5) && plant_sim.try_wait().ok().flatten().is_none() {
@@ -184,7 +225,118 @@ fn killing_the_motor_service_makes_the_simulated_drive_stop_within_its_watchdog_
     }
     let _ = plant_sim.kill();
     let _ = plant_sim.wait();
+    if let Some((_, again)) = &restarted {
+        assert_eq!(
+            again.drive_state,
+            sim_drive::OPERATION_ENABLED,
+            "the restarted motor service did not bring the drive back: {again:?}\n{}",
+            logs()
+        );
+        assert!(
+            (again.motor_rpm - 1000.0).abs() < 20.0,
+            "the drive follows 1000 rpm again: {again:?}\n{}",
+            logs()
+        );
+    }
+    let plant_log = read("plant-sim.log");
     drop((run_ctl, health, plant, cmd, node));
     domain.cleanup_dead_nodes();
-    let _ = text;
+    Killed {
+        after,
+        last: stopped,
+        plant_log,
+        restarted,
+    }
+}
+
+/// The EMCY codes in plant-sim's log (`simulated EPOS4: EMCY 0x8130: …`).
+fn emcy_codes(log: &str) -> Vec<String> {
+    log.lines()
+        .filter_map(|l| l.split("simulated EPOS4: EMCY ").nth(1))
+        .filter_map(|r| r.get(..6).map(str::to_string))
+        .collect()
+}
+
+#[test]
+fn killing_the_motor_service_trips_the_rpdo_watchdog_first() {
+    // parallel tests load this 2-core machine: watchdogs with room for scheduling hiccups
+    // (RPDO watchdog 3 × 50 ms, heartbeat consumer 250 ms); 50 ms is accepted for the
+    // simulated drive only
+    let k = kill_the_motor_service(
+        "kill",
+        &[
+            "drive.interpolation_period_ms=50",
+            "drive.feedback_timeout_cycles=50",
+            "drive.consumer_heartbeat_ms=250",
+        ],
+        false,
+    );
+    eprintln!(
+        "motor service killed: the simulated EPOS4 stopped the motor after {:?} (state {}), EMCY {:?}",
+        k.after,
+        k.last.drive_state,
+        emcy_codes(&k.plant_log)
+    );
+    assert_eq!(
+        emcy_codes(&k.plant_log).first().map(String::as_str),
+        Some("0x8250"),
+        "the RPDO timeout is the first watchdog:\n{}",
+        k.plant_log
+    );
+    assert_eq!(k.last.drive_state, sim_drive::FAULT);
+    // RPDO timeout 150 ms + the 60,000 rpm/s ramp from 1000 rpm (17 ms) + 300 ms CI slack
+    assert!(
+        k.after < Duration::from_millis(150 + 17 + 300),
+        "stopped only after {:?}",
+        k.after
+    );
+}
+
+#[test]
+fn with_the_rpdo_watchdog_off_the_heartbeat_consumer_stops_the_drive_and_a_restart_resets_it() {
+    // drive.interpolation_period_ms = 0: the simulated EPOS4 has no RPDO timeout, so only its
+    // heartbeat consumer (0x1016, 250 ms) can stop the motor once the host is dead
+    let k = kill_the_motor_service(
+        "hbkill",
+        &[
+            "drive.interpolation_period_ms=0",
+            "drive.feedback_timeout_cycles=50",
+            "drive.consumer_heartbeat_ms=250",
+        ],
+        true,
+    );
+    let codes = emcy_codes(&k.plant_log);
+    eprintln!(
+        "motor service killed, RPDO watchdog off: stopped after {:?} (state {}), EMCY {codes:?}",
+        k.after, k.last.drive_state
+    );
+    assert_eq!(
+        codes.first().map(String::as_str),
+        Some("0x8130"),
+        "the heartbeat consumer's EMCY:\n{}",
+        k.plant_log
+    );
+    assert!(!codes.iter().any(|c| c == "0x8250"), "{codes:?}");
+    assert_eq!(k.last.drive_state, sim_drive::FAULT);
+    // the last host heartbeat is at most one period (20 ms) before the kill
+    assert!(
+        k.after >= Duration::from_millis(250 - 20),
+        "stopped after {:?}: before the heartbeat consumer could have fired",
+        k.after
+    );
+    // consumer 250 ms + ramp 17 ms + 300 ms CI slack
+    assert!(
+        k.after < Duration::from_millis(250 + 17 + 300),
+        "stopped only after {:?}",
+        k.after
+    );
+    let (log, again) = k.restarted.expect("restarted");
+    assert!(
+        log.contains("node 1 is in fault at start-up (error 0x8130"),
+        "the restarted motor service reports the fault it resets:\n{log}"
+    );
+    eprintln!(
+        "restarted motor service: drive state {} at {:.0} rpm",
+        again.drive_state, again.motor_rpm
+    );
 }

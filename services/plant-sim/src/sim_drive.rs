@@ -9,7 +9,7 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use polyknee_common::canopen::cannelloni::{CannelloniConfig, UdpCannelloni};
-use polyknee_common::canopen::device::{DriveDevice, DriveDeviceConfig};
+use polyknee_common::canopen::device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
 use polyknee_common::canopen::{CanTransport, Cia402State};
 use polyknee_common::clock::now_ns;
 use polyknee_common::msg::sim_drive;
@@ -66,7 +66,14 @@ impl SimDrive {
                         }
                     }
                     while let Some(ev) = dev.poll_event() {
-                        tracing::info!("simulated EPOS4: {ev:?}");
+                        match ev {
+                            // at warn, in hex: tests and people read the code from the log
+                            DeviceEvent::Emcy { code } => tracing::warn!(
+                                "simulated EPOS4: EMCY 0x{code:04X}: {}",
+                                polyknee_common::canopen::emcy::describe(code)
+                            ),
+                            other => tracing::info!("simulated EPOS4: {other:?}"),
+                        }
                     }
                 }
             })
