@@ -236,6 +236,16 @@ impl Controller {
         }
     }
 
+    /// A period without a measurement (a missed sample): the observer predicts with the
+    /// command the drive had for it, rpm (0 during a hold), and the PID's integrator holds, so
+    /// control resumes from the actual motion instead of from rest.
+    pub fn advance(&mut self, command_rpm: f64) {
+        if let Law::Pid(pid) = &mut self.law {
+            pid.skip();
+        }
+        self.observer.predict(command_rpm);
+    }
+
     /// One control period: measured rod length and the reference for the same instant →
     /// motor speed command. Non-finite inputs give a hold (see the module doc).
     pub fn step(&mut self, measured_rod_mm: f64, reference: &RodReference) -> ControlOutput {

@@ -29,8 +29,23 @@ pub struct ControllerCore {
     last_counts: Option<u32>,
     travel_since_change_mm: f64,
     last_cmd_rpm: f64,
+    /// Tick of the last measurement used (for missed periods).
+    last_tick: Option<u64>,
+    /// Periods the drive goes on with a command before it holds (the command's deadline).
+    hold_after_periods: u64,
+    /// A hold was sent since the last command (the drive ramps to 0 from there).
+    hold_sent: bool,
+    /// Periods ridden through without a reset (missed samples of short gaps).
+    pub ridden_through_periods: u64,
     flags: u32,
 }
+
+/// The longest gap in the measurements, s, that control rides through: the observer is carried
+/// over the missed periods with the commands the drive had (the last one, or 0 after a stale
+/// hold) instead of restarting from rest. A scheduling hiccup of a few periods on a loaded
+/// machine then costs no tracking; a longer outage (a restarted encoder, ≥ 70 ms) restarts
+/// tracking from the measurement as before.
+pub const RIDE_THROUGH_S: f64 = 0.02;
 
 fn kind_code(k: ControllerKind) -> u32 {
     match k {
@@ -64,6 +79,10 @@ impl ControllerCore {
             last_counts: None,
             travel_since_change_mm: 0.0,
             last_cmd_rpm: 0.0,
+            last_tick: None,
+            hold_after_periods: profile.safety.command_deadline_periods,
+            hold_sent: false,
+            ridden_through_periods: 0,
             flags: 0,
         })
     }
@@ -77,6 +96,12 @@ impl ControllerCore {
     ) -> (MotorCommand, ControllerStatus) {
         let tick = enc.header.tick;
         self.flags = 0;
+        // a missing or rejected reading: hold this period; a valid one within RIDE_THROUGH_S
+        // resumes tracking where it was
+        let transient = encoder_status::NO_READING | encoder_status::IMPLAUSIBLE;
+        if enc.status != encoder_status::OK && enc.status & !transient == 0 {
+            return self.stale_hold(tick, controller_state::HOLD_INVALID);
+        }
         if enc.status != encoder_status::OK || !enc.rod_mm.is_finite() {
             return self.hold(tick, controller_state::HOLD_INVALID);
         }
@@ -102,10 +127,28 @@ impl ControllerCore {
             return out;
         }
         let reference = &self.clamp(reference);
+        let missed = self
+            .last_tick
+            .map_or(0, |t| tick.saturating_sub(t).saturating_sub(1));
+        if self.tracking && missed as f64 * self.period_s > RIDE_THROUGH_S {
+            self.tracking = false;
+        }
         if !self.tracking {
             self.controller.reset(enc.rod_mm);
             self.tracking = true;
+        } else {
+            // the drive went on with the last command until it was stale, then held
+            for i in 0..missed {
+                let sent = if !self.hold_sent && i < self.hold_after_periods {
+                    self.last_cmd_rpm
+                } else {
+                    0.0
+                };
+                self.controller.advance(sent);
+            }
+            self.ridden_through_periods += missed;
         }
+        self.last_tick = Some(tick);
         let r = RodReference {
             rod_mm: reference.rod_mm,
             rod_mm_s: reference.rod_mm_s,
@@ -117,6 +160,7 @@ impl ControllerCore {
             return self.hold(tick, controller_state::HOLD_INVALID);
         }
         self.last_cmd_rpm = out.speed_rpm;
+        self.hold_sent = false;
         (
             MotorCommand::run(tick, out.speed_rpm),
             self.status(tick, controller_state::RUNNING, &out),
@@ -155,10 +199,19 @@ impl ControllerCore {
         self.frozen_events
     }
 
-    /// A hold command (zero speed) for `tick`, e.g. when the encoder is stale.
+    /// A hold command (zero speed) for `tick`: tracking restarts from the next valid
+    /// measurement (invalid input, shutdown).
     pub fn hold(&mut self, tick: u64, state: u32) -> (MotorCommand, ControllerStatus) {
         self.tracking = false;
         self.last_cmd_rpm = 0.0;
+        self.stale_hold(tick, state)
+    }
+
+    /// A hold command (zero speed) for `tick` because the encoder is late or gave no valid
+    /// reading: a measurement within [`RIDE_THROUGH_S`] of the last one resumes tracking
+    /// without a restart.
+    pub fn stale_hold(&mut self, tick: u64, state: u32) -> (MotorCommand, ControllerStatus) {
+        self.hold_sent = true;
         let out = ControlOutput {
             speed_rpm: 0.0,
             s: 0.0,
@@ -194,5 +247,128 @@ impl ControllerCore {
             flags: self.flags,
             deadline_misses: self.deadline_misses,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Tracks an extending rod ramp on an ideal drive (speed follows the command at the
+    /// acceleration limit; the rod integrates it) for 2 s; the encoder is silent for `gap`
+    /// ticks from tick 600 (the drive goes on with the last command for the command's deadline,
+    /// then holds) or, with `no_reading`, reports "no reading" for them (the controller holds).
+    /// Returns the commands sent per tick and the core.
+    fn ramp_with_gap(gap: u64, no_reading: bool) -> (Vec<(u64, f64)>, ControllerCore) {
+        let profile = Profile::default();
+        let mut core = ControllerCore::new(&profile).expect("default profile");
+        let dt = profile.run.period_s();
+        let gain = profile.control_model().gain_extend_mm_s_per_rpm;
+        let accel = profile.safety.max_accel_rpm_per_s;
+        let hold_after = profile.safety.command_deadline_periods;
+        let v_mm_s = 20.0;
+        let (mut rod, mut w, mut cmd, mut age) = (60.0, 0.0, 0.0, 0u64);
+        let mut sent = Vec::new();
+        for tick in 0..1000u64 {
+            let in_gap = (600..600 + gap).contains(&tick);
+            if !in_gap || no_reading {
+                let t = tick as f64 * dt;
+                let enc = EncoderSample {
+                    header: Header {
+                        tick,
+                        ..Default::default()
+                    },
+                    counts: (rod * 100.0) as u32,
+                    status: if in_gap {
+                        encoder_status::NO_READING
+                    } else {
+                        encoder_status::OK
+                    },
+                    rod_mm: rod,
+                    knee_deg: 45.0,
+                    ..Default::default()
+                };
+                let r = ReferenceSample {
+                    header: enc.header,
+                    t_s: t,
+                    knee_deg: 45.0,
+                    rod_mm: 60.0 + v_mm_s * t,
+                    rod_mm_s: v_mm_s,
+                    ..Default::default()
+                };
+                let (c, _) = core.step(&enc, &r);
+                cmd = c.speed_rpm;
+                age = 0;
+                if !in_gap {
+                    sent.push((tick, cmd));
+                }
+            } else {
+                age += 1;
+            }
+            // the drive: the command while fresh, else hold; speed at the acceleration limit
+            let target = if age < hold_after { cmd } else { 0.0 };
+            w += (target - w).clamp(-accel * dt, accel * dt);
+            rod += w * gain * dt;
+        }
+        (sent, core)
+    }
+
+    /// Largest difference of the commands after tick 600 between two runs, rpm.
+    fn largest_difference(a: &[(u64, f64)], b: &[(u64, f64)]) -> f64 {
+        b.iter()
+            .filter(|(t, _)| *t >= 600)
+            .filter_map(|(t, c)| {
+                a.iter()
+                    .find(|(ta, _)| ta == t)
+                    .map(|(_, ca)| (c - ca).abs())
+            })
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn a_short_gap_is_ridden_through_without_restarting_from_rest() {
+        let (steady, _) = ramp_with_gap(0, false);
+        let cruise = steady.last().map(|(_, c)| *c).expect("commands");
+        assert!(cruise > 2000.0, "ramp cruise command {cruise} rpm");
+        // 3 missed ticks = 6 ms at 500 Hz: beyond the 3-period deadline, inside the window
+        let (gapped, core) = ramp_with_gap(3, false);
+        assert_eq!(core.ridden_through_periods, 3);
+        let d = largest_difference(&steady, &gapped);
+        assert!(
+            d < 0.1 * cruise,
+            "after a 6 ms gap the command left the steady run's by {d:.0} rpm (cruise {cruise:.0} rpm)"
+        );
+    }
+
+    #[test]
+    fn a_long_gap_restarts_tracking_from_the_measurement() {
+        let (steady, _) = ramp_with_gap(0, false);
+        let cruise = steady.last().map(|(_, c)| *c).expect("commands");
+        // 40 missed ticks = 80 ms (a restarted encoder): beyond RIDE_THROUGH_S
+        let (gapped, core) = ramp_with_gap(40, false);
+        assert_eq!(core.ridden_through_periods, 0);
+        // restarted from rest, the command starts far below the cruise speed
+        let first = gapped
+            .iter()
+            .find(|(t, _)| *t >= 640)
+            .map(|(_, c)| *c)
+            .expect("a command after the gap");
+        assert!(
+            first < 0.5 * cruise,
+            "first command after an 80 ms gap {first:.0} rpm (cruise {cruise:.0} rpm)"
+        );
+    }
+
+    #[test]
+    fn a_short_run_of_missing_readings_holds_then_resumes_where_it_was() {
+        let (steady, _) = ramp_with_gap(0, false);
+        let cruise = steady.last().map(|(_, c)| *c).expect("commands");
+        let (gapped, core) = ramp_with_gap(2, true);
+        assert_eq!(core.ridden_through_periods, 2);
+        let d = largest_difference(&steady, &gapped);
+        assert!(
+            d < 0.1 * cruise,
+            "after 2 missing readings the command left the steady run's by {d:.0} rpm (cruise {cruise:.0} rpm)"
+        );
     }
 }

@@ -109,7 +109,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             core.deadline_misses += 1;
             ctx.counters.deadline_misses += 1;
             let tick = last_done.map_or(0, |t| t + 1);
-            let (cmd, st) = core.hold(tick, controller_state::HOLD_STALE);
+            let (cmd, st) = core.stale_hold(tick, controller_state::HOLD_STALE);
             command.publish(cmd)?;
             status.publish(st)?;
             last_input_ns = now_ns();
