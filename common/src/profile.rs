@@ -592,7 +592,7 @@ pub enum ProfileError {
     /// A key that no section has.
     #[error("{source_name}: unknown key `{key}`; allowed here: {allowed}")]
     UnknownKey {
-        /// File name or `--set`.
+        /// File name and line, or the `--set KEY=VALUE` argument.
         source_name: String,
         /// Full dotted key.
         key: String,
@@ -602,7 +602,7 @@ pub enum ProfileError {
     /// A value of the wrong type.
     #[error("{source_name}: `{key}` = {value} has the wrong type; expected {expected}")]
     WrongType {
-        /// File name or `--set`.
+        /// File name and line, or the `--set KEY=VALUE` argument.
         source_name: String,
         /// Full dotted key.
         key: String,
@@ -611,13 +611,27 @@ pub enum ProfileError {
         /// Expected type (and example).
         expected: String,
     },
+    /// A value of the right type that its key does not take: a name an enum key does not know
+    /// (`controller.kind = "fuzzy"`) or an integer its field cannot hold.
+    #[error("{source_name}: `{key}` = {value} is not allowed; expected {allowed}")]
+    BadValue {
+        /// File name and line (`x.toml:12`), or the `--set KEY=VALUE` argument.
+        source_name: String,
+        /// Full dotted key.
+        key: String,
+        /// Value given (as TOML).
+        value: String,
+        /// What the key takes, e.g. `one of "smc", "pid", "open-loop"`.
+        allowed: String,
+    },
     /// A malformed `--set` argument.
     #[error("--set `{0}`: expected KEY=VALUE, e.g. --set controller.kind=pid")]
     BadOverride(String),
     /// A value out of its range.
     #[error("{source_name}: {error}")]
     Invalid {
-        /// File name.
+        /// File name and line (`x.toml:12`, when the file writes the key), or the
+        /// `--set KEY=VALUE` argument that brought the value in.
         source_name: String,
         /// The range error.
         error: ConfigError,
@@ -667,20 +681,24 @@ impl Profile {
                 source_name: "built-in schema".into(),
                 reason: e.to_string(),
             })?;
-        check_keys(&value, &schema, "", source_name)?;
+        check_keys(&value, &schema, "", source_name).map_err(|e| e.at_line(text))?;
+        let file_value = value.clone();
         for o in overrides {
             apply_override(&mut value, o)?;
             check_keys(&value, &schema, "", &format!("--set {o}"))?;
         }
-        let profile: Profile =
-            value
-                .try_into()
-                .map_err(|e: toml::de::Error| ProfileError::Other {
-                    source_name: source_name.into(),
-                    reason: e.message().to_string(),
-                })?;
+        let blame = Blame {
+            text,
+            source_name,
+            file_value: &file_value,
+            overrides,
+        };
+        let profile: Profile = value
+            .clone()
+            .try_into()
+            .map_err(|e: toml::de::Error| blame.rejected_value(&value, &schema, &e))?;
         profile.validate().map_err(|error| ProfileError::Invalid {
-            source_name: source_name.into(),
+            source_name: blame.range_error(&error),
             error,
         })?;
         Ok(profile)
@@ -789,6 +807,159 @@ impl Profile {
         std::fs::write(path, self.to_toml())?;
         Ok(path.to_path_buf())
     }
+}
+
+impl ProfileError {
+    /// Adds the line of the key to a file's key error (`x.toml` → `x.toml:12`).
+    fn at_line(self, text: &str) -> Self {
+        match self {
+            ProfileError::UnknownKey {
+                source_name,
+                key,
+                allowed,
+            } => ProfileError::UnknownKey {
+                source_name: located(&source_name, text, &key),
+                key,
+                allowed,
+            },
+            ProfileError::WrongType {
+                source_name,
+                key,
+                value,
+                expected,
+            } => ProfileError::WrongType {
+                source_name: located(&source_name, text, &key),
+                key,
+                value,
+                expected,
+            },
+            other => other,
+        }
+    }
+}
+
+/// `name:line` where the file writes `key`, else `name`.
+fn located(source_name: &str, text: &str, key: &str) -> String {
+    match crate::validate::toml_line_of(text, key) {
+        Some(line) => format!("{source_name}:{line}"),
+        None => source_name.to_string(),
+    }
+}
+
+/// The key of a `--set KEY=VALUE` argument.
+fn override_key(o: &str) -> &str {
+    o.split_once('=').map_or(o, |(k, _)| k).trim()
+}
+
+/// `a` is `b`, inside it or contains it (dotted keys).
+fn keys_overlap(a: &str, b: &str) -> bool {
+    a == b || a.starts_with(&format!("{b}.")) || b.starts_with(&format!("{a}."))
+}
+
+/// Who is to blame for an error: the file (with its line) or one `--set` argument.
+struct Blame<'a> {
+    text: &'a str,
+    source_name: &'a str,
+    file_value: &'a toml::Value,
+    overrides: &'a [String],
+}
+
+impl Blame<'_> {
+    /// The file and line, or the last `--set` that wrote `key` (or a key inside or around it).
+    fn source_of_key(&self, key: &str) -> String {
+        match self
+            .overrides
+            .iter()
+            .rev()
+            .find(|o| keys_overlap(override_key(o), key))
+        {
+            Some(o) => format!("--set {o}"),
+            None => located(self.source_name, self.text, key),
+        }
+    }
+
+    /// A value serde rejected: finds the key (each value of the profile alone on the defaults),
+    /// names it, its value and what it takes, and who wrote it.
+    fn rejected_value(
+        &self,
+        value: &toml::Value,
+        schema: &toml::Value,
+        e: &toml::de::Error,
+    ) -> ProfileError {
+        let mut leaves = Vec::new();
+        collect_leaves(value, "", &mut leaves);
+        for (key, leaf) in leaves {
+            let mut probe = schema.clone();
+            if set_dotted(&mut probe, &key, leaf.clone()).is_none() {
+                continue;
+            }
+            if let Err(e) = probe.try_into::<Profile>() {
+                return ProfileError::BadValue {
+                    source_name: self.source_of_key(&key),
+                    allowed: crate::validate::serde_expected(e.message()),
+                    key,
+                    value: leaf.to_string(),
+                };
+            }
+        }
+        ProfileError::Other {
+            source_name: self.source_name.into(),
+            reason: e.to_string().trim().to_string(),
+        }
+    }
+
+    /// A range error: blamed on the file if the file alone already gives it, else on the first
+    /// `--set` after which it appears (`--duration`/`--lockstep` arrive as `--set run.…`).
+    fn range_error(&self, error: &ConfigError) -> String {
+        let fails_here = |v: &toml::Value| {
+            v.clone()
+                .try_into::<Profile>()
+                .ok()
+                .and_then(|p| p.validate().err())
+                .is_some_and(|e| e.key == error.key)
+        };
+        let mut v = self.file_value.clone();
+        if fails_here(&v) {
+            return located(self.source_name, self.text, &error.key);
+        }
+        for o in self.overrides {
+            if apply_override(&mut v, o).is_err() {
+                break;
+            }
+            if fails_here(&v) {
+                return format!("--set {o}");
+            }
+        }
+        self.source_of_key(&error.key)
+    }
+}
+
+/// Every non-table value of `v` with its dotted key.
+fn collect_leaves<'a>(v: &'a toml::Value, path: &str, out: &mut Vec<(String, &'a toml::Value)>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, sub) in t {
+                collect_leaves(sub, &crate::validate::key(path, k), out);
+            }
+        }
+        leaf => out.push((path.to_string(), leaf)),
+    }
+}
+
+/// Sets the dotted `key` in `root`, creating tables on the way; `None` if a non-table is in
+/// the way.
+fn set_dotted(root: &mut toml::Value, key: &str, value: toml::Value) -> Option<()> {
+    let mut cur = root;
+    let parts: Vec<&str> = key.split('.').collect();
+    let (last, inner) = parts.split_last()?;
+    for p in inner {
+        cur = cur
+            .as_table_mut()?
+            .entry(p.to_string())
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    }
+    cur.as_table_mut()?.insert(last.to_string(), value);
+    Some(())
 }
 
 fn type_name(v: &toml::Value) -> &'static str {
@@ -929,7 +1100,7 @@ mod tests {
             Err(ProfileError::BadOverride(_))
         ));
         let e = Profile::from_toml_str("", "x", &["controller.kind=fuzzy".into()]).unwrap_err();
-        assert!(e.to_string().contains("fuzzy"), "{e}");
+        assert!(e.to_string().contains("`controller.kind`"), "{e}");
     }
 
     #[test]
@@ -962,5 +1133,159 @@ mod tests {
         let p = Profile::load(None, &[]).unwrap();
         let q = Profile::from_toml_str(&p.to_toml(), "resolved", &[]).unwrap();
         assert_eq!(p, q);
+    }
+
+    /// Every enum key: from a file the message names file:line, key, value and the names it
+    /// takes; from `--set` it names the argument.
+    #[test]
+    fn unknown_enum_names_key_value_allowed_and_source() {
+        let cases: [(&str, &str, &[&str]); 9] = [
+            ("controller", "kind", &["smc", "pid", "open-loop"]),
+            ("planner", "kind", &["sine", "gait", "chirp", "step"]),
+            ("services", "encoder", &["sim", "amt203"]),
+            ("services", "motor", &["sim", "epos4"]),
+            ("kinematics", "branch", &["plus", "minus"]),
+            ("encoder", "link", &["virtual", "spidev"]),
+            ("can", "transport", &["cannelloni", "socketcan"]),
+            ("run", "arming", &["auto", "manual"]),
+            ("supervisor", "motor", &["never", "on-failure", "always"]),
+        ];
+        for (section, field, names) in cases {
+            let key = format!("{section}.{field}");
+            let file = format!("# comment\n\n[{section}]\n{field} = \"fuzzy\"\n");
+            let msg = Profile::from_toml_str(&file, "x.toml", &[])
+                .unwrap_err()
+                .to_string();
+            assert!(
+                msg.starts_with("x.toml:4: ") && msg.contains(&format!("`{key}` = \"fuzzy\"")),
+                "{msg}"
+            );
+            for n in names {
+                assert!(msg.contains(&format!("\"{n}\"")), "{n} missing: {msg}");
+            }
+            let set = format!("{key}=fuzzy");
+            let e = Profile::from_toml_str("", "x.toml", std::slice::from_ref(&set)).unwrap_err();
+            let msg = e.to_string();
+            assert!(
+                msg.starts_with(&format!("--set {set}: `{key}` = \"fuzzy\" is not allowed")),
+                "{msg}"
+            );
+            assert!(matches!(e, ProfileError::BadValue { .. }), "{e:?}");
+        }
+        let e = Profile::from_toml_str("", "x", &["controller.kind=fuzzy".into()]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "--set controller.kind=fuzzy: `controller.kind` = \"fuzzy\" is not allowed; \
+             expected one of \"smc\", \"pid\", \"open-loop\""
+        );
+        // an integer its field cannot hold is named the same way
+        let msg = Profile::from_toml_str("[run]\nseed = -1\n", "x.toml", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(msg.starts_with("x.toml:2: `run.seed` = -1"), "{msg}");
+    }
+
+    #[test]
+    fn range_errors_blame_the_set_argument_not_the_file() {
+        // the file is fine; the override brings the bad value
+        let e = Profile::from_toml_str(
+            "[run]\nrate_hz = 500\n",
+            "x.toml",
+            &["run.rate_hz=5".into()],
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.starts_with("--set run.rate_hz=5: `run.rate_hz`: 5 Hz is outside"),
+            "{e}"
+        );
+        // `--duration 0` arrives as `--set run.duration_s=0`
+        let e = Profile::from_toml_str("", "x.toml", &["run.duration_s=0".into()]).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("--set run.duration_s=0: `run.duration_s`"),
+            "{e}"
+        );
+        // a relation broken by an override of another key
+        let e = Profile::from_toml_str(
+            "[services]\nplant_sim = false\n",
+            "x.toml",
+            &["run.lockstep=true".into()],
+        )
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("--set run.lockstep=true: `run.lockstep`"),
+            "{e}"
+        );
+        // the file's own bad value is the file's, with its line, whatever else is set
+        let e = Profile::from_toml_str(
+            "name = \"x\"\n[run]\nrate_hz = 5\n",
+            "x.toml",
+            &["run.duration_s=3".into()],
+        )
+        .unwrap_err();
+        assert!(e.to_string().starts_with("x.toml:3: `run.rate_hz`"), "{e}");
+        // an unknown key or a wrong type in a file has its line too
+        let e = Profile::from_toml_str("[run]\n\nrate_hz = \"fast\"\n", "x.toml", &[]).unwrap_err();
+        assert!(e.to_string().starts_with("x.toml:3: `run.rate_hz`"), "{e}");
+        let e = Profile::from_toml_str("[run]\nrat_hz = 1\n", "x.toml", &[]).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("x.toml:2: unknown key `run.rat_hz`"),
+            "{e}"
+        );
+    }
+
+    /// profiles/sim.toml writes out the linkage and every controller gain (see: #2, "put it in
+    /// the profile"); those written values are the code's defaults.
+    #[test]
+    fn sim_profile_writes_the_default_linkage_and_gains() {
+        let p = Profile::load(None, &[]).expect("built-in profile");
+        assert_eq!(p.kinematics, LinkageConfig::default());
+        assert_eq!(p.controller.smc, crate::control::SmcConfig::default());
+        assert_eq!(p.controller.pid, crate::control::PidConfig::default());
+        assert_eq!(
+            p.controller.observer,
+            crate::control::ObserverConfig::default()
+        );
+        assert_eq!(p.controller, ControllerConfig::default());
+        let text: toml::Table = toml::from_str(DEFAULT_PROFILE_TOML).expect("toml");
+        let written = |path: &[&str]| {
+            let mut t = &text;
+            for k in path {
+                t = t
+                    .get(*k)
+                    .and_then(|v| v.as_table())
+                    .unwrap_or_else(|| panic!("profiles/sim.toml has no [{}]", path.join(".")));
+            }
+            t.clone()
+        };
+        let schema = toml::Value::try_from(Profile::default()).expect("schema");
+        for path in [
+            &["kinematics"][..],
+            &["controller", "smc"],
+            &["controller", "pid"],
+            &["controller", "observer"],
+        ] {
+            let mut all = &schema;
+            for k in path {
+                all = &all[*k];
+            }
+            let all = all.as_table().expect("table");
+            let w = written(path);
+            for k in all.keys() {
+                assert!(
+                    w.contains_key(k),
+                    "profiles/sim.toml [{}] lacks `{k}`",
+                    path.join(".")
+                );
+            }
+        }
+        for f in ["sim-wire", "hil-motor", "hardware"] {
+            let path = format!("{}/../profiles/{f}.toml", env!("CARGO_MANIFEST_DIR"));
+            let p = Profile::load(Some(std::path::Path::new(&path)), &[]).expect(f);
+            assert_eq!(p.kinematics, LinkageConfig::default(), "{f}");
+        }
     }
 }

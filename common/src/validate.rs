@@ -97,6 +97,72 @@ pub fn relation_error(prefix: &str, field: &str, value: String, allowed: &str) -
     }
 }
 
+/// The 1-based line of `text` (a TOML profile) where the dotted `key` is written: its
+/// `key = …` line (also as a dotted key or inside an inline table), else its `[key]` header.
+/// `None` when the profile does not write it (the value is a default). A line scanner, not a
+/// parser: it is only used to point at a line in an error message.
+pub fn toml_line_of(text: &str, key: &str) -> Option<usize> {
+    let mut table = String::new();
+    let mut header = None;
+    for (i, raw) in text.lines().enumerate() {
+        let line = strip_toml_comment(raw).trim();
+        if line.starts_with('[') {
+            table = dotted(line.trim_start_matches('[').trim_end_matches(']'));
+            if table == key && header.is_none() {
+                header = Some(i + 1);
+            }
+            continue;
+        }
+        let Some((k, _)) = line.split_once('=') else {
+            continue;
+        };
+        let full = self::key(&table, &dotted(k));
+        if full == key || key.starts_with(&format!("{full}.")) {
+            return Some(i + 1);
+        }
+    }
+    header
+}
+
+/// `a . "b" .c` → `a.b.c`.
+fn dotted(k: &str) -> String {
+    k.split('.')
+        .map(|p| p.trim().trim_matches('"').trim_matches('\''))
+        .collect::<Vec<_>>()
+        .join(".")
+}
+
+/// The line without its `#` comment (a `#` inside a quoted string is kept).
+fn strip_toml_comment(line: &str) -> &str {
+    let mut quote = None;
+    for (i, c) in line.char_indices() {
+        match (quote, c) {
+            (None, '"' | '\'') => quote = Some(c),
+            (Some(q), c) if c == q => quote = None,
+            (None, '#') => return &line[..i],
+            _ => {}
+        }
+    }
+    line
+}
+
+/// What serde said is expected, in the words of a profile: from the message
+/// "unknown variant \`fuzzy\`, expected one of \`smc\`, \`pid\`, \`open-loop\`" it gives
+/// `one of "smc", "pid", "open-loop"` (TOML strings, as they are written in a profile); from
+/// "invalid value: integer \`-1\`, expected u64" it gives `u64`. Without an "expected" part,
+/// the whole message.
+pub fn serde_expected(message: &str) -> String {
+    let tail = message
+        .rsplit_once("expected ")
+        .map_or(message, |(_, tail)| tail)
+        .trim();
+    if message.starts_with("unknown variant") {
+        tail.replace('`', "\"")
+    } else {
+        tail.to_string()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -110,5 +176,34 @@ mod tests {
         );
         assert!(check_range("a", "b", f64::NAN, 0.0, 1.0, "").is_err());
         assert!(check_range("a", "b", 0.5, 0.0, 1.0, "").is_ok());
+    }
+
+    #[test]
+    fn toml_line_of_finds_keys_headers_and_inline_tables() {
+        let text = "name = \"x\" # a # comment\n\n[controller]\nkind = \"smc\"  # smc | pid\n\n[controller.smc]\nlambda_per_s = 30.0\n[encoder]\namt203 = { gap_us = 20 }\nrun.rate_hz = 5\n";
+        assert_eq!(toml_line_of(text, "name"), Some(1));
+        assert_eq!(toml_line_of(text, "controller.kind"), Some(4));
+        assert_eq!(toml_line_of(text, "controller.smc.lambda_per_s"), Some(7));
+        assert_eq!(toml_line_of(text, "controller.smc"), Some(6));
+        assert_eq!(toml_line_of(text, "encoder.amt203.gap_us"), Some(9));
+        assert_eq!(toml_line_of(text, "encoder.run.rate_hz"), Some(10));
+        assert_eq!(toml_line_of(text, "controller.pid.kp_rpm_per_mm"), None);
+    }
+
+    #[test]
+    fn serde_expected_lists_the_allowed_names() {
+        assert_eq!(
+            serde_expected("unknown variant `fuzzy`, expected one of `smc`, `pid`, `open-loop`"),
+            "one of \"smc\", \"pid\", \"open-loop\""
+        );
+        assert_eq!(
+            serde_expected("unknown variant `up`, expected `plus` or `minus`"),
+            "\"plus\" or \"minus\""
+        );
+        assert_eq!(
+            serde_expected("invalid value: integer `-1`, expected u64"),
+            "u64"
+        );
+        assert_eq!(serde_expected("something else"), "something else");
     }
 }
