@@ -20,6 +20,11 @@ fn smc_tracks_the_paper_sine_in_lockstep() {
     assert_eq!(s["controller"], "smc");
     assert_eq!(s["mode"], "lockstep");
     assert_eq!(s["samples"], 15001, "30 s at 500 Hz, ticks 0..=15000");
+    assert_eq!(
+        num(&s, "error_window_start_s"),
+        10.0,
+        "the paper's transient (t < 10 s) is excluded: {s}"
+    );
     let max = num(&s, "max_abs_error_deg");
     let rms = num(&s, "rms_error_deg");
     eprintln!("SMC lockstep: max {max:.4} deg, rms {rms:.4} deg");
@@ -53,19 +58,44 @@ fn smc_tracks_the_paper_sine_in_lockstep() {
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }
 
+/// The PID baseline tracks the same sine, and is reported beside the SMC: both bounds sit ~40 %
+/// above the figures measured in lockstep (PID max 0.2133 deg, RMS 0.0803 deg; SMC max
+/// 0.1722 deg, RMS 0.0617 deg), so a regression of either law fails here.
 #[test]
-fn pid_run_completes_and_is_reported() {
+fn pid_run_completes_and_is_reported_beside_smc() {
     let t = TestRun::new("pid");
     let (out, summary) = t.run(&["--lockstep", "--set", "controller.kind=pid"]);
     assert!(out.status.success(), "{}", text(&out));
     let s = summary.expect("summary JSON");
     assert_eq!(s["controller"], "pid");
-    let max = num(&s, "max_abs_error_deg");
-    eprintln!(
-        "PID lockstep: max {max:.4} deg, rms {:.4} deg",
-        num(&s, "rms_error_deg")
+    assert_eq!(s["mode"], "lockstep");
+    assert_eq!(s["samples"], 15001, "30 s at 500 Hz, ticks 0..=15000");
+    assert_eq!(num(&s, "error_window_start_s"), 10.0, "{s}");
+    let (max, rms) = (num(&s, "max_abs_error_deg"), num(&s, "rms_error_deg"));
+    eprintln!("PID lockstep: max {max:.4} deg, rms {rms:.4} deg");
+    assert!(
+        max <= 0.3,
+        "PID max error {max} deg over t>=10 s exceeds 0.3 deg (measured 0.2133)\n{s}"
     );
-    assert!(max.is_finite() && max < 10.0, "PID must track at all: {s}");
+    assert!(
+        rms <= 0.12,
+        "PID RMS error {rms} deg over t>=10 s exceeds 0.12 deg (measured 0.0803)\n{s}"
+    );
+    assert!(rms > 0.0 && rms < max, "{s}");
+    assert_eq!(s["deadline_misses"], 0);
+    let (out_smc, smc) = t.run(&["--lockstep"]);
+    assert!(out_smc.status.success(), "{}", text(&out_smc));
+    let smc = smc.expect("SMC summary JSON");
+    assert_eq!(smc["controller"], "smc");
+    let smc_rms = num(&smc, "rms_error_deg");
+    eprintln!(
+        "SMC beside it: max {:.4} deg, rms {smc_rms:.4} deg",
+        num(&smc, "max_abs_error_deg")
+    );
+    assert!(
+        smc_rms < rms,
+        "the SMC tracks better than the PID baseline: SMC RMS {smc_rms} deg, PID RMS {rms} deg"
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(
         stdout.contains("controller") && stdout.contains("pid"),
@@ -119,11 +149,16 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
     {
         panic!("runs differ first at row {i}:\n{la}\n{lb}");
     }
-    assert_eq!(a.lines().count(), 6002);
-    assert!(
-        a.starts_with("t_s,ref_knee_deg,knee_deg,"),
-        "CSV header: {}",
-        &a[..80]
+    // 12 s at 500 Hz: ticks 0..=6000 and the header, in both runs
+    assert_eq!(a.lines().count(), 6002, "rows of run a");
+    assert_eq!(b.lines().count(), 6002, "rows of run b");
+    assert_eq!(
+        a.lines().next(),
+        Some(
+            "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,\
+             motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags"
+        ),
+        "CSV header"
     );
     // the batch runner closes the same cores in one process: the same rows
     let out_c = t
@@ -142,6 +177,7 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
     {
         panic!("lockstep and batch differ first at row {i}:\n{la}\n{lc}");
     }
+    assert_eq!(c.lines().count(), 6002, "rows of the batch run");
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }
 
@@ -160,6 +196,14 @@ fn bad_profiles_fail_clearly_and_start_nothing() {
         ("[planner]\nmax_knee_deg = 170\n", "`planner.max_knee_deg`"),
         ("[run]\nduration_s = \"long\"\n", "`run.duration_s`"),
         ("[run\n", "not valid TOML"),
+        (
+            "# a comment\n[controller]\nkind = \"fuzzy\"\n",
+            ":3: `controller.kind` = \"fuzzy\" is not allowed; expected one of \"smc\", \"pid\", \"open-loop\"",
+        ),
+        (
+            "[kinematics]\nbranch = \"left\"\n",
+            ":2: `kinematics.branch` = \"left\" is not allowed; expected \"plus\" or \"minus\"",
+        ),
     ];
     for (i, (body, expect)) in cases.iter().enumerate() {
         let path = t.dir.join(format!("bad{i}.toml"));
@@ -178,14 +222,56 @@ fn bad_profiles_fail_clearly_and_start_nothing() {
             "a bad profile must start nothing: {:?}",
             t.leftovers()
         );
+        assert_no_service_started(&t.dir);
     }
-    let (out, _) = t.run(&["--set", "controller.kind=fuzzy"]);
-    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
-    assert!(
-        String::from_utf8_lossy(&out.stderr).contains("fuzzy"),
-        "{}",
-        text(&out)
-    );
+    // a bad --set (or flag) is blamed on the argument, not on the profile file
+    for (args, expect) in [
+        (
+            &["--set", "controller.kind=fuzzy"][..],
+            "--set controller.kind=fuzzy: `controller.kind` = \"fuzzy\" is not allowed; \
+             expected one of \"smc\", \"pid\", \"open-loop\"",
+        ),
+        (
+            &["--set", "run.rate_hz=5"][..],
+            "--set run.rate_hz=5: `run.rate_hz`: 5 Hz is outside 100..=2000 Hz",
+        ),
+        (
+            &["--duration", "0"][..],
+            "--set run.duration_s=0: `run.duration_s`: 0 s is outside",
+        ),
+    ] {
+        let (out, summary) = t.run(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}", text(&out));
+        assert!(err.contains(expect), "expected `{expect}` in:\n{err}");
+        assert!(
+            !err.contains("sim.toml"),
+            "a bad argument is not the profile's fault:\n{err}"
+        );
+        assert!(summary.is_none());
+        assert!(t.leftovers().is_empty(), "{:?}", t.leftovers());
+        assert_no_service_started(&t.dir);
+    }
+}
+
+/// No `<service>.pid` file anywhere under `dir` (the run's work directories): the supervisor
+/// spawned no service process.
+fn assert_no_service_started(dir: &std::path::Path) {
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for entry in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else {
+                assert!(
+                    path.extension().is_none_or(|e| e != "pid"),
+                    "a service was started: {}",
+                    path.display()
+                );
+            }
+        }
+    }
 }
 
 fn wait_for_log(path: &std::path::Path, needle: &str, limit: Duration) -> String {
@@ -234,6 +320,22 @@ fn a_lone_service_waits_and_says_what_for_and_a_second_commander_is_refused() {
     signal(first.id(), 15);
     let status = first.wait().expect("wait");
     assert!(status.success(), "controller exit on SIGTERM: {status}");
+    // Both controllers are gone and neither left a service, port or node resource behind.
+    // What remains is iceoryx2's persistent global management segment of the domain (its node
+    // counter, `<prefix>…node.<version>.global_mgmt`), which iceoryx2 keeps by design and which
+    // only a sole user may remove: `polyknee run` removes it after its graph is stopped, as
+    // `remove_files` does here.
     let d = polyknee_common::ipc::Domain::new(&t.domain).expect("domain");
-    d.cleanup_dead_nodes();
+    assert!(
+        d.cleanup_dead_nodes().is_empty(),
+        "no controller died without cleaning up"
+    );
+    let left = t.leftovers();
+    assert!(
+        left.iter()
+            .all(|f| f.to_string_lossy().ends_with(".global_mgmt")),
+        "stale files after both controllers ended: {left:?}"
+    );
+    d.remove_files();
+    assert!(t.leftovers().is_empty(), "{:?}", t.leftovers());
 }
