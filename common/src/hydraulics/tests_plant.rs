@@ -56,53 +56,90 @@ fn mean_speed(r: &[PlantSnapshot], a: usize, b: usize) -> f64 {
     (r[b].rod_mm - r[a].rod_mm) / ((b - a) as f64 * PERIOD)
 }
 
+/// Checks a steady speed `v` against eq. 12–14 by hand: it equals (flow − `leak`)/`area` to
+/// 0.01 % of that (measured: ~1e-11), and it is measurably below the leak-free flow/area (by
+/// at least half the leakage's share), so the test tells "less leakage" from "no leakage": the
+/// leakage is 1.4–2.3 % of the flow at ±200 N and 4.5–6.4 % at ±600 N, 140–640 times the
+/// tolerance.
+fn assert_speed_is_flow_less_leakage(what: &str, v: f64, flow: f64, leak: f64, area: f64) {
+    let expected = (flow - leak) / area;
+    let leak_free = flow / area;
+    let leak_share = leak / flow;
+    println!(
+        "{what}: {v:.6} mm/s, (Q − leak)/A {expected:.6}, Q/A {leak_free:.6} mm/s, \
+         leakage {:.2} % of Q, |v − expected| {:.2e} of expected",
+        leak_share * 100.0,
+        (v - expected).abs() / expected.abs()
+    );
+    assert!(
+        leak_share > 0.01 && leak_share < 0.1,
+        "{what}: leakage {leak} of {flow} mm³/s"
+    );
+    assert!(
+        (v - expected).abs() < 1e-4 * expected.abs(),
+        "{what}: {v} mm/s vs (Q − leak)/A = {expected} mm/s"
+    );
+    assert!(
+        leak_free.abs() - v.abs() > 0.5 * leak_share * leak_free.abs(),
+        "{what}: {v} mm/s is not measurably below the leak-free {leak_free} mm/s"
+    );
+}
+
 #[test]
 fn extending_speed_is_pump_flow_over_cap_area_less_leakage() {
-    // a resistive load (200 N against extension) makes the cap side the driven chamber
-    let mut plant = plant_with(200.0, 40.0, |_| {});
-    let c = plant.config().clone();
-    let r = run(&mut plant, 0.8, |_| 3000.0);
-    let v = mean_speed(&r, 500, 799);
-    let s = r[650];
-    let (p1, p2, pr) = (s.p1_bar, s.p2_bar, c.reservoir_bar);
-    assert!(
-        s.pilot_open_1 < 1e-6 && p1 > pr && p1 < c.relief_bar,
-        "line 1 closed: {s:?}"
-    );
-    // eq. 12 and 14 by hand: what reaches chamber 1 is pump flow less every leak out of line 1
-    let leak = (c.pump_internal_leak_mm3_s_bar + c.cylinder_internal_leak_mm3_s_bar) * (p1 - p2)
-        + (c.pump_external_leak_mm3_s_bar + c.cylinder_external_leak_mm3_s_bar) * (p1 - pr);
-    let expected = (ideal_flow(&c, 3000.0) - leak) / c.cap_area_mm2();
-    println!(
-        "extend +3000 rpm, 200 N: {v:.4} mm/s (expected {expected:.4}), p1 {p1:.3} p2 {p2:.3} bar"
-    );
-    assert!((v - expected).abs() < 0.01 * expected, "{v} vs {expected}");
-    assert!(leak > 0.0 && leak < 0.05 * ideal_flow(&c, 3000.0));
+    // a resistive load against extension makes the cap side the driven chamber; the heavier
+    // load raises p1 and with it the leakage
+    for load_n in [200.0, 600.0] {
+        let mut plant = plant_with(load_n, 40.0, |_| {});
+        let c = plant.config().clone();
+        let r = run(&mut plant, 0.8, |_| 3000.0);
+        let v = mean_speed(&r, 500, 799);
+        let s = r[650];
+        let (p1, p2, pr) = (s.p1_bar, s.p2_bar, c.reservoir_bar);
+        assert!(
+            s.pilot_open_1 < 1e-6 && p1 > pr && p1 < c.relief_bar,
+            "line 1 closed: {s:?}"
+        );
+        // eq. 12 and 14 by hand: what reaches chamber 1 is pump flow less every leak out of
+        // line 1
+        let leak = (c.pump_internal_leak_mm3_s_bar + c.cylinder_internal_leak_mm3_s_bar)
+            * (p1 - p2)
+            + (c.pump_external_leak_mm3_s_bar + c.cylinder_external_leak_mm3_s_bar) * (p1 - pr);
+        assert_speed_is_flow_less_leakage(
+            &format!("extend +3000 rpm, {load_n} N, p1 {p1:.3} p2 {p2:.3} bar"),
+            v,
+            ideal_flow(&c, 3000.0),
+            leak,
+            c.cap_area_mm2(),
+        );
+    }
 }
 
 #[test]
 fn retracting_speed_is_pump_flow_over_annulus_less_leakage() {
-    // a resistive load (200 N pulling the rod out) makes the rod side the driven chamber
-    let mut plant = plant_with(-200.0, 120.0, |_| {});
-    let c = plant.config().clone();
-    let r = run(&mut plant, 0.8, |_| -3000.0);
-    let v = mean_speed(&r, 500, 799);
-    let s = r[650];
-    let (p1, p2, pr) = (s.p1_bar, s.p2_bar, c.reservoir_bar);
-    assert!(
-        s.pilot_open_2 < 1e-6 && p2 > pr && p2 < c.relief_bar,
-        "line 2 closed: {s:?}"
-    );
-    let leak = (c.pump_internal_leak_mm3_s_bar + c.cylinder_internal_leak_mm3_s_bar) * (p2 - p1)
-        + (c.pump_external_leak_mm3_s_bar + c.cylinder_external_leak_mm3_s_bar) * (p2 - pr);
-    let expected = -(ideal_flow(&c, 3000.0) - leak) / c.annulus_area_mm2();
-    println!(
-        "retract −3000 rpm, −200 N: {v:.4} mm/s (expected {expected:.4}), p1 {p1:.3} p2 {p2:.3} bar"
-    );
-    assert!(
-        (v - expected).abs() < 0.01 * expected.abs(),
-        "{v} vs {expected}"
-    );
+    // a resistive load pulling the rod out makes the rod side the driven chamber
+    for load_n in [-200.0, -600.0] {
+        let mut plant = plant_with(load_n, 120.0, |_| {});
+        let c = plant.config().clone();
+        let r = run(&mut plant, 0.8, |_| -3000.0);
+        let v = mean_speed(&r, 500, 799);
+        let s = r[650];
+        let (p1, p2, pr) = (s.p1_bar, s.p2_bar, c.reservoir_bar);
+        assert!(
+            s.pilot_open_2 < 1e-6 && p2 > pr && p2 < c.relief_bar,
+            "line 2 closed: {s:?}"
+        );
+        let leak = (c.pump_internal_leak_mm3_s_bar + c.cylinder_internal_leak_mm3_s_bar)
+            * (p2 - p1)
+            + (c.pump_external_leak_mm3_s_bar + c.cylinder_external_leak_mm3_s_bar) * (p2 - pr);
+        assert_speed_is_flow_less_leakage(
+            &format!("retract −3000 rpm, {load_n} N, p1 {p1:.3} p2 {p2:.3} bar"),
+            v,
+            -ideal_flow(&c, 3000.0),
+            -leak,
+            c.annulus_area_mm2(),
+        );
+    }
 }
 
 #[test]

@@ -15,7 +15,8 @@ fn summary(sets: &[&str]) -> Summary {
 fn halving_the_integration_step_changes_the_tracking_result_by_less_than_a_millidegree() {
     // With the 12-bit encoder the loop is discontinuous (a 1e-12 mm difference can flip a count
     // and move the command), so the integrator's convergence is shown on the same closed loop
-    // with a 20-bit encoder; the 12-bit RMS figure is checked too.
+    // with a 20-bit encoder; the 12-bit figures are checked too (measured: |d max| 2.7e-4 deg,
+    // |d rms| 1.1e-4 deg).
     let fine = "encoder.counts_per_turn=1048576";
     let a = summary(&["hydraulics.step_us=20", fine]);
     let b = summary(&["hydraulics.step_us=10", fine]);
@@ -36,6 +37,7 @@ fn halving_the_integration_step_changes_the_tracking_result_by_less_than_a_milli
     let d_max = (a.max_abs_true_error_deg - b.max_abs_true_error_deg).abs();
     eprintln!("12-bit encoder: |d rms| {d_rms:.2e} deg, |d max| {d_max:.2e} deg (count flips)");
     assert!(d_rms < 1e-3, "12-bit rms error changed by {d_rms} deg");
+    assert!(d_max < 1e-3, "12-bit max error changed by {d_max} deg");
 }
 
 #[test]
