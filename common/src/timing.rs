@@ -26,6 +26,19 @@ pub const TOPIC_NAMES: [&str; 7] = [
     crate::topics::CONTROLLER_STATUS.name,
 ];
 
+/// The service that publishes data topic `name`, for messages ("polyknee-encoder").
+pub fn publisher_of(name: &str) -> &'static str {
+    use crate::topics as t;
+    match name {
+        n if n == t::ENCODER.name => "polyknee-encoder",
+        n if n == t::REFERENCE.name => "polyknee-planner",
+        n if n == t::MOTOR_COMMAND.name || n == t::CONTROLLER_STATUS.name => "polyknee-controller",
+        n if n == t::MOTOR_STATE.name => "polyknee-motor",
+        n if n == t::PLANT_STATE.name => "polyknee-plant-sim",
+        _ => "its publisher",
+    }
+}
+
 /// Index of `name` in [`TOPIC_NAMES`] (0 when it is not a data topic).
 pub fn topic_index(name: &str) -> u32 {
     TOPIC_NAMES
@@ -73,8 +86,15 @@ pub struct InputClock {
     last_rx_ns: Option<u64>,
     /// Start of the current silent interval (last sample, or the last miss counted).
     armed_ns: Option<u64>,
+    /// Start of the current silence (last sample, or the arming), for the log.
+    silent_from_ns: Option<u64>,
+    /// The silence already reported, s (reports at 1, 2, 4, … s).
+    reported_s: u64,
     health: InputHealth,
 }
+
+/// The first silence of an input that is logged, s (then at 2, 4, 8, … s).
+pub const SILENCE_REPORT_S: u64 = 1;
 
 fn us(ns: u64) -> u32 {
     (ns / 1000).min(u64::from(u32::MAX)) as u32
@@ -94,6 +114,8 @@ impl InputClock {
             deadline_ns,
             last_rx_ns: None,
             armed_ns: None,
+            silent_from_ns: None,
+            reported_s: 0,
             health: InputHealth {
                 topic: topic_index(name),
                 deadline_us: us(deadline_ns),
@@ -106,6 +128,20 @@ impl InputClock {
     /// Starts the deadline at `now_ns` (the run's start), before the first sample.
     pub fn arm(&mut self, now_ns: u64) {
         self.armed_ns = Some(now_ns);
+        self.silent_from_ns = Some(now_ns);
+    }
+
+    /// The longest silence logged in the current silent interval, s (0: none).
+    pub fn silence_reported_s(&self) -> u64 {
+        self.reported_s
+    }
+
+    /// The topic's name.
+    pub fn topic_name(&self) -> &'static str {
+        TOPIC_NAMES
+            .get(self.health.topic as usize)
+            .copied()
+            .unwrap_or("?")
     }
 
     /// A sample published at `stamp_ns` was taken at `now_ns`.
@@ -123,11 +159,37 @@ impl InputClock {
         }
         self.last_rx_ns = Some(now_ns);
         self.armed_ns = Some(now_ns);
+        if self.reported_s > 0 {
+            let silent_s = self
+                .silent_from_ns
+                .map_or(0.0, |t| now_ns.saturating_sub(t) as f64 * 1e-9);
+            tracing::info!(
+                "`{}`: samples again after {silent_s:.1} s of silence",
+                self.topic_name()
+            );
+        }
+        self.silent_from_ns = Some(now_ns);
+        self.reported_s = 0;
     }
 
     /// True (and one miss counted) when a whole deadline has passed at `now_ns` since the last
     /// sample or the last miss; false before [`InputClock::arm`] or the first sample.
+    /// A silence of 1, 2, 4, … s is logged once each, naming the topic and its publisher's
+    /// usual service, so that a service left without a peer says what it waits for.
     pub fn check(&mut self, now_ns: u64) -> bool {
+        if let Some(t) = self.silent_from_ns {
+            let silent_s = now_ns.saturating_sub(t) / 1_000_000_000;
+            let next = (self.reported_s * 2).max(SILENCE_REPORT_S);
+            if silent_s >= next {
+                self.reported_s = silent_s;
+                tracing::warn!(
+                    "no sample on `{}` for {silent_s} s (deadline {:.1} ms): waiting for {}",
+                    self.topic_name(),
+                    self.deadline_ns as f64 * 1e-6,
+                    publisher_of(self.topic_name())
+                );
+            }
+        }
         match self.armed_ns {
             Some(t) if now_ns.saturating_sub(t) > self.deadline_ns => {
                 self.health.misses = self.health.misses.saturating_add(1);
@@ -194,5 +256,30 @@ mod tests {
         assert_eq!(c.health().misses, 1);
         assert_eq!(c.health().slack_min_us, i32::MAX);
         assert_eq!(topic_index("nope"), 0);
+    }
+
+    #[test]
+    fn a_silent_input_is_reported_at_1_2_4_s_and_cleared_by_a_sample() {
+        let mut c = InputClock::new(&crate::topics::ENCODER, Duration::from_millis(2));
+        assert_eq!(c.topic_name(), crate::topics::ENCODER.name);
+        assert_eq!(publisher_of(c.topic_name()), "polyknee-encoder");
+        c.arm(0);
+        let s = 1_000_000_000;
+        c.check(s / 2);
+        assert_eq!(c.silence_reported_s(), 0);
+        c.check(s + 1);
+        assert_eq!(c.silence_reported_s(), 1);
+        c.check(s + s / 2);
+        assert_eq!(c.silence_reported_s(), 1, "not again before 2 s");
+        c.check(2 * s);
+        assert_eq!(c.silence_reported_s(), 2);
+        c.check(3 * s);
+        assert_eq!(c.silence_reported_s(), 2, "next at 4 s");
+        c.check(4 * s);
+        assert_eq!(c.silence_reported_s(), 4);
+        c.on_sample(4 * s, 4 * s);
+        assert_eq!(c.silence_reported_s(), 0);
+        c.check(4 * s + s / 2);
+        assert_eq!(c.silence_reported_s(), 0);
     }
 }
