@@ -340,3 +340,78 @@ fn with_the_rpdo_watchdog_off_the_heartbeat_consumer_stops_the_drive_and_a_resta
         again.drive_state, again.motor_rpm
     );
 }
+
+#[test]
+fn the_supervisor_restarts_a_killed_motor_service_which_resets_the_drive_fault() {
+    let _one_at_a_time = real_time();
+    let t = TestRun::new("wsup");
+    let work = t.dir.join("work");
+    let summary = t.dir.join("summary.json");
+    let summary_arg = summary.display().to_string();
+    let mut args = vec![
+        "--profile".to_string(),
+        "profiles/sim-wire.toml".into(),
+        "--duration".into(),
+        "10".into(),
+        "--summary".into(),
+        summary_arg,
+    ];
+    // room for scheduling hiccups on a loaded machine (see the kill tests)
+    for s in wire_sets().into_iter().chain([
+        "run.settle_s=7.5".to_string(),
+        // restart after the RPDO watchdog (150 ms) faulted the drive, so that the new
+        // instance finds it in Fault (a quicker restart quick-stops an enabled drive instead:
+        // tests_pair_faults)
+        "supervisor.backoff_ms=500".into(),
+        "drive.interpolation_period_ms=50".into(),
+        "drive.feedback_timeout_cycles=50".into(),
+        "drive.consumer_heartbeat_ms=250".into(),
+    ]) {
+        args.push("--set".into());
+        args.push(s);
+    }
+    let run = t.spawn_run(&work, &args.iter().map(String::as_str).collect::<Vec<_>>());
+    let pid = polyknee_tests::wait_for_pid(&work, "motor");
+    std::thread::sleep(Duration::from_secs(3));
+    signal(pid, 9);
+    let out = run.wait_with_output().expect("run");
+    let log = std::fs::read_to_string(work.join("motor.log")).unwrap_or_default();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "{}\n{err}\n--- motor\n{log}",
+        out.status
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&summary).expect("summary")).expect("json");
+    assert_eq!(s["restarts_by_service"]["motor"], 1, "{s}");
+    assert!(
+        // the RPDO timeout (0x8250) at 150 ms, then the heartbeat consumer (0x8130) at 250 ms
+        // overwrites 0x603F
+        ["0x8250", "0x8130"]
+            .iter()
+            .any(|c| log.contains(&format!("node 1 is in fault at start-up (error {c}"))),
+        "the restarted motor service resets the drive's fault:\n{log}"
+    );
+    let plant_log = std::fs::read_to_string(work.join("plant-sim.log")).unwrap_or_default();
+    let codes = emcy_codes(&plant_log);
+    assert_eq!(
+        codes.last().map(String::as_str),
+        Some("0x0000"),
+        "the drive's fault was reset (error-reset EMCY) and no new one followed: {codes:?}"
+    );
+    for bad in [
+        "start-up failed",
+        "left operation enabled",
+        "stayed in fault",
+    ] {
+        assert!(!log.contains(bad), "{bad}:\n{log}");
+    }
+    // Tracking itself is not asserted: while the motor service is away the controller sees
+    // the encoder frozen and holds, which outlasts the drive's recovery (controller's call).
+    eprintln!(
+        "sim-wire, motor service killed at 3 s, restarted, drive reset: max error over t >= 7.5 s {:.3} deg, frozen encoder periods {}",
+        s["max_abs_error_deg"], s["frozen_encoder_periods"]
+    );
+    assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
+}

@@ -4,9 +4,12 @@
 //!
 //! Life cycle (each arrow is driven by frames, timers or `cycle`):
 //! ```text
-//! start → NMT Reset Communication → boot-up → SDO script (identity, limits, reactions,
+//! start → SDO 0x6040 = 0x0002 (quick stop: a drive a dead host left enabled must not keep
+//!   its last target while Reset Communication disarms 0x1016) → NMT Reset Communication → boot-up → SDO script (identity, limits, reactions,
 //!   heartbeat consumer 0x1016, 0x1017, 0x60C2, mode 9, PDO mapping, unused RPDOs off)
 //!   → host heartbeat on → NMT start → Enabling (0x06 → 0x07 → 0x0F, target 0) → Running
+//!   (Running once a TPDO1 shows Operation enabled after two cycles of 0x0F: the TPDO is
+//!   sampled at SYNC before the RPDO acts, so an earlier one may be a previous session's)
 //! Enabling finds the drive in Fault at start-up (`reset_fault_at_start`): FaultResetAtStart
 //!   event (0x603F decoded) → cw 0x0000 ×2 cycles → 0x0080 until not Fault, up to
 //!   `fault_reset_attempts` times → Enabling; still Fault → Faulted (FaultResetRefused)
@@ -29,7 +32,7 @@ use super::host_config::DriveHostConfig;
 use super::host_script::{self as script, Step};
 use super::nmt::{Heartbeat, NmtCommand, NmtCommandSpecifier, NmtState, Sync};
 use super::pdo::{Rpdo1, Tpdo1, Tpdo2};
-use super::sdo::SdoResponse;
+use super::sdo::{SdoCommand, SdoData, SdoRequest, SdoResponse};
 use crate::validate::{relation_error, ConfigError};
 
 pub use super::host_events::{DriveEvent, DriveHostError, DriveStatus, FaultKind, HostPhase};
@@ -95,6 +98,8 @@ pub struct DriveHost {
     pub(super) start_resets: u32,
     /// A start-up fault reset began: report it (with TPDO2's 0x603F) when the edge is sent.
     pub(super) announce_start_fault: bool,
+    /// Consecutive cycles with controlword 0x000F sent while Enabling.
+    pub(super) enable_cycles: u32,
     pub(super) outbox: VecDeque<CanFrame>,
     pub(super) events: VecDeque<DriveEvent>,
 }
@@ -143,6 +148,7 @@ impl DriveHost {
             starting: false,
             start_resets: 0,
             announce_start_fault: false,
+            enable_cycles: 0,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
         })
@@ -177,6 +183,16 @@ impl DriveHost {
         self.last_drive_hb_ns = None;
         self.sdo_deadline_ns = None;
         self.status.drive_nmt = None;
+        self.enable_cycles = 0;
+        // no answer awaited: a drive that is not enabled ignores it, and its reply is stale
+        // for the script (index 0x6040)
+        let quick_stop = SdoRequest {
+            node: self.node,
+            index: 0x6040,
+            sub: 0,
+            command: SdoCommand::Download(SdoData::u16(Controlword::QUICK_STOP.0)),
+        };
+        self.outbox.push_back(quick_stop.emit());
         self.send_nmt(NmtCommandSpecifier::ResetCommunication);
         self.set_phase(Phase::Booting { then }, Some(self.cfg.boot_timeout_ms));
     }
@@ -240,6 +256,11 @@ impl DriveHost {
             self.outbox.push_back(rpdo.emit());
             self.outbox.push_back(Sync::default().emit());
             self.synced_last_cycle = true;
+            if self.phase == Phase::Enabling && cw == Controlword::ENABLE_OPERATION {
+                self.enable_cycles += 1;
+            } else {
+                self.enable_cycles = 0;
+            }
             let missed = self.status.missed_feedback_cycles;
             if missed >= self.cfg.feedback_timeout_cycles
                 && matches!(self.phase, Phase::Running | Phase::Enabling)

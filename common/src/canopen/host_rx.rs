@@ -238,7 +238,9 @@ impl DriveHost {
                     self.set_phase(Phase::Faulted, None);
                 }
             }
-            Phase::Enabling if state == Some(Cia402State::OperationEnabled) => {
+            Phase::Enabling
+                if state == Some(Cia402State::OperationEnabled) && self.enable_cycles >= 2 =>
+            {
                 self.starting = false;
                 self.set_phase(Phase::Running, None);
                 self.events.push_back(DriveEvent::Enabled);

@@ -534,3 +534,34 @@ fn a_disable_the_drive_never_confirms_quick_stops_and_leaves_the_watchdog_armed(
     );
     assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 0.0);
 }
+
+#[test]
+fn a_host_restarted_before_any_watchdog_fired_quick_stops_then_enables_from_a_known_state() {
+    let cfg = cfg_without_rpdo_timeout();
+    let mut p = Pair::enabled(&cfg);
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(200);
+    p.host_alive = false; // SIGKILL, and the supervisor restarts it 4 ms later
+    p.run_ms(4);
+    assert_eq!(p.dev.state(), Cia402State::OperationEnabled);
+    let from = p.log.len();
+    let seen = p.host_events.len();
+    p.replace_host(&cfg);
+    p.host.start(p.now_ns).unwrap();
+    p.run_ms(1);
+    // the first frame quick-stops the drive before Reset Communication disarms its watchdog
+    let first: Vec<String> = p.log[from..]
+        .iter()
+        .take(2)
+        .map(|(_, f)| f.to_string())
+        .collect();
+    assert_eq!(first, ["601#2B40600002000000", "000#8201"]);
+    assert_eq!(p.dev.state(), Cia402State::QuickStopActive);
+    p.run_until_event(2000 * MS, |e| *e == DriveEvent::Enabled);
+    let events: Vec<&DriveEvent> = p.host_events[seen..].iter().map(|(_, e)| e).collect();
+    assert_eq!(events, [&DriveEvent::Configured, &DriveEvent::Enabled]);
+    assert_eq!(p.dev.state(), Cia402State::OperationEnabled);
+    assert_eq!(p.dev.velocity_command_rpm(p.now_ns), 0.0);
+    p.run_ms(100);
+    assert_eq!(p.host.phase(), HostPhase::Running, "{:?}", p.host_events);
+}
