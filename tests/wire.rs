@@ -407,11 +407,14 @@ fn the_supervisor_restarts_a_killed_motor_service_which_resets_the_drive_fault()
     ] {
         assert!(!log.contains(bad), "{bad}:\n{log}");
     }
-    // Tracking itself is not asserted: while the motor service is away the controller sees
-    // the encoder frozen and holds, which outlasts the drive's recovery (controller's call).
     eprintln!(
         "sim-wire, motor service killed at 3 s, restarted, drive reset: max error over t >= 7.5 s {:.3} deg, frozen encoder periods {}",
         s["max_abs_error_deg"], s["frozen_encoder_periods"]
     );
+    // a stopped drive does not make the encoder suspect (the frozen check uses the motor's
+    // actual speed), so tracking comes back once the drive follows again
+    assert_eq!(s["frozen_encoder_periods"], 0, "{s}");
+    let max = s["max_abs_error_deg"].as_f64().expect("max");
+    assert!(max < 1.0, "tracking did not recover after the restart: {max} deg\n{s}");
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }

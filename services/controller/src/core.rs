@@ -3,8 +3,8 @@
 use polyknee_common::control::{ControlOutput, Controller, ControllerKind, RodReference};
 use polyknee_common::kinematics::rod_mm_from_knee_deg;
 use polyknee_common::msg::{
-    ControllerStatus, EncoderSample, Header, MotorCommand, ReferenceSample, controller_flags,
-    controller_state, encoder_status,
+    ControllerStatus, EncoderSample, Header, MotorCommand, MotorState, ReferenceSample,
+    controller_flags, controller_state, encoder_status,
 };
 use polyknee_common::profile::Profile;
 use polyknee_common::validate::ConfigError;
@@ -35,6 +35,8 @@ pub struct ControllerCore {
     hold_after_periods: u64,
     /// A hold was sent since the last command (the drive ramps to 0 from there).
     hold_sent: bool,
+    /// The motor's actual speed, rpm, with the tick of the command it applied.
+    motor_rpm: Option<(u64, f64)>,
     /// Periods ridden through without a reset (missed samples of short gaps).
     pub ridden_through_periods: u64,
     flags: u32,
@@ -82,6 +84,7 @@ impl ControllerCore {
             last_tick: None,
             hold_after_periods: profile.safety.command_deadline_periods,
             hold_sent: false,
+            motor_rpm: None,
             ridden_through_periods: 0,
             flags: 0,
         })
@@ -105,10 +108,11 @@ impl ControllerCore {
         if enc.status != encoder_status::OK || !enc.rod_mm.is_finite() {
             return self.hold(tick, controller_state::HOLD_INVALID);
         }
-        // a frozen encoder: the rod would have moved several counts' worth without a change
+        // a frozen encoder: the motor turned the rod several counts' worth without a change
+        // (its actual speed: a stopped or dead drive does not make the encoder suspect)
         if self.last_counts == Some(enc.counts) {
-            self.travel_since_change_mm +=
-                (self.last_cmd_rpm * self.gain_mm_s_per_rpm * self.period_s).abs();
+            let rpm = self.motor_rpm_at(tick).unwrap_or(0.0);
+            self.travel_since_change_mm += (rpm * self.gain_mm_s_per_rpm * self.period_s).abs();
         } else {
             self.last_counts = Some(enc.counts);
             self.travel_since_change_mm = 0.0;
@@ -192,6 +196,21 @@ impl ControllerCore {
             rod_mm_s3: 0.0,
             ..*r
         }
+    }
+
+    /// The motor service's latest state (its actual speed drives the frozen-encoder check).
+    pub fn on_motor_state(&mut self, ms: &MotorState) {
+        if ms.speed_rpm.is_finite() {
+            self.motor_rpm = Some((ms.header.tick, ms.speed_rpm));
+        }
+    }
+
+    /// The motor's actual speed for the period before `tick`, rpm, if its state is not older
+    /// than the command's deadline (`None`: unknown, e.g. the motor service is down).
+    fn motor_rpm_at(&self, tick: u64) -> Option<f64> {
+        self.motor_rpm
+            .filter(|(t, _)| t + self.hold_after_periods + 1 >= tick)
+            .map(|(_, rpm)| rpm)
     }
 
     /// Faults seen so far (frozen encoder events; reference clamps are counted separately).
@@ -370,5 +389,55 @@ mod tests {
             d < 0.1 * cruise,
             "after 2 missing readings the command left the steady run's by {d:.0} rpm (cruise {cruise:.0} rpm)"
         );
+    }
+
+    /// Feeds `n` periods of an unchanging encoder reading and a far reference, with the motor
+    /// reporting `motor_rpm` (or nothing); returns how many periods were flagged frozen.
+    fn frozen_periods(n: u64, motor_rpm: Option<f64>) -> u64 {
+        let profile = Profile::default();
+        let mut core = ControllerCore::new(&profile).expect("default profile");
+        let mut frozen = 0;
+        for tick in 0..n {
+            if let (Some(rpm), Some(t)) = (motor_rpm, tick.checked_sub(1)) {
+                core.on_motor_state(&MotorState {
+                    header: Header {
+                        tick: t,
+                        ..Default::default()
+                    },
+                    speed_rpm: rpm,
+                    ..Default::default()
+                });
+            }
+            let enc = EncoderSample {
+                header: Header {
+                    tick,
+                    ..Default::default()
+                },
+                counts: 1234,
+                rod_mm: 100.0,
+                knee_deg: 40.0,
+                ..Default::default()
+            };
+            let r = ReferenceSample {
+                header: enc.header,
+                knee_deg: 40.0,
+                rod_mm: 130.0,
+                ..Default::default()
+            };
+            let (_, st) = core.step(&enc, &r);
+            if st.flags & controller_flags::ENCODER_FROZEN != 0 {
+                frozen += 1;
+            }
+        }
+        frozen
+    }
+
+    #[test]
+    fn the_encoder_is_suspect_only_when_the_motor_turns_without_a_count_change() {
+        // 1 s at 500 Hz; 3000 rpm moves the rod ~21 mm/s: 3 mm after ~0.14 s
+        assert!(frozen_periods(500, Some(3000.0)) > 300);
+        // a stopped drive (quick stop, dead motor service restarting) or no motor state at all
+        assert_eq!(frozen_periods(500, Some(0.0)), 0);
+        assert_eq!(frozen_periods(500, None), 0);
     }
 }

@@ -25,6 +25,10 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let reference = ctx
         .domain
         .subscriber(&ctx.node, &topics::REFERENCE, topics::CONTROL_BUFFER)?;
+    // the motor's actual speed, for the frozen-encoder check (no deadline of its own)
+    let motor = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::MOTOR_STATE, topics::CONTROL_BUFFER)?;
     let mut command = ctx.domain.publisher(&ctx.node, &topics::MOTOR_COMMAND)?;
     let mut status = ctx
         .domain
@@ -78,6 +82,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         reference.consume_events();
         run.consume_events();
         encoder.drain_timed(&mut enc_clock, |s| latest_enc = Some(s))?;
+        // after the encoder: in lockstep, motor state k-1 is out before encoder sample k
+        motor.drain(|m| core.on_motor_state(&m))?;
         reference.drain_timed(&mut ref_clock, |r| {
             refs.push_back(r);
             if refs.len() > 64 {

@@ -37,6 +37,8 @@ pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, String> {
         let enc = enc_core.convert(k, sim_enc.read_counts().ok());
         let r = planner.reference(k);
         let (cmd, st) = ctl.step(&enc, &r);
+        // (the motor state of this period reaches the controller before the next step, as
+        // in the graph)
         let ms = motor.period(
             k,
             k * profile.run.period_ns(),
@@ -44,6 +46,7 @@ pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, String> {
             (enc.status == polyknee_common::msg::encoder_status::OK).then_some(enc.knee_deg),
             period_s,
         );
+        ctl.on_motor_state(&ms);
         rows.push(Row::from_samples(
             k as f64 * period_s,
             &enc,
