@@ -199,25 +199,28 @@ impl InputTiming {
     }
 }
 
-/// Error statistics of `rows` over t ≥ `from_s`: (max |e|, RMS e) of measured and true error.
+/// Error statistics of `rows` over t ≥ `from_s`: (max |e|, RMS e) of measured and true error,
+/// degrees, each over its finite values (a period without a reading or without plant-sim does
+/// not hide in a NaN; NaN only when no period has a value).
 pub fn error_stats(rows: &[Row], from_s: f64) -> (f64, f64, f64, f64) {
-    let mut n = 0usize;
-    let (mut max, mut sq, mut tmax, mut tsq) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-    for r in rows.iter().filter(|r| r.t_s >= from_s - 1e-9) {
-        n += 1;
-        max = max.max(r.error_deg.abs());
-        sq += r.error_deg * r.error_deg;
-        let te = r.true_knee_deg - r.ref_knee_deg;
-        if te.is_finite() {
-            tmax = tmax.max(te.abs());
-            tsq += te * te;
+    /// Max and RMS of the finite values (NaN when there is none).
+    fn max_rms(errors: impl Iterator<Item = f64>) -> (f64, f64) {
+        let (mut n, mut max, mut sq) = (0usize, 0.0f64, 0.0f64);
+        for e in errors.filter(|e| e.is_finite()) {
+            n += 1;
+            max = max.max(e.abs());
+            sq += e * e;
+        }
+        if n == 0 {
+            (f64::NAN, f64::NAN)
+        } else {
+            (max, (sq / n as f64).sqrt())
         }
     }
-    if n == 0 {
-        return (f64::NAN, f64::NAN, f64::NAN, f64::NAN);
-    }
-    let n = n as f64;
-    (max, (sq / n).sqrt(), tmax, (tsq / n).sqrt())
+    let window = || rows.iter().filter(|r| r.t_s >= from_s - 1e-9);
+    let (max, rms) = max_rms(window().map(|r| r.error_deg));
+    let (tmax, trms) = max_rms(window().map(|r| r.true_knee_deg - r.ref_knee_deg));
+    (max, rms, tmax, trms)
 }
 
 impl Summary {
@@ -370,5 +373,36 @@ impl Summary {
                 0.0
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(t_s: f64, error_deg: f64, true_knee_deg: f64) -> Row {
+        Row {
+            t_s,
+            error_deg,
+            true_knee_deg,
+            ..Row::default()
+        }
+    }
+
+    #[test]
+    fn error_statistics_skip_non_finite_periods_and_the_settling_window() {
+        let rows = [
+            row(5.0, 9.0, 9.0), // before the window
+            row(10.0, 0.3, 0.1),
+            row(11.0, f64::NAN, f64::NAN),
+            row(12.0, -0.4, -0.2),
+        ];
+        let (max, rms, tmax, trms) = error_stats(&rows, 10.0);
+        assert_eq!(max, 0.4);
+        assert!((rms - (0.125f64).sqrt()).abs() < 1e-12, "{rms}");
+        assert_eq!(tmax, 0.2);
+        assert!((trms - (0.025f64).sqrt()).abs() < 1e-12, "{trms}");
+        let (max, rms, _, _) = error_stats(&[row(10.0, f64::NAN, f64::NAN)], 10.0);
+        assert!(max.is_nan() && rms.is_nan());
     }
 }
