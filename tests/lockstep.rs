@@ -62,6 +62,27 @@ fn smc_tracks_the_paper_sine_in_lockstep() {
 /// above the figures measured in lockstep (PID max 0.2133 deg, RMS 0.0803 deg; SMC max
 /// 0.1722 deg, RMS 0.0617 deg), so a regression of either law fails here.
 #[test]
+fn smc_tracks_the_paper_sine_at_1_khz_in_lockstep() {
+    let t = TestRun::new("smc1k");
+    let (out, summary) = t.run(&["--lockstep", "--set", "run.rate_hz=1000"]);
+    assert!(out.status.success(), "{}", text(&out));
+    let s = summary.expect("summary JSON");
+    assert_eq!(s["rate_hz"], 1000, "{s}");
+    assert_eq!(s["samples"], 30001, "30 s at 1 kHz, ticks 0..=30000");
+    let max = num(&s, "max_abs_error_deg");
+    eprintln!(
+        "SMC lockstep at 1 kHz: max {max:.4} deg, rms {:.4} deg",
+        num(&s, "rms_error_deg")
+    );
+    assert!(
+        max <= 0.2,
+        "SMC at 1 kHz: max error {max} deg > 0.2 deg\n{s}"
+    );
+    assert_eq!(s["deadline_misses"], 0);
+    assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
+}
+
+#[test]
 fn pid_run_completes_and_is_reported_beside_smc() {
     let t = TestRun::new("pid");
     let (out, summary) = t.run(&["--lockstep", "--set", "controller.kind=pid"]);
