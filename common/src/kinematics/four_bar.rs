@@ -3,6 +3,7 @@
 
 use super::KinematicsError;
 use super::linkage::LinkageConfig;
+use nalgebra::Vector2;
 use std::f64::consts::{PI, TAU};
 
 /// Knee-angle step with which [`FourBar::new`] walks the covered range, deg.
@@ -190,10 +191,12 @@ impl FourBar {
     /// |O_B + a4·e^{jθ4} − O_A − a2·e^{jθ2} − a3·e^{jθ3}|. Zero up to rounding.
     pub fn closure_residual_mm(&self, encoder_deg: f64) -> Result<f64, KinematicsError> {
         let (theta4, p) = self.pose_at_encoder(encoder_deg)?;
-        let x =
-            self.a1 + self.a4 * theta4.cos() - self.a2 * p.theta2.cos() - self.a3 * p.theta3.cos();
-        let y = self.a4 * theta4.sin() - self.a2 * p.theta2.sin() - self.a3 * p.theta3.sin();
-        Ok(x.hypot(y))
+        // the vector loop: ground a1 along x, then the rocker out and the crank and coupler back
+        let link = |len_mm: f64, angle: f64| Vector2::new(angle.cos(), angle.sin()) * len_mm;
+        let gap = Vector2::new(self.a1, 0.0) + link(self.a4, theta4)
+            - link(self.a2, p.theta2)
+            - link(self.a3, p.theta3);
+        Ok(gap.norm())
     }
 
     /// Encoder angles for knee 0 and 90 deg, in 0..360 deg (first for 0 deg).
