@@ -5,8 +5,9 @@
 //! Life cycle (each arrow is driven by frames, timers or `cycle`):
 //! ```text
 //! start → SDO 0x6040 = 0x0002 (quick stop: a drive a dead host left enabled must not keep
-//!   its last target while Reset Communication disarms 0x1016) → NMT Reset Communication → boot-up → SDO script (identity, limits, reactions,
-//!   heartbeat consumer 0x1016, 0x1017, 0x60C2, mode 9, PDO mapping, unused RPDOs off)
+//!   its last target while Reset Communication disarms 0x1016) → NMT Reset Communication
+//!   → boot-up → SDO script (identity, limits, reactions, heartbeat consumer 0x1016, 0x1017,
+//!   0x60C2, mode 9, PDO mapping, unused RPDOs off)
 //!   → host heartbeat on → NMT start → Enabling (0x06 → 0x07 → 0x0F, target 0) → Running
 //!   (Running once a TPDO1 shows Operation enabled after two cycles of 0x0F: the TPDO is
 //!   sampled at SYNC before the RPDO acts, so an earlier one may be a previous session's)
