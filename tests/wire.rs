@@ -7,11 +7,11 @@ use std::time::{Duration, Instant};
 
 use polyknee_common::ipc::Domain;
 use polyknee_common::msg::{
-    run_command, service_state, sim_drive, Header, Health, MotorCommand, PlantState, RunControl,
-    ServiceId,
+    Header, Health, MotorCommand, PlantState, RunControl, ServiceId, run_command, service_state,
+    sim_drive,
 };
 use polyknee_common::topics;
-use polyknee_tests::{signal, text, TestRun};
+use polyknee_tests::{TestRun, signal, text};
 
 /// Free UDP ports on 127.0.0.1 so parallel tests never share a port: bound, then released,
 /// and never handed out twice by this process (another process may still take one between
@@ -415,6 +415,9 @@ fn the_supervisor_restarts_a_killed_motor_service_which_resets_the_drive_fault()
     // actual speed), so tracking comes back once the drive follows again
     assert_eq!(s["frozen_encoder_periods"], 0, "{s}");
     let max = s["max_abs_error_deg"].as_f64().expect("max");
-    assert!(max < 1.0, "tracking did not recover after the restart: {max} deg\n{s}");
+    assert!(
+        max < 1.0,
+        "tracking did not recover after the restart: {max} deg\n{s}"
+    );
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }

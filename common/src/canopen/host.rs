@@ -26,15 +26,15 @@
 
 use std::collections::VecDeque;
 
-use super::cia402::{controlword_toward_enabled, Cia402State, Controlword};
+use super::cia402::{Cia402State, Controlword, controlword_toward_enabled};
 use super::emcy::{self, Emcy};
-use super::frame::{classify, CanFrame, CobFunction, NodeId, PdoNum};
+use super::frame::{CanFrame, CobFunction, NodeId, PdoNum, classify};
 use super::host_config::DriveHostConfig;
 use super::host_script::{self as script, Step};
 use super::nmt::{Heartbeat, NmtCommand, NmtCommandSpecifier, NmtState, Sync};
 use super::pdo::{Rpdo1, Tpdo1, Tpdo2};
 use super::sdo::{SdoCommand, SdoData, SdoRequest, SdoResponse};
-use crate::validate::{relation_error, ConfigError};
+use crate::validate::{ConfigError, relation_error};
 
 pub use super::host_events::{DriveEvent, DriveHostError, DriveStatus, FaultKind, HostPhase};
 

@@ -3,14 +3,14 @@
 //! drive, SDO aborts and identity mismatch, a restarted host finding the drive in Fault, an
 //! unconfirmed shutdown, and determinism.
 
+use super::Cia402State;
 use super::device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
 use super::emcy::Emcy;
 use super::frame::CanFrame;
 use super::host::{DriveEvent, FaultKind, HostPhase};
 use super::host_config::DriveHostConfig;
 use super::nmt::NmtState;
-use super::tests_pair::{Pair, MS};
-use super::Cia402State;
+use super::tests_pair::{MS, Pair};
 
 fn cfg_without_rpdo_timeout() -> DriveHostConfig {
     DriveHostConfig {
@@ -82,8 +82,8 @@ fn silent_host_trips_the_rpdo_timeout_first_in_csv() {
 fn drive_left_at_factory_defaults_keeps_running_when_its_host_dies() {
     // A host that skips the start-up script: mode 9 by SDO, NMT start, then the factory RPDO4
     // (controlword + target velocity, applied on reception) to enable at 1000 rpm.
-    use super::pdo::pack;
     use super::pdo::MapEntry;
+    use super::pdo::pack;
     use super::sdo::{SdoCommand, SdoData, SdoRequest};
     let mut dev = DriveDevice::new(&DriveDeviceConfig::default()).unwrap();
     dev.power_on(0);
@@ -393,7 +393,7 @@ fn a_restarted_host_resets_the_drive_it_finds_in_fault_and_enables_at_zero() {
     assert_eq!(p.dev.error_code(), 0);
     assert_eq!(p.host.status().target_rpm, 0);
     assert_eq!(p.dev.read_object(0x1016, 1).unwrap(), 0x007F_0064); // armed again
-                                                                    // the edge: 0x0000 then 0x0080 in RPDO1
+    // the edge: 0x0000 then 0x0080 in RPDO1
     let cws: Vec<u16> = p
         .log
         .iter()
@@ -506,10 +506,11 @@ fn a_disable_the_drive_never_confirms_quick_stops_and_leaves_the_watchdog_armed(
         text.contains("heartbeat consumer 0x1016 stays armed"),
         "{text}"
     );
-    assert!(!p
-        .host_events
-        .iter()
-        .any(|(_, e)| *e == DriveEvent::ShutdownComplete));
+    assert!(
+        !p.host_events
+            .iter()
+            .any(|(_, e)| *e == DriveEvent::ShutdownComplete)
+    );
     assert_eq!(p.host.phase(), HostPhase::Stopped);
     let sent: Vec<String> = p.log[from..].iter().map(|(_, f)| f.to_string()).collect();
     let qs = sent.iter().position(|f| f == "201#020000000000");

@@ -9,13 +9,13 @@ use proptest::prelude::*;
 use super::cannelloni;
 use super::device::DriveDevice;
 use super::emcy::Emcy;
-use super::frame::{classify, CanFrame, NodeId};
+use super::frame::{CanFrame, NodeId, classify};
 use super::host::DriveHost;
 use super::host_config::DriveHostConfig;
 use super::nmt::{Heartbeat, NmtCommand, Sync};
 use super::pdo::{Rpdo1, Tpdo1, Tpdo2};
 use super::sdo::{SdoAbortCode, SdoCommand, SdoData, SdoReply, SdoRequest, SdoResponse};
-use super::tests_pair::{Pair, MS};
+use super::tests_pair::{MS, Pair};
 use super::{Cia402State, Controlword, Statusword};
 
 fn arb_frame() -> impl Strategy<Value = CanFrame> {

@@ -6,7 +6,7 @@
 //! speed changes by at most `max_accel_rpm_per_s`; after `disable_after_hold_s` of holding the
 //! drive is disabled.
 
-use polyknee_common::msg::{drive_state, MotorCommand, MotorMode};
+use polyknee_common::msg::{MotorCommand, MotorMode, drive_state};
 use polyknee_common::profile::SafetyConfig;
 
 /// What the guard lets through.

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use polyknee_common::clock::now_ns;
 use polyknee_common::ipc;
-use polyknee_common::msg::{service_state, MotorCommand, ServiceId};
+use polyknee_common::msg::{MotorCommand, ServiceId, service_state};
 use polyknee_common::profile::{CanTransportKind, MotorBackend as Backend};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
