@@ -772,7 +772,8 @@ impl Profile {
 
     /// The controller's nominal model, from the hardware this profile describes: rod-speed gains
     /// from the pump displacement, gear and cylinder areas, the drive's speed response, the speed
-    /// limit (the smaller of the motor's and the guard's) and the mass range of `controller.smc`.
+    /// limit (the smaller of the motor's and the guard's) and the nominal mass and mass range of
+    /// `controller.smc` (not the simulated leg's `hydraulics.mass_kg`).
     pub fn control_model(&self) -> ControlModel {
         let h = &self.hydraulics;
         let disp_mm3 = h.displacement_cc_per_rev * 1000.0;
@@ -791,7 +792,7 @@ impl Profile {
             motor_damping: self.motor.damping,
             max_speed_rpm: self.motor.max_speed_rpm.min(self.safety.max_command_rpm),
             max_accel_rpm_s: self.motor.max_accel_rpm_per_s,
-            mass_nominal_kg: h.mass_kg,
+            mass_nominal_kg: self.controller.smc.mass_nominal_kg,
             mass_min_kg: self.controller.smc.mass_min_kg,
             mass_max_kg: self.controller.smc.mass_max_kg,
         }

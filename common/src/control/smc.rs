@@ -44,6 +44,9 @@ pub struct SmcConfig {
     pub mass_min_kg: f64,
     /// Largest moved mass the design covers, kg (Table 2: 1.8 kg); gives b_min.
     pub mass_max_kg: f64,
+    /// The controller's nominal mass m̂, kg (Table 2: 1.6 kg), inside the range; the simulated
+    /// leg's `hydraulics.mass_kg` may differ, which is how the range is tested.
+    pub mass_nominal_kg: f64,
 }
 
 impl Default for SmcConfig {
@@ -59,6 +62,7 @@ impl Default for SmcConfig {
             bias_compensation: true,
             mass_min_kg: 1.4,
             mass_max_kg: 1.8,
+            mass_nominal_kg: 1.6,
         }
     }
 }
@@ -101,6 +105,14 @@ impl SmcConfig {
             self.mass_max_kg,
             self.mass_min_kg,
             100.0,
+            "kg",
+        )?;
+        check_range(
+            prefix,
+            "mass_nominal_kg",
+            self.mass_nominal_kg,
+            self.mass_min_kg,
+            self.mass_max_kg,
             "kg",
         )
     }

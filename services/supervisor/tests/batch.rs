@@ -62,6 +62,24 @@ fn smc_tracks_at_500_hz_and_1_khz_and_beats_pid() {
 }
 
 #[test]
+fn smc_tracks_over_the_design_mass_range_with_its_nominal_model() {
+    // the controller keeps m̂ = 1.6 kg (controller.smc.mass_nominal_kg); the leg is 1.4 or 1.8 kg
+    for kg in ["1.4", "1.8"] {
+        let s = summary(&[&format!("hydraulics.mass_kg={kg}")]);
+        eprintln!(
+            "SMC, leg {kg} kg, model 1.6 kg: max {:.4} deg, rms {:.4} deg (true {:.4} / {:.4})",
+            s.max_abs_error_deg, s.rms_error_deg, s.max_abs_true_error_deg, s.rms_true_error_deg
+        );
+        assert!(s.max_abs_error_deg <= 0.2, "leg {kg} kg: {s:?}");
+    }
+    // a nominal mass outside the range the gains are designed for is refused
+    let e = Profile::load(None, &["controller.smc.mass_nominal_kg=2.0".into()])
+        .expect_err("m̂ beyond mass_max_kg");
+    let msg = e.to_string();
+    assert!(msg.contains("controller.smc.mass_nominal_kg"), "{msg}");
+}
+
+#[test]
 fn open_loop_moves_at_the_commanded_speed() {
     // +1000 rpm extends the rod: 800 mm³/rev / 6 / 60 s per rpm over A1 ≈ 7.07 mm/s
     let p = Profile::load(
