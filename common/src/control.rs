@@ -48,6 +48,7 @@
 mod model;
 mod observer;
 mod pid;
+mod rejoin;
 mod smc;
 
 #[cfg(test)]
@@ -56,6 +57,7 @@ mod closed_loop_tests;
 pub use model::{ControlModel, Direction, rod_gain_mm_s_per_rpm};
 pub use observer::{ObserverConfig, RodEstimate, RodObserver};
 pub use pid::{Pid, PidConfig, PidTerms};
+pub use rejoin::Rejoin;
 pub use smc::{Smc, SmcConfig, SmcTerms, sat, switching_gain};
 
 use crate::validate::{ConfigError, check_range, key, relation_error};
@@ -74,13 +76,17 @@ pub enum ControllerKind {
 }
 
 /// The `controller` section of a profile.
-#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ControllerConfig {
     /// The law that runs.
     pub kind: ControllerKind,
     /// Open loop only: the constant motor speed command, rpm (|speed| ≤ the model's max).
     pub speed_rpm: f64,
+    /// When tracking restarts more than [`REJOIN_MIN_MM`] off the reference, the time over
+    /// which the reference is blended from the measured rod length back onto the trajectory,
+    /// s (0 = at once, at up to the motor's speed limit).
+    pub rejoin_s: f64,
     /// SMC tuning.
     pub smc: SmcConfig,
     /// PID tuning.
@@ -89,9 +95,27 @@ pub struct ControllerConfig {
     pub observer: ObserverConfig,
 }
 
+/// Smallest offset between the measured rod length and the reference at a restart of
+/// tracking for which the reference is blended back ([`ControllerConfig::rejoin_s`]), mm.
+pub const REJOIN_MIN_MM: f64 = 0.5;
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            kind: ControllerKind::default(),
+            speed_rpm: 0.0,
+            rejoin_s: 1.0,
+            smc: SmcConfig::default(),
+            pid: PidConfig::default(),
+            observer: ObserverConfig::default(),
+        }
+    }
+}
+
 impl ControllerConfig {
     /// Checks every field of every subsection (`{prefix}.smc.…`, `{prefix}.pid.…`, …).
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
+        check_range(prefix, "rejoin_s", self.rejoin_s, 0.0, 10.0, "s")?;
         check_range(
             prefix,
             "speed_rpm",

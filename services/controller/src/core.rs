@@ -1,6 +1,8 @@
 //! One control period over plain values. No I/O, no clock.
 
-use polyknee_common::control::{ControlOutput, Controller, ControllerKind, RodReference};
+use polyknee_common::control::{
+    ControlOutput, Controller, ControllerKind, REJOIN_MIN_MM, Rejoin, RodReference,
+};
 use polyknee_common::kinematics::rod_mm_from_knee_deg;
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Header, MotorCommand, MotorState, ReferenceSample,
@@ -37,6 +39,11 @@ pub struct ControllerCore {
     hold_sent: bool,
     /// The motor's actual speed, rpm, with the tick of the command it applied.
     motor_rpm: Option<(u64, f64)>,
+    /// Blend back onto the reference after a restart of tracking off it, s (0: none).
+    rejoin_s: f64,
+    rejoin: Option<Rejoin>,
+    /// Restarts of tracking that blended back onto the reference.
+    pub rejoins: u64,
     /// Periods ridden through without a reset (missed samples of short gaps).
     pub ridden_through_periods: u64,
     flags: u32,
@@ -85,6 +92,9 @@ impl ControllerCore {
             hold_after_periods: profile.safety.command_deadline_periods,
             hold_sent: false,
             motor_rpm: None,
+            rejoin_s: profile.controller.rejoin_s,
+            rejoin: None,
+            rejoins: 0,
             ridden_through_periods: 0,
             flags: 0,
         })
@@ -137,9 +147,17 @@ impl ControllerCore {
         if self.tracking && missed as f64 * self.period_s > RIDE_THROUGH_S {
             self.tracking = false;
         }
+        let t_s = tick as f64 * self.period_s;
         if !self.tracking {
             self.controller.reset(enc.rod_mm);
             self.tracking = true;
+            // standing off the trajectory (it went on during a hold): come back smoothly
+            self.rejoin = (self.rejoin_s > 0.0
+                && (reference.rod_mm - enc.rod_mm).abs() > REJOIN_MIN_MM)
+                .then(|| Rejoin::new(enc.rod_mm, t_s, self.rejoin_s));
+            if self.rejoin.is_some() {
+                self.rejoins += 1;
+            }
         } else {
             // the drive went on with the last command until it was stale, then held
             for i in 0..missed {
@@ -153,12 +171,18 @@ impl ControllerCore {
             self.ridden_through_periods += missed;
         }
         self.last_tick = Some(tick);
-        let r = RodReference {
+        let mut r = RodReference {
             rod_mm: reference.rod_mm,
             rod_mm_s: reference.rod_mm_s,
             rod_mm_s2: reference.rod_mm_s2,
             rod_mm_s3: reference.rod_mm_s3,
         };
+        if let Some(j) = self.rejoin {
+            match j.blend(t_s, &r) {
+                Some(blended) => r = blended,
+                None => self.rejoin = None,
+            }
+        }
         let out = self.controller.step(enc.rod_mm, &r);
         if out.hold || !out.speed_rpm.is_finite() {
             return self.hold(tick, controller_state::HOLD_INVALID);
@@ -279,16 +303,24 @@ mod tests {
     /// then holds) or, with `no_reading`, reports "no reading" for them (the controller holds).
     /// Returns the commands sent per tick and the core.
     fn ramp_with_gap(gap: u64, no_reading: bool) -> (Vec<(u64, f64)>, ControllerCore) {
-        let profile = Profile::default();
-        let mut core = ControllerCore::new(&profile).expect("default profile");
+        ramp_on(&Profile::default(), 20.0, gap, no_reading)
+    }
+
+    /// [`ramp_with_gap`] with `profile` and a ramp of `v_mm_s`.
+    fn ramp_on(
+        profile: &Profile,
+        v_mm_s: f64,
+        gap: u64,
+        no_reading: bool,
+    ) -> (Vec<(u64, f64)>, ControllerCore) {
+        let mut core = ControllerCore::new(profile).expect("profile");
         let dt = profile.run.period_s();
         let gain = profile.control_model().gain_extend_mm_s_per_rpm;
         let accel = profile.safety.max_accel_rpm_per_s;
         let hold_after = profile.safety.command_deadline_periods;
-        let v_mm_s = 20.0;
         let (mut rod, mut w, mut cmd, mut age) = (60.0, 0.0, 0.0, 0u64);
         let mut sent = Vec::new();
-        for tick in 0..1000u64 {
+        for tick in 0..1600u64 {
             let in_gap = (600..600 + gap).contains(&tick);
             if !in_gap || no_reading {
                 let t = tick as f64 * dt;
@@ -439,5 +471,37 @@ mod tests {
         // a stopped drive (quick stop, dead motor service restarting) or no motor state at all
         assert_eq!(frozen_periods(500, Some(0.0)), 0);
         assert_eq!(frozen_periods(500, None), 0);
+    }
+
+    #[test]
+    fn after_a_long_hold_the_leg_rejoins_the_trajectory_smoothly_not_at_full_speed() {
+        // a slow ramp (5 mm/s); a 0.8 s outage: the drive holds, the reference runs 4 mm ahead
+        let v = 5.0;
+        let profile = Profile::default();
+        let rpm_per_mm_s = 1.0 / profile.control_model().gain_extend_mm_s_per_rpm;
+        let (sent, core) = ramp_on(&profile, v, 400, false);
+        assert_eq!(core.rejoins, 1);
+        let peak_after = |sent: &[(u64, f64)]| {
+            sent.iter()
+                .filter(|(t, _)| *t >= 1000)
+                .map(|(_, c)| c.abs())
+                .fold(0.0, f64::max)
+        };
+        let peak = peak_after(&sent);
+        let mut at_once = profile.clone();
+        at_once.controller.rejoin_s = 0.0;
+        let (sent0, core0) = ramp_on(&at_once, v, 400, false);
+        assert_eq!(core0.rejoins, 0);
+        let peak0 = peak_after(&sent0);
+        // the blend: the ramp's speed plus at most 1.875 × 4 mm / 1 s, with 30 % for the loop
+        let bound = 1.3 * (v + 1.875 * 4.0) * rpm_per_mm_s;
+        eprintln!(
+            "peak after a 0.8 s hold: {peak:.0} rpm rejoining over 1 s (bound {bound:.0}), {peak0:.0} rpm at once"
+        );
+        assert!(peak < bound, "peak {peak:.0} rpm > {bound:.0} rpm");
+        assert!(
+            peak0 > 2.0 * peak,
+            "at once the catch-up is much faster: {peak0:.0} vs {peak:.0} rpm"
+        );
     }
 }
