@@ -32,7 +32,9 @@ impl Rejoin {
     /// (then `r` itself), or for a non-finite input.
     pub fn blend(&self, t_s: f64, r: &RodReference) -> Option<RodReference> {
         let tau = (t_s - self.start_s) / self.duration_s;
-        if !(tau < 1.0) || !self.duration_s.is_finite() || self.duration_s <= 0.0 {
+        // (a NaN τ fails `tau < 1.0` and ends the blend too)
+        let inside = tau < 1.0 && self.duration_s.is_finite() && self.duration_s > 0.0;
+        if !inside {
             return None;
         }
         let tau = tau.max(0.0);
