@@ -411,12 +411,24 @@ fn main() -> ExitCode {
             } else {
                 println!("| fault | runs | fault → hold p50 / max (ms) | last good sample → hold p50 / max (ms) | deadline (ms) | restart p50 / max (ms) | recovery p50 / max (ms) | stale files |");
                 println!("|---|---|---|---|---|---|---|---|");
+                // "p50 / max" with `digits` decimals; "—" where nothing was measured (no restart)
+                let pair = |p50: f64, max: f64, digits: usize| {
+                    if p50.is_finite() && max.is_finite() {
+                        format!("{p50:.digits$} / {max:.digits$}")
+                    } else {
+                        "—".to_string()
+                    }
+                };
                 for f in &figs {
                     println!(
-                        "| {} | {} | {:.1} / {:.1} | {:.1} / {:.1} | {:.0} | {:.0} / {:.0} | {:.0} / {:.0} | {} |",
-                        f.fault, f.runs, f.to_hold_p50_ms, f.to_hold_max_ms,
-                        f.last_good_to_hold_p50_ms, f.last_good_to_hold_max_ms, f.deadline_ms,
-                        f.restart_p50_ms, f.restart_max_ms, f.recovery_p50_ms, f.recovery_max_ms,
+                        "| {} | {} | {} | {} | {:.0} | {} | {} | {} |",
+                        f.fault,
+                        f.runs,
+                        pair(f.to_hold_p50_ms, f.to_hold_max_ms, 1),
+                        pair(f.last_good_to_hold_p50_ms, f.last_good_to_hold_max_ms, 1),
+                        f.deadline_ms,
+                        pair(f.restart_p50_ms, f.restart_max_ms, 0),
+                        pair(f.recovery_p50_ms, f.recovery_max_ms, 0),
                         f.stale_files
                     );
                 }
