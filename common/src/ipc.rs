@@ -290,6 +290,24 @@ impl Domain {
         n
     }
 
+    /// The live nodes of this domain as (iceoryx2 node id, node name), in listing order.
+    pub fn live_nodes(&self) -> Vec<(String, String)> {
+        use iceoryx2::node::NodeView;
+        let mut out = Vec::new();
+        let _ = Node::<ipc::Service>::list(&self.config, |state| {
+            if let NodeState::Alive(v) = state {
+                let name = v
+                    .details()
+                    .as_ref()
+                    .map(|d| d.name().to_string())
+                    .unwrap_or_else(|| "unnamed".into());
+                out.push((v.id().to_string(), name));
+            }
+            CallbackProgression::Continue
+        });
+        out
+    }
+
     /// Removes the resources of dead nodes of this domain; returns the names of the nodes cleaned.
     pub fn cleanup_dead_nodes(&self) -> Vec<String> {
         use iceoryx2::node::NodeView;

@@ -237,20 +237,7 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, String> {
 
 /// Names of the live nodes of `domain`, if any.
 pub fn alive_nodes(domain: &Domain) -> Option<String> {
-    use iceoryx2::node::NodeView;
-    use iceoryx2::prelude::*;
-    let mut names = Vec::new();
-    let _ = Node::<ipc::Service>::list(&domain.config, |state| {
-        if let NodeState::Alive(v) = state {
-            let name = v
-                .details()
-                .as_ref()
-                .map(|d| d.name().to_string())
-                .unwrap_or_else(|| "unnamed".into());
-            names.push(name);
-        }
-        CallbackProgression::Continue
-    });
+    let names: Vec<String> = domain.live_nodes().into_iter().map(|(_, n)| n).collect();
     if names.is_empty() {
         None
     } else {

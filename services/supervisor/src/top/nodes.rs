@@ -7,8 +7,6 @@
 
 use std::collections::BTreeSet;
 
-use iceoryx2::node::NodeView;
-use iceoryx2::prelude::{CallbackProgression, Node, NodeState, ipc};
 use polyknee_common::ipc::Domain;
 
 /// The observer's node name (other observers of the domain do not count as a graph).
@@ -25,23 +23,12 @@ pub struct LiveNode {
 
 /// The live nodes of `domain` other than observers (empty when the domain is idle).
 pub fn graph_nodes(domain: &Domain) -> Vec<LiveNode> {
-    let mut out = Vec::new();
-    let _ = Node::<ipc::Service>::list(&domain.config, |state| {
-        if let NodeState::Alive(v) = state {
-            let name = v
-                .details()
-                .as_ref()
-                .map(|d| d.name().to_string())
-                .unwrap_or_else(|| "unnamed".into());
-            if name != NODE_NAME {
-                out.push(LiveNode {
-                    id: v.id().to_string(),
-                    name,
-                });
-            }
-        }
-        CallbackProgression::Continue
-    });
+    let mut out: Vec<LiveNode> = domain
+        .live_nodes()
+        .into_iter()
+        .filter(|(_, name)| name != NODE_NAME)
+        .map(|(id, name)| LiveNode { id, name })
+        .collect();
     out.sort();
     out
 }
