@@ -19,23 +19,30 @@ pub struct ServiceProcess {
 
 /// Finds `polyknee-<name>` next to the running `polyknee` executable (or in `POLYKNEE_BIN_DIR`).
 pub fn service_binary(id: ServiceId) -> Result<PathBuf, String> {
-    let dir = match std::env::var_os("POLYKNEE_BIN_DIR") {
-        Some(d) => PathBuf::from(d),
-        None => std::env::current_exe()
-            .map_err(|e| format!("cannot locate the polyknee executable: {e}"))?
-            .parent()
-            .map(Path::to_path_buf)
-            .unwrap_or_default(),
-    };
-    let exe = dir.join(format!("polyknee-{}", id.name()));
-    if exe.is_file() {
-        Ok(exe)
-    } else {
-        Err(format!(
-            "cannot find `{}`; build every service with `cargo build --workspace --bins` (the supervisor looks next to its own executable, or in POLYKNEE_BIN_DIR)",
-            exe.display()
-        ))
+    let name = format!("polyknee-{}", id.name());
+    find_binary(&name).ok_or_else(|| {
+        format!(
+            "cannot find `{name}`; build every service with `cargo build --workspace --bins` (the supervisor looks in POLYKNEE_BIN_DIR, next to its own executable and one level up)"
+        )
+    })
+}
+
+/// Finds the executable `name` in `POLYKNEE_BIN_DIR`, next to the running executable, or one
+/// level up (a test executable lives in `target/<profile>/deps/`).
+pub fn find_binary(name: &str) -> Option<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(d) = std::env::var_os("POLYKNEE_BIN_DIR") {
+        dirs.push(PathBuf::from(d));
     }
+    if let Some(d) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+    {
+        let up = d.parent().map(Path::to_path_buf);
+        dirs.push(d);
+        dirs.extend(up);
+    }
+    dirs.iter().map(|d| d.join(name)).find(|p| p.is_file())
 }
 
 /// Starts service `id` on `profile` in `domain`; its stderr goes to `<log_dir>/<name>.log`.

@@ -9,7 +9,7 @@
 //! `error <message>`.
 
 use std::io::{BufRead, BufReader, Write};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
@@ -108,27 +108,11 @@ pub struct PeerResult {
 /// Finds `polyknee-bench-peer`: in `POLYKNEE_BIN_DIR`, next to the running executable, or one
 /// level up (a test executable lives in `target/<profile>/deps/`).
 pub fn peer_binary() -> Result<PathBuf, String> {
-    let mut dirs = Vec::new();
-    if let Some(d) = std::env::var_os("POLYKNEE_BIN_DIR") {
-        dirs.push(PathBuf::from(d));
-    }
-    if let Some(d) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
-        dirs.push(d.clone());
-        if let Some(up) = d.parent() {
-            dirs.push(up.to_path_buf());
-        }
-    }
-    dirs.iter()
-        .map(|d| d.join(PEER_BINARY))
-        .find(|p| p.is_file())
-        .ok_or_else(|| {
-            format!(
-                "bench: cannot find `{PEER_BINARY}` next to this executable or in POLYKNEE_BIN_DIR; build it with `cargo build --release -p polyknee --bins`"
-            )
-        })
+    crate::graph::find_binary(PEER_BINARY).ok_or_else(|| {
+        format!(
+            "bench: cannot find `{PEER_BINARY}` next to this executable or in POLYKNEE_BIN_DIR; build it with `cargo build --release -p polyknee --bins`"
+        )
+    })
 }
 
 /// A running peer.

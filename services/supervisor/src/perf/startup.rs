@@ -68,20 +68,7 @@ pub struct StartupReport {
 
 /// Finds `polyknee`: in `POLYKNEE_BIN_DIR`, next to the running executable, or one level up.
 fn polyknee_binary() -> Result<PathBuf, String> {
-    let mut dirs = Vec::new();
-    if let Some(d) = std::env::var_os("POLYKNEE_BIN_DIR") {
-        dirs.push(PathBuf::from(d));
-    }
-    if let Some(d) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
-        dirs.push(d.clone());
-        if let Some(up) = d.parent() {
-            dirs.push(up.to_path_buf());
-        }
-    }
-    dirs.iter().map(|d| d.join("polyknee")).find(|p| p.is_file()).ok_or_else(|| {
+    crate::graph::find_binary("polyknee").ok_or_else(|| {
         "bench startup: cannot find `polyknee`; build it with `cargo build --release -p polyknee --bins` (looked next to this executable and in POLYKNEE_BIN_DIR)".to_string()
     })
 }
