@@ -1,7 +1,7 @@
 //! # polyknee-common
 //!
 //! The shared library of polyknee, a control stack for the polycentric knee exoskeleton with an
-//! electro-hydraulic actuator (EHA) of the paper in `shared/paper/polycentric-knee-eha.md`.
+//! electro-hydraulic actuator (EHA) of the paper in *Design and Control of a Polycentric Knee Exoskeleton Using an Electro-Hydraulic Actuator*.
 //!
 //! What is here:
 //! - the paper's models, free of I/O: [`kinematics`] (four-bar linkage, eq. 1–7, rod-length
@@ -16,19 +16,31 @@
 //! cores in one loop) is `polyknee_supervisor::batch`.
 #![warn(missing_docs)]
 
-pub mod amt203;
-pub mod canopen;
 pub mod clock;
-pub mod control;
-pub mod hydraulics;
+pub mod inject;
 pub mod ipc;
-pub mod kinematics;
 pub mod msg;
 pub mod profile;
 pub mod rt;
 pub mod service;
 pub mod signals;
+pub mod stats;
 pub mod timing;
 pub mod topics;
-pub mod trajectory;
-pub mod validate;
+
+// The protocol cores and the models live in their own crates (no iceoryx2, clap or libc);
+// their old paths under `polyknee_common` stay valid.
+/// The AMT203-V protocol core: crate `polyknee-amt203`.
+pub use polyknee_amt203 as amt203;
+/// The CANopen CiA 301/402 core: crate `polyknee-canopen`.
+pub use polyknee_canopen as canopen;
+/// Control laws (SMC, PID, observer): crate `polyknee-models`.
+pub use polyknee_models::control;
+/// The EHA's hydraulics: crate `polyknee-models`.
+pub use polyknee_models::hydraulics;
+/// The four-bar linkage: crate `polyknee-models`.
+pub use polyknee_models::kinematics;
+/// Reference generators: crate `polyknee-models`.
+pub use polyknee_models::trajectory;
+/// Profile validation helpers: crate `polyknee-validate`.
+pub use polyknee_validate as validate;

@@ -270,4 +270,26 @@ mod tests {
             other => panic!("expected Unavailable, got {other:?}"),
         }
     }
+
+    /// The transport conformance suite of `polyknee-canopen`, run on two sockets of a virtual
+    /// CAN interface (`POLYKNEE_TEST_CAN`, default `vcan0`; create it with `ip link add dev
+    /// vcan0 type vcan && ip link set vcan0 up`). Where the kernel has no AF_CAN or the
+    /// interface is absent, the test says it skipped and passes.
+    #[test]
+    fn socketcan_passes_the_transport_conformance_suite() {
+        let iface = std::env::var("POLYKNEE_TEST_CAN").unwrap_or_else(|_| "vcan0".to_string());
+        let (mut a, mut b) = match (
+            SocketCanTransport::open(&iface),
+            SocketCanTransport::open(&iface),
+        ) {
+            (Ok(a), Ok(b)) => (a, b),
+            (Err(e), _) | (_, Err(e)) => {
+                eprintln!("skipped: SocketCAN conformance on {iface:?} needs a CAN interface: {e}");
+                return;
+            }
+        };
+        if let Err(e) = polyknee_common::canopen::conformance::check_pair(&mut a, &mut b) {
+            panic!("SocketCAN on {iface:?} breaks the transport contract: {e}");
+        }
+    }
 }

@@ -34,7 +34,7 @@ use super::host_script::{self as script, Step};
 use super::nmt::{Heartbeat, NmtCommand, NmtCommandSpecifier, NmtState, Sync};
 use super::pdo::{Rpdo1, Tpdo1, Tpdo2};
 use super::sdo::{SdoCommand, SdoData, SdoRequest, SdoResponse};
-use crate::validate::{ConfigError, relation_error};
+use polyknee_validate::{ConfigError, relation_error};
 
 pub use super::host_events::{DriveEvent, DriveHostError, DriveStatus, FaultKind, HostPhase};
 

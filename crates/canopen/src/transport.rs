@@ -7,7 +7,7 @@ use std::collections::{BTreeMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 
 use super::frame::CanFrame;
-use crate::validate::{ConfigError, check_range};
+use polyknee_validate::{ConfigError, check_range};
 
 /// Why a transport could not send or receive. Messages name the interface and the fix.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use super::frame::CanFrame;
 use super::transport::{CanError, CanTransport};
-use crate::validate::{ConfigError, relation_error};
+use polyknee_validate::{ConfigError, relation_error};
 
 /// The only version this codec speaks.
 pub const CANNELLONI_VERSION: u8 = 2;
@@ -270,20 +270,27 @@ impl UdpCannelloni {
     /// still be absent if the datagram is foreign or malformed). For shells that wait on the
     /// bus; the sans-IO cores never call it. I/O errors read as true (let `recv` report them).
     pub fn wait_readable(&self, timeout: Duration) -> bool {
-        use std::os::fd::AsRawFd;
         if !self.rx.is_empty() {
             return true;
         }
-        let mut pfd = libc::pollfd {
-            fd: self.socket.as_raw_fd(),
-            events: libc::POLLIN,
-            revents: 0,
+        let mut probe = [0u8; 1];
+        if timeout.is_zero() {
+            // the socket is non-blocking: a peek answers at once
+            return !matches!(self.socket.peek_from(&mut probe), Err(e) if e.kind() == ErrorKind::WouldBlock);
+        }
+        // a blocking peek bounded by the read timeout (std only: no poll(2) from libc here),
+        // then back to the non-blocking mode `recv` relies on
+        if self.socket.set_nonblocking(false).is_err()
+            || self.socket.set_read_timeout(Some(timeout)).is_err()
+        {
+            return true;
+        }
+        let ready = match self.socket.peek_from(&mut probe) {
+            Ok(_) => true,
+            Err(e) => !matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut),
         };
-        // poll(2) takes whole milliseconds; round a sub-millisecond wait up to 1 ms
-        let ms = timeout.as_micros().div_ceil(1000).min(i32::MAX as u128) as i32;
-        // SAFETY: one valid pollfd for a socket this struct owns, for the duration of the call.
-        let rc = unsafe { libc::poll(&mut pfd, 1, ms) };
-        rc != 0
+        let _ = self.socket.set_nonblocking(true);
+        ready
     }
 
     /// Changes the peer (e.g. after binding both ends to port 0 in a test).

@@ -27,6 +27,7 @@
 
 pub mod cannelloni;
 pub mod cia402;
+pub mod conformance;
 pub mod device;
 mod device_motion;
 mod device_od;

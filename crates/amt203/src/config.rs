@@ -3,7 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::validate::{ConfigError, check_range_u64, relation_error};
+use polyknee_validate::{ConfigError, check_range_u64, relation_error};
 
 /// The AMT203-V as the encoder service drives it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

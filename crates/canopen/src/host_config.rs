@@ -1,6 +1,6 @@
 //! [`DriveHostConfig`]: the motor service's CANopen settings (section e.g. `motor.epos4`).
 
-use crate::validate::{ConfigError, check_range_u64, relation_error};
+use polyknee_validate::{ConfigError, check_range_u64, relation_error};
 
 /// How the host talks to the EPOS4 and what it writes to it at start-up (notes §5, §6).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -10,38 +10,15 @@ fn f(id: u16, data: &[u8]) -> CanFrame {
     CanFrame::new(id, data).unwrap()
 }
 
-/// Receives up to `n` frames, retrying a bounded number of times (UDP on loopback is
-/// delivered when `send_to` returns on Linux; the bound only guards against a hang).
-fn recv_n(t: &mut impl CanTransport, n: usize) -> Vec<CanFrame> {
-    let mut out = Vec::new();
-    for _ in 0..100_000 {
-        if out.len() == n {
-            break;
-        }
-        match t.recv().unwrap() {
-            Some(x) => out.push(x),
-            None => std::thread::yield_now(),
-        }
+/// The shared suite; a broken promise fails the test with its step.
+fn conformance(a: &mut impl CanTransport, b: &mut impl CanTransport) {
+    if let Err(e) = super::conformance::check_pair(a, b) {
+        panic!("conformance: {e}");
     }
-    out
 }
 
-/// The behaviour every transport must share.
-fn conformance(a: &mut impl CanTransport, b: &mut impl CanTransport) {
-    assert_eq!(a.recv().unwrap(), None, "nothing pending at start");
-    let frames = [
-        f(0x201, &[0x0F, 0, 0xE8, 3, 0, 0]),
-        f(0x080, &[]),
-        f(0x601, &[0x40, 0x41, 0x60, 0, 0, 0, 0, 0]),
-    ];
-    for x in &frames {
-        a.send(x).unwrap();
-    }
-    assert_eq!(recv_n(b, 3), frames, "in order, unchanged");
-    assert_eq!(b.recv().unwrap(), None);
-    assert_eq!(a.recv().unwrap(), None, "no echo of own frames");
-    b.send(&frames[1]).unwrap();
-    assert_eq!(recv_n(a, 1), [frames[1]]);
+fn recv_n(t: &mut impl CanTransport, n: usize) -> Vec<CanFrame> {
+    super::conformance::recv_n(t, n, "test").unwrap()
 }
 
 #[test]

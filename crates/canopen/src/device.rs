@@ -16,7 +16,7 @@ use super::device_od::ObjectDictionary;
 use super::frame::{CanFrame, CobFunction, NodeId, PdoNum, classify};
 use super::nmt::{Heartbeat, NmtCommand, NmtCommandSpecifier, NmtState};
 use super::sdo::SdoAbortCode;
-use crate::validate::{ConfigError, check_range_u64};
+use polyknee_validate::{ConfigError, check_range_u64};
 
 /// Settings of the simulated drive that are not in its object dictionary (section e.g.
 /// `plant.epos4`).
@@ -165,7 +165,7 @@ impl DriveDevice {
     pub fn new(cfg: &DriveDeviceConfig) -> Result<Self, ConfigError> {
         cfg.validate("")?;
         let node = NodeId::new(cfg.node_id).map_err(|_| {
-            crate::validate::relation_error("", "node_id", cfg.node_id.to_string(), "1..=127")
+            polyknee_validate::relation_error("", "node_id", cfg.node_id.to_string(), "1..=127")
         })?;
         let od = ObjectDictionary::factory(node);
         Ok(Self {

@@ -11,7 +11,7 @@ use super::host::{DriveEvent, DriveHost, HostPhase};
 use super::host_config::DriveHostConfig;
 use super::nmt::NmtState;
 use super::transport::{CanTransport, MemoryBus, MemoryEndpoint};
-use crate::hydraulics::{MotorConfig, MotorModel};
+use polyknee_models::hydraulics::{MotorConfig, MotorModel};
 
 pub(super) const MS: u64 = 1_000_000;
 

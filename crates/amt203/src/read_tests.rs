@@ -1,7 +1,7 @@
 use proptest::prelude::*;
 
 use super::*;
-use crate::amt203::codec::{NOP, RD_POS, SET_ZERO, WAIT, ZERO_DONE};
+use crate::codec::{NOP, RD_POS, SET_ZERO, WAIT, ZERO_DONE};
 
 /// Feeds `miso` byte by byte; returns the MOSI bytes sent and the outcome (None = unfinished).
 fn run_read(max_polls: u32, miso: &[u8]) -> (Vec<u8>, Option<Result<Counts, ReadError>>) {

@@ -228,7 +228,7 @@ impl Amt203Device {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::amt203::codec::NOP;
+    use crate::codec::NOP;
 
     fn script(dev: &mut Amt203Device, mosi: &[u8]) -> Vec<u8> {
         mosi.iter().map(|&b| dev.exchange(b)).collect()
