@@ -211,36 +211,85 @@ pub enum InjectKind {
     Spike,
 }
 
-impl InjectConfig {
-    fn parse(entry: &str) -> Result<(String, Injection), ConfigError> {
-        let bad = || {
-            crate::validate::relation_error(
-                "inject",
-                "faults",
-                format!("{entry:?}"),
-                "SERVICE:KIND@SECONDS with controller:nan, encoder:freeze or encoder:spike, e.g. \"encoder:freeze@3\"",
-            )
-        };
-        let (svc, rest) = entry.split_once(':').ok_or_else(bad)?;
-        let (kind, at) = rest.split_once('@').ok_or_else(bad)?;
-        let at_s: f64 = at.trim_end_matches('s').parse().map_err(|_| bad())?;
-        if !at_s.is_finite() || at_s < 0.0 {
-            return Err(bad());
-        }
+/// What an injection entry looks like, for error messages.
+pub const INJECT_SYNTAX: &str = "SERVICE:KIND@SECONDS with controller:nan, encoder:freeze or encoder:spike and a time ≥ 0 s, e.g. encoder:freeze@3";
+
+/// Why an injection entry (`--inject` or `inject.faults`) is malformed.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum InjectError {
+    /// Not `SERVICE:KIND@SECONDS`.
+    #[error("`{0}` is not SERVICE:KIND@SECONDS; write e.g. --inject encoder:freeze@3 (faults: controller:nan, encoder:freeze, encoder:spike)")]
+    Syntax(String),
+    /// The time is not a finite number of seconds ≥ 0.
+    #[error("`{entry}`: `{at}` is not a time in seconds ≥ 0; write e.g. --inject {service}:{kind}@5")]
+    Time {
+        /// The entry as given.
+        entry: String,
+        /// Its part after `@`.
+        at: String,
+        /// Its service.
+        service: String,
+        /// Its kind.
+        kind: String,
+    },
+    /// A service/kind pair no injector knows.
+    #[error("`{entry}`: no fault `{kind}` for service `{service}`; the faults are controller:nan, encoder:freeze and encoder:spike")]
+    Unknown {
+        /// The entry as given.
+        entry: String,
+        /// Its service.
+        service: String,
+        /// Its kind.
+        kind: String,
+    },
+}
+
+impl Injection {
+    /// Parses `SERVICE:KIND@SECONDS` (an optional `s` after the time); returns the service name
+    /// and the injection.
+    pub fn parse(entry: &str) -> Result<(String, Injection), InjectError> {
+        let syntax = || InjectError::Syntax(entry.to_string());
+        let (svc, rest) = entry.split_once(':').ok_or_else(syntax)?;
+        let (kind, at) = rest.split_once('@').ok_or_else(syntax)?;
+        let at_s = at
+            .trim_end_matches('s')
+            .parse::<f64>()
+            .ok()
+            .filter(|t| t.is_finite() && *t >= 0.0)
+            .ok_or_else(|| InjectError::Time {
+                entry: entry.to_string(),
+                at: at.to_string(),
+                service: svc.to_string(),
+                kind: kind.to_string(),
+            })?;
         let kind = match (svc, kind) {
             ("controller", "nan") => InjectKind::Nan,
             ("encoder", "freeze") => InjectKind::Freeze,
             ("encoder", "spike") => InjectKind::Spike,
-            _ => return Err(bad()),
+            _ => {
+                return Err(InjectError::Unknown {
+                    entry: entry.to_string(),
+                    service: svc.to_string(),
+                    kind: kind.to_string(),
+                });
+            }
         };
         Ok((svc.to_string(), Injection { kind, at_s }))
     }
+}
 
+/// Checks one `--inject` argument (a clap value parser): the argument back when it is
+/// `SERVICE:KIND@SECONDS` with a known fault, else why not and how to write it.
+pub fn parse_inject_arg(arg: &str) -> Result<String, InjectError> {
+    Injection::parse(arg).map(|_| arg.to_string())
+}
+
+impl InjectConfig {
     /// The injections for `service` (`controller`, `encoder`).
     pub fn for_service(&self, service: &str) -> Vec<Injection> {
         self.faults
             .iter()
-            .filter_map(|e| Self::parse(e).ok())
+            .filter_map(|e| Injection::parse(e).ok())
             .filter(|(s, _)| s == service)
             .map(|(_, i)| i)
             .collect()
@@ -248,7 +297,14 @@ impl InjectConfig {
 
     fn validate(&self) -> Result<(), ConfigError> {
         for e in &self.faults {
-            Self::parse(e)?;
+            Injection::parse(e).map_err(|_| {
+                crate::validate::relation_error(
+                    "inject",
+                    "faults",
+                    format!("{e:?}"),
+                    INJECT_SYNTAX,
+                )
+            })?;
         }
         Ok(())
     }
