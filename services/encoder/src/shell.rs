@@ -3,6 +3,7 @@
 use std::time::Duration;
 
 use polyknee_common::clock::now_ns;
+use polyknee_common::inject::FaultInjector;
 use polyknee_common::ipc;
 use polyknee_common::msg::{PlantState, RunControl, ServiceId, service_state};
 use polyknee_common::profile::EncoderBackend as Backend;
@@ -135,62 +136,31 @@ fn mode_name(r: &RunControl) -> &'static str {
     }
 }
 
-/// Injected encoder faults (`--inject encoder:freeze@3`, `encoder:spike@4`); none unless asked.
-#[derive(Debug, Default)]
-struct Faults {
-    freeze_at_s: Option<f64>,
-    frozen: Option<u32>,
-    spike_at_s: Option<f64>,
-    period_s: f64,
-}
-
-impl Faults {
-    fn new(p: &polyknee_common::profile::Profile) -> Self {
-        use polyknee_common::profile::InjectKind;
-        let mut f = Faults {
-            period_s: p.run.period_s(),
-            ..Faults::default()
-        };
-        for i in p.inject.for_service("encoder") {
-            match i.kind {
-                InjectKind::Freeze => f.freeze_at_s = Some(i.at_s),
-                InjectKind::Spike => f.spike_at_s = Some(i.at_s),
-                InjectKind::Nan => {}
-            }
-        }
-        f
+/// The encoder's injected faults (`--inject encoder:freeze@3`, `encoder:spike@4`); none unless
+/// asked.
+fn injector(p: &polyknee_common::profile::Profile) -> FaultInjector {
+    let f = FaultInjector::for_service(p, ServiceId::Encoder);
+    for a in f.armed() {
+        tracing::warn!("encoder: injected fault armed: {a}");
     }
-
-    fn apply(&mut self, tick: u64, counts: u32) -> u32 {
-        let t = tick as f64 * self.period_s;
-        if self.freeze_at_s.is_some_and(|at| t >= at) {
-            if self.frozen.is_none() {
-                tracing::warn!(
-                    "encoder: injected fault: reading frozen at {counts} counts from t = {t:.3} s"
-                );
-            }
-            return *self.frozen.get_or_insert(counts);
-        }
-        if self.spike_at_s.is_some_and(|at| t >= at) {
-            self.spike_at_s = None;
-            tracing::warn!(
-                "encoder: injected fault: one reading a quarter turn off at t = {t:.3} s"
-            );
-            return (counts + 1024) % 4096;
-        }
-        counts
-    }
+    f
 }
 
 fn sample(
     tick: u64,
     core: &mut EncoderCore,
     backend: &mut Source,
-    faults: &mut Faults,
+    faults: &mut FaultInjector,
     ctx: &mut ServiceContext,
 ) -> polyknee_common::msg::EncoderSample {
     let counts = match backend.read_counts() {
-        Ok(c) => Some(faults.apply(tick, c)),
+        Ok(c) => {
+            let (c, event) = faults.counts(tick, c);
+            if let Some(e) = event {
+                tracing::warn!("encoder: injected fault: {e}");
+            }
+            Some(c)
+        }
         Err(e) => {
             ctx.counters.faults += 1;
             tracing::debug!("encoder: {e}");
@@ -225,7 +195,7 @@ fn lockstep(
     publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
 ) -> Result<(), ServiceError> {
     let run = ctx.run_control();
-    let mut faults = Faults::new(&ctx.profile);
+    let mut faults = injector(&ctx.profile);
     let ws = ipc::waitset()?;
     let _g = ws
         .attach_notification(plant.listener())
@@ -268,7 +238,7 @@ fn real_time(
     plant: &ipc::Sub<PlantState>,
     publisher: &mut ipc::Pub<polyknee_common::msg::EncoderSample>,
 ) -> Result<(), ServiceError> {
-    let mut faults = Faults::new(&ctx.profile);
+    let mut faults = injector(&ctx.profile);
     let period = ctx.profile.run.period_ns();
     let mut tick = now_ns().saturating_sub(start.start_ns) / period;
     let mut plant_clock = plant_clock(ctx);
