@@ -11,14 +11,16 @@ use polyknee_common::msg::{
 use polyknee_common::profile::Profile;
 use polyknee_common::validate::ConfigError;
 
+use crate::pairing::Pairing;
+
 /// The controller service's core: the control law plus hold logic.
 #[derive(Debug, Clone)]
 pub struct ControllerCore {
     controller: Controller,
     kind: ControllerKind,
     tracking: bool,
-    /// Encoder deadline misses seen by the shell (reported in the status).
-    pub deadline_misses: u64,
+    /// The inputs: pairing by tick, deadlines, stale holds (its misses go into the status).
+    pub inputs: Pairing,
     /// Periods the reference was clamped to the soft limits.
     pub reference_clamps: u64,
     /// Times the encoder was found frozen.
@@ -77,7 +79,7 @@ impl ControllerCore {
             kind: controller.kind(),
             controller,
             tracking: false,
-            deadline_misses: 0,
+            inputs: Pairing::new(std::time::Duration::from_nanos(profile.run.period_ns())),
             reference_clamps: 0,
             frozen_events: 0,
             soft_min_knee_deg: profile.safety.soft_min_knee_deg,
@@ -288,7 +290,7 @@ impl ControllerCore {
             rod_est_mm_s2: o.rod_est_mm_s2,
             saturated: u32::from(o.saturated),
             flags: self.flags,
-            deadline_misses: self.deadline_misses,
+            deadline_misses: self.inputs.deadline_misses(),
         }
     }
 }

@@ -7,8 +7,11 @@
 //! command, never a guess.
 //!
 //! - [`core::ControllerCore`]: one control period over plain values; no I/O.
-//! - [`shell::run`]: ports, deadline watchdog, heartbeat.
+//! - [`pairing::Pairing`]: encoder sample and reference paired by tick, their deadlines and the
+//!   stale hold, time passed in; no I/O.
+//! - [`shell::run`]: ports, clock, heartbeat.
 #![warn(missing_docs)]
 
 pub mod core;
+pub mod pairing;
 pub mod shell;

@@ -9,7 +9,9 @@
 //! - [`backend::MotorBackend`]: the drive; [`backend::SimMotor`] is the model-level motor
 //!   (the EPOS4 over CANopen plugs in here).
 //! - [`core::MotorCore`]: guard + backend for one period.
-//! - [`shell::run`]: ports, command watchdog, heartbeat.
+//! - [`watch::CommandWatch`]: the command watchdog (fresh → follow, stale → hold), time passed
+//!   in; no I/O.
+//! - [`shell::run`]: ports, clock, heartbeat.
 #![warn(missing_docs)]
 
 pub mod backend;
@@ -18,3 +20,4 @@ pub mod epos4;
 pub mod guard;
 pub mod shell;
 pub mod socketcan;
+pub mod watch;

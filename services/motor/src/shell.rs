@@ -13,6 +13,7 @@ use polyknee_common::topics;
 
 use crate::backend::{MotorBackend, SimMotor};
 use crate::core::MotorCore;
+use crate::watch::CommandWatch;
 
 /// Runs the motor service until STOP or a signal; leaves the drive holding.
 pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
@@ -112,15 +113,9 @@ fn run_with<B: MotorBackend>(
     let t0_ns = now_ns();
     let deadline_ns = ctx.profile.safety.command_deadline_periods * period_ns;
     let mut last_tick: Option<u64> = None;
-    let mut latest: Option<MotorCommand> = None;
-    let mut latest_ns = now_ns();
-    let mut last_update_ns = now_ns();
     let mut pending = Vec::new();
     let period = Duration::from_nanos(period_ns);
-    let mut cmd_clock = InputClock::with_deadline(
-        topics::MOTOR_COMMAND.name,
-        Duration::from_nanos(deadline_ns),
-    );
+    let mut watch = CommandWatch::new(Duration::from_nanos(deadline_ns), period_s);
     let mut enc_clock = InputClock::new(&topics::ENCODER, period);
     let mut waiter = polyknee_common::rt::Waiter::new(
         ctx.profile
@@ -128,14 +123,20 @@ fn run_with<B: MotorBackend>(
             .for_service(polyknee_common::msg::ServiceId::Motor)
             .strategy(),
     );
-    // the first sample is due one period after the start time
-    let first_due_ns = now_ns().max(start.start_ns + period_ns);
-    cmd_clock.arm(first_due_ns);
-    enc_clock.arm(first_due_ns);
+    let start_fig_ns = polyknee_common::timing::start_of(&start);
+    if lockstep {
+        watch.start(start_fig_ns);
+        enc_clock.start(start_fig_ns);
+    } else {
+        // the first sample is due one period after the start time
+        let first_due_ns = now_ns().max(start.start_ns + period_ns);
+        watch.arm(start_fig_ns, first_due_ns);
+        enc_clock.arm(start_fig_ns, first_due_ns);
+    }
     loop {
         commands.consume_events();
         run.consume_events();
-        commands.drain_timed(&mut cmd_clock, |c| pending.push(c))?;
+        commands.drain(|c| pending.push((c, now_ns())))?;
         encoder.drain_timed(&mut enc_clock, |e| {
             if e.status == polyknee_common::msg::encoder_status::OK {
                 knee = Some((e.header.tick, e.knee_deg));
@@ -144,7 +145,8 @@ fn run_with<B: MotorBackend>(
         core.guard
             .set_armed(ctx.poll_run().is_some_and(|r| r.armed == 1));
         if lockstep {
-            for c in pending.drain(..) {
+            for (c, at) in pending.drain(..) {
+                watch.on_command(c, at);
                 if last_tick.is_some_and(|t| c.header.tick <= t) {
                     continue;
                 }
@@ -157,29 +159,26 @@ fn run_with<B: MotorBackend>(
                 ctx.counters.published += 1;
             }
         } else {
-            if let Some(c) = pending.drain(..).next_back() {
-                latest = Some(c);
-                latest_ns = now_ns();
+            for (c, at) in pending.drain(..) {
+                watch.on_command(c, at);
                 last_tick = Some(c.header.tick);
             }
+            // the watchdog: the latest command while fresh, else a hold
             let now = now_ns();
-            let fresh = now.saturating_sub(latest_ns) <= deadline_ns;
-            if !fresh && latest.is_some() {
-                ctx.counters.deadline_misses += 1;
-            }
-            let dt_s = (now.saturating_sub(last_update_ns) as f64 * 1e-9).min(10.0 * period_s);
-            last_update_ns = now;
-            let cmd = if fresh { latest.as_ref() } else { None };
-            let s = core.period(last_tick.unwrap_or(0), now, cmd, knee.map(|(_, k)| k), dt_s);
+            let p = watch.period(now);
+            let s = core.period(
+                p.tick,
+                now,
+                p.command.as_ref(),
+                knee.map(|(_, k)| k),
+                p.dt_s,
+            );
             state.publish(s)?;
             ctx.counters.published += 1;
+            enc_clock.check(now_ns());
         }
-        if !lockstep {
-            let now = now_ns();
-            cmd_clock.check(now);
-            enc_clock.check(now);
-        }
-        ctx.counters.inputs = [cmd_clock.health(), enc_clock.health()];
+        ctx.counters.inputs = [watch.clock().health(), enc_clock.health()];
+        ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
         ctx.counters.faults = core.guard.rejected + core.guard.rom_holds;
         ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
         let timeout = if lockstep {

@@ -19,9 +19,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         .domain
         .subscriber(&ctx.node, &topics::ENCODER, topics::CONTROL_BUFFER)?;
     let mut publisher = ctx.domain.publisher(&ctx.node, &topics::REFERENCE)?;
-    if ctx.wait_for_start()?.is_none() {
+    let Some(start) = ctx.wait_for_start()? else {
         return Ok(());
-    }
+    };
     let run = ctx.run_control();
     let ws = ipc::waitset()?;
     let _g = ws
@@ -37,6 +37,16 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         &topics::ENCODER,
         Duration::from_nanos(ctx.profile.run.period_ns()),
     );
+    // figures from START; in real time the encoder's deadline, its first sample due a period in
+    let lockstep = start.lockstep == 1;
+    let start_fig_ns = polyknee_common::timing::start_of(&start);
+    if lockstep {
+        enc_clock.start(start_fig_ns);
+    } else {
+        let first_due_ns =
+            polyknee_common::clock::now_ns().max(start.start_ns + ctx.profile.run.period_ns());
+        enc_clock.arm(start_fig_ns, first_due_ns);
+    }
     loop {
         encoder.consume_events();
         run.consume_events();
@@ -49,7 +59,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             publisher.publish(core.reference(tick))?;
             ctx.counters.published += 1;
         }
+        if !lockstep {
+            enc_clock.check(polyknee_common::clock::now_ns());
+        }
         ctx.counters.inputs[0] = enc_clock.health();
+        ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
         ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
         if ctx.should_stop() || !ipc::wait(&ws, deadline.max(Duration::from_millis(100)))? {
             break;

@@ -105,6 +105,55 @@ impl PlantSimCore {
     }
 }
 
+/// The model-level drive's watchdog, as the real drive's heartbeat consumer: while motor
+/// states come, the motor turns at their speed; with none for `timeout_ns` (the motor service is
+/// dead) the drive ramps the speed to a stop at `accel_rpm_per_s`. No I/O: times are arguments
+/// (ns of CLOCK_MONOTONIC).
+#[derive(Debug, Clone)]
+pub struct DriveWatchdog {
+    timeout_ns: u64,
+    accel_rpm_per_s: f64,
+    last_state_ns: u64,
+    speed_rpm: f64,
+}
+
+impl DriveWatchdog {
+    /// A watchdog of `timeout_ns` (`drive.consumer_heartbeat_ms`) ramping at
+    /// `accel_rpm_per_s` (`motor.max_accel_rpm_per_s`), at rest, its timer started at `now_ns`.
+    pub fn new(timeout_ns: u64, accel_rpm_per_s: f64, now_ns: u64) -> Self {
+        Self {
+            timeout_ns,
+            accel_rpm_per_s,
+            last_state_ns: now_ns,
+            speed_rpm: 0.0,
+        }
+    }
+
+    /// The period of `dt_s` ending at `now_ns`, with the speed of the newest motor state taken
+    /// in it (`None`: none came): the motor speed at its start and at its end, rpm.
+    pub fn period(&mut self, state_rpm: Option<f64>, now_ns: u64, dt_s: f64) -> (f64, f64) {
+        let start = self.speed_rpm;
+        let end = match state_rpm {
+            Some(rpm) => {
+                self.last_state_ns = now_ns;
+                rpm
+            }
+            None if now_ns.saturating_sub(self.last_state_ns) > self.timeout_ns => {
+                let step = self.accel_rpm_per_s * dt_s;
+                start - (start.abs().min(step)).copysign(start)
+            }
+            None => start,
+        };
+        self.speed_rpm = end;
+        (start, end)
+    }
+
+    /// Whether the watchdog has fired at `now_ns` (no motor state for longer than its timeout).
+    pub fn expired(&self, now_ns: u64) -> bool {
+        now_ns.saturating_sub(self.last_state_ns) > self.timeout_ns
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,5 +194,46 @@ mod tests {
         );
         assert!(s1.knee_deg < s0.knee_deg);
         assert!(s1.p1_bar > s1.p2_bar);
+    }
+
+    #[test]
+    fn the_model_drive_stops_at_the_acceleration_limit_once_the_motor_is_silent_too_long() {
+        const MS: u64 = 1_000_000;
+        // 100 ms watchdog, 60,000 rpm/s: 120 rpm per 2 ms period
+        let mut w = DriveWatchdog::new(100 * MS, 60_000.0, 0);
+        let mut t = 0;
+        for _ in 0..10 {
+            t += 2 * MS;
+            w.period(Some(1000.0), t, 0.002);
+        }
+        let last = t;
+        assert_eq!(w.period(None, t + 2 * MS, 0.002), (1000.0, 1000.0));
+        // silent up to the timeout: the drive goes on at the last speed
+        t += 2 * MS;
+        while t + 2 * MS - last <= 100 * MS {
+            t += 2 * MS;
+            assert_eq!(w.period(None, t, 0.002).1, 1000.0, "{} ms", (t - last) / MS);
+            assert!(!w.expired(t));
+        }
+        // past it: down by 120 rpm per period to 0, and no further
+        let mut speeds = Vec::new();
+        for _ in 0..10 {
+            t += 2 * MS;
+            speeds.push(w.period(None, t, 0.002).1);
+        }
+        assert!(w.expired(t));
+        let want = [
+            880.0, 760.0, 640.0, 520.0, 400.0, 280.0, 160.0, 40.0, 0.0, 0.0,
+        ];
+        for (got, want) in speeds.iter().zip(want) {
+            assert!((got - want).abs() < 1e-9, "{speeds:?}");
+        }
+        // reversing: the ramp keeps the sign
+        let mut r = DriveWatchdog::new(100 * MS, 60_000.0, 0);
+        r.period(Some(-50.0), 2 * MS, 0.002);
+        assert_eq!(r.period(None, 200 * MS, 0.002), (-50.0, 0.0));
+        // a motor state again: followed at once
+        assert_eq!(w.period(Some(300.0), t + 2 * MS, 0.002), (0.0, 300.0));
+        assert!(!w.expired(t + 2 * MS));
     }
 }

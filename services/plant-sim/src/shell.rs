@@ -10,7 +10,7 @@ use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 
 use crate::amt203_server::Amt203Server;
-use crate::core::PlantSimCore;
+use crate::core::{DriveWatchdog, PlantSimCore};
 use crate::sim_drive::SimDrive;
 
 /// The simulated devices at the hardware interfaces (profile `services.sim_epos4`,
@@ -166,6 +166,7 @@ fn lockstep(
     publisher.publish(s0)?;
     let mut pending = Vec::new();
     let mut motor_clock = motor_clock(ctx);
+    motor_clock.start(polyknee_common::timing::start_of(start));
     loop {
         motor.consume_events();
         run.consume_events();
@@ -222,41 +223,37 @@ fn real_time(
     let period_s = ctx.profile.run.period_s();
     // half a period ahead of the encoder's schedule, so each sample sees a fresh state
     let mut tick = now_ns().saturating_sub(start.start_ns) / period;
-    let mut speed = 0.0;
-    let mut last_motor_ns = now_ns();
-    let watchdog_ns = u64::from(ctx.profile.drive.consumer_heartbeat_ms) * 1_000_000;
+    // the model-level drive has the real one's watchdog: with no motor state for
+    // `drive.consumer_heartbeat_ms` (the motor service is dead) it ramps to a stop
+    let mut watchdog = DriveWatchdog::new(
+        u64::from(ctx.profile.drive.consumer_heartbeat_ms) * 1_000_000,
+        ctx.profile.motor.max_accel_rpm_per_s,
+        now_ns(),
+    );
     let mut motor_clock = motor_clock(ctx);
-    motor_clock.arm(now_ns());
+    // the first motor state is due one period after the start time
+    motor_clock.arm(
+        polyknee_common::timing::start_of(start),
+        now_ns().max(start.start_ns + period),
+    );
     loop {
         tick += 1;
         sleep_until_ns((start.start_ns + tick * period).saturating_sub(period / 2));
         match &devices.drive {
             Some(d) => {
                 motor.drain_timed(&mut motor_clock, |_| {})?;
-                speed = core.advance_with_motor(period_s, d.velocity_command_rpm());
+                core.advance_with_motor(period_s, d.velocity_command_rpm());
             }
             None => {
-                // the model-level drive has the real one's watchdog: with no motor state for
-                // `drive.consumer_heartbeat_ms` (the motor service is dead) it ramps to a stop
                 let mut latest = None;
-                motor.drain_timed(&mut motor_clock, |m| latest = Some(m))?;
-                let end_speed = match latest {
-                    Some(m) => {
-                        last_motor_ns = now_ns();
-                        m.speed_rpm
-                    }
-                    None if now_ns().saturating_sub(last_motor_ns) > watchdog_ns => {
-                        let step = ctx.profile.motor.max_accel_rpm_per_s * period_s;
-                        speed - (speed.abs().min(step)).copysign(speed)
-                    }
-                    None => speed,
-                };
-                core.advance(period_s, speed, end_speed);
-                speed = end_speed;
+                motor.drain_timed(&mut motor_clock, |m| latest = Some(m.speed_rpm))?;
+                let (from, to) = watchdog.period(latest, now_ns(), period_s);
+                core.advance(period_s, from, to);
             }
         }
         motor_clock.check(now_ns());
         ctx.counters.inputs[0] = motor_clock.health();
+        ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
         let mut st = core.state(tick);
         devices.update(core, &mut st);
         publisher.publish(st)?;
