@@ -46,6 +46,17 @@ pub fn request_stop() {
 /// Environment variable through which `polyknee` gives the services it starts its pid.
 pub const SUPERVISOR_PID_ENV: &str = "POLYKNEE_SUPERVISOR_PID";
 
+/// Why [`stop_with_supervisor`] could not arm the supervisor watch.
+#[derive(Debug, thiserror::Error)]
+pub enum WatchError {
+    /// The supervisor's pid variable does not hold a pid.
+    #[error("{SUPERVISOR_PID_ENV}=`{0}` is not a pid; unset it to run a service on its own")]
+    BadPid(String),
+    /// The kernel refused `prctl(PR_SET_PDEATHSIG)`.
+    #[error("prctl(PR_SET_PDEATHSIG): {0}")]
+    Prctl(std::io::Error),
+}
+
 /// What [`stop_with_supervisor`] found.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SupervisorWatch {
@@ -62,20 +73,18 @@ pub enum SupervisorWatch {
 /// service holds and disables the drive) instead of running on unsupervised. The death signal
 /// follows the supervisor *thread* that spawned the service; the supervisor spawns from its
 /// main thread. Checks the parent after arming, for a supervisor that died before that.
-pub fn stop_with_supervisor() -> Result<SupervisorWatch, String> {
+pub fn stop_with_supervisor() -> Result<SupervisorWatch, WatchError> {
     let Ok(text) = std::env::var(SUPERVISOR_PID_ENV) else {
         return Ok(SupervisorWatch::Standalone);
     };
-    let pid: i32 = text.trim().parse().map_err(|_| {
-        format!("{SUPERVISOR_PID_ENV}=`{text}` is not a pid; unset it to run a service on its own")
-    })?;
+    let pid: i32 = text
+        .trim()
+        .parse()
+        .map_err(|_| WatchError::BadPid(text.clone()))?;
     // SAFETY: prctl(PR_SET_PDEATHSIG) takes an integer signal number and touches no memory.
     let rc = unsafe { libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) };
     if rc != 0 {
-        return Err(format!(
-            "prctl(PR_SET_PDEATHSIG): {}",
-            std::io::Error::last_os_error()
-        ));
+        return Err(WatchError::Prctl(std::io::Error::last_os_error()));
     }
     // SAFETY: getppid(2) cannot fail and touches no memory.
     if unsafe { libc::getppid() } != pid {
@@ -83,4 +92,128 @@ pub fn stop_with_supervisor() -> Result<SupervisorWatch, String> {
         return Ok(SupervisorWatch::AlreadyGone);
     }
     Ok(SupervisorWatch::Armed)
+}
+
+/// A signal [`send`] sends to another process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Signal {
+    /// SIGINT: stop as on Ctrl-C.
+    Int,
+    /// SIGTERM: stop cleanly.
+    Term,
+    /// SIGKILL: die at once (no clean-up).
+    Kill,
+    /// SIGSTOP: freeze until [`Signal::Cont`].
+    Stop,
+    /// SIGCONT: resume a stopped process.
+    Cont,
+}
+
+impl Signal {
+    /// The signal's number for kill(2).
+    pub fn number(self) -> i32 {
+        match self {
+            Signal::Int => libc::SIGINT,
+            Signal::Term => libc::SIGTERM,
+            Signal::Kill => libc::SIGKILL,
+            Signal::Stop => libc::SIGSTOP,
+            Signal::Cont => libc::SIGCONT,
+        }
+    }
+}
+
+impl TryFrom<i32> for Signal {
+    type Error = std::io::Error;
+
+    /// The [`Signal`] of a signal number (2, 15, 9, 19, 18 on Linux); other numbers are refused.
+    fn try_from(number: i32) -> Result<Self, Self::Error> {
+        [
+            Signal::Int,
+            Signal::Term,
+            Signal::Kill,
+            Signal::Stop,
+            Signal::Cont,
+        ]
+        .into_iter()
+        .find(|s| s.number() == number)
+        .ok_or_else(|| {
+            std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("signal {number} is not one polyknee sends (INT, TERM, KILL, STOP, CONT)"),
+            )
+        })
+    }
+}
+
+/// Sends `sig` to the one process `pid` (kill(2)): the workspace's only call of `kill`.
+///
+/// Refuses pid 0 and pids above `i32::MAX` (kill(2) would read them as "my process group" or
+/// as a negative group id, or -1 as "every process I may signal"), so a bad pid from a pid file
+/// can never signal more than one process. Errors are the OS's: `NotFound` (ESRCH) when the
+/// process is gone, `PermissionDenied` (EPERM) when it is not ours.
+pub fn send(pid: u32, sig: Signal) -> std::io::Result<()> {
+    let pid = match libc::pid_t::try_from(pid) {
+        Ok(p) if p > 0 => p,
+        _ => {
+            return Err(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                format!("pid {pid} names no single process; refusing to signal it"),
+            ));
+        }
+    };
+    // SAFETY: kill(2) takes two integers and touches no memory of ours; `pid` is positive, so it
+    // names exactly one process.
+    let rc = unsafe { libc::kill(pid, sig.number()) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn send_refuses_pids_that_name_a_group() {
+        for pid in [0, u32::MAX, i32::MAX as u32 + 1] {
+            let e = send(pid, Signal::Cont).expect_err("refused");
+            assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput, "pid {pid}: {e}");
+        }
+    }
+
+    #[test]
+    fn send_signals_one_child_and_reports_a_gone_one() {
+        let mut child = std::process::Command::new("sleep")
+            .arg("30")
+            .spawn()
+            .expect("spawn sleep");
+        let pid = child.id();
+        send(pid, Signal::Stop).expect("SIGSTOP");
+        send(pid, Signal::Cont).expect("SIGCONT");
+        send(pid, Signal::Kill).expect("SIGKILL");
+        let status = child.wait().expect("wait");
+        use std::os::unix::process::ExitStatusExt;
+        assert_eq!(status.signal(), Some(libc::SIGKILL), "{status}");
+        // reaped: the pid names no process of ours any more (unless reused at once)
+        if let Err(e) = send(pid, Signal::Cont) {
+            assert_eq!(e.kind(), std::io::ErrorKind::NotFound, "{e}");
+        }
+    }
+
+    #[test]
+    fn signal_numbers_round_trip() {
+        for s in [
+            Signal::Int,
+            Signal::Term,
+            Signal::Kill,
+            Signal::Stop,
+            Signal::Cont,
+        ] {
+            assert_eq!(Signal::try_from(s.number()).ok(), Some(s));
+        }
+        assert!(Signal::try_from(libc::SIGUSR1).is_err());
+        assert!(Signal::try_from(0).is_err());
+    }
 }

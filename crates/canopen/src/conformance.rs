@@ -114,7 +114,11 @@ pub fn check_pair(
             source,
         })?;
     }
-    expect_frames(recv_n(b, 3, "in order, unchanged")?, &frames, "in order, unchanged")?;
+    expect_frames(
+        recv_n(b, 3, "in order, unchanged")?,
+        &frames,
+        "in order, unchanged",
+    )?;
     expect_none(b, "exactly three frames")?;
     expect_none(a, "no echo of own frames")?;
     b.send(&frames[1])
@@ -122,5 +126,9 @@ pub fn check_pair(
             step: "send back",
             source,
         })?;
-    expect_frames(recv_n(a, 1, "the other direction")?, &frames[1..2], "the other direction")
+    expect_frames(
+        recv_n(a, 1, "the other direction")?,
+        &frames[1..2],
+        "the other direction",
+    )
 }
