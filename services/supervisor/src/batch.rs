@@ -1,7 +1,13 @@
 //! All five cores closed in one loop, no processes and no IPC: exactly the lockstep chain
 //! (plant → encoder → planner → controller → motor → plant), so a batch run and a multi-process
 //! lockstep run of the same profile give the same rows. Used for tests, sweeps and convergence.
+//!
+//! Injected faults (`--inject`) go through the same [`FaultInjector`]s as in the encoder and
+//! controller services, at the same points: the encoder's raw counts before conversion, the
+//! controller's command before the motor.
 
+use polyknee_common::inject::FaultInjector;
+use polyknee_common::msg::ServiceId;
 use polyknee_common::profile::Profile;
 use polyknee_controller::core::ControllerCore;
 use polyknee_encoder::backend::{EncoderBackend, SimEncoder};
@@ -30,13 +36,17 @@ pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, String> {
         SimMotor::new(&profile.motor, profile.hydraulics.step_us * 1e-6),
         &profile.safety,
     );
+    let mut enc_faults = FaultInjector::for_service(profile, ServiceId::Encoder);
+    let mut ctl_faults = FaultInjector::for_service(profile, ServiceId::Controller);
     let mut rows = Vec::with_capacity(end_tick as usize + 1);
     let mut state = plant.state(0);
     for k in 0..=end_tick {
         sim_enc.set_truth(state.encoder_deg);
-        let enc = enc_core.convert(k, sim_enc.read_counts().ok());
+        let counts = sim_enc.read_counts().ok();
+        let enc = enc_core.convert(k, counts.map(|c| enc_faults.counts(k, c).0));
         let r = planner.reference(k);
-        let (cmd, st) = ctl.step(&enc, &r);
+        let (mut cmd, st) = ctl.step(&enc, &r);
+        ctl_faults.command(k, &mut cmd);
         // (the motor state of this period reaches the controller before the next step, as
         // in the graph)
         let ms = motor.period(

@@ -1,0 +1,122 @@
+//! `polyknee batch --inject X` injects exactly as `polyknee run --lockstep --inject X` does
+//! (issue #10, item 2): for every injection kind the two give identical CSV rows, and batch
+//! without the injection differs from batch with it. A malformed `--inject` is refused with a
+//! message that names the argument and the fix.
+
+use std::path::Path;
+
+use polyknee_tests::{TestRun, text};
+
+/// Short runs: the fault at 5 s, 3 s of its consequences.
+const DURATION: &str = "8";
+
+/// `polyknee batch --quiet --duration 8 --csv CSV ARGS…`; the CSV text.
+fn batch(t: &TestRun, csv: &Path, args: &[&str]) -> String {
+    let out = t
+        .polyknee()
+        .args(["batch", "--quiet", "--duration", DURATION, "--csv"])
+        .arg(csv)
+        .args(args)
+        .output()
+        .expect("polyknee batch");
+    assert!(out.status.success(), "{}", text(&out));
+    std::fs::read_to_string(csv).expect("batch csv")
+}
+
+/// `polyknee run --lockstep --no-record --duration 8 --csv CSV ARGS…`; the CSV text.
+fn lockstep(t: &TestRun, csv: &Path, args: &[&str]) -> String {
+    let csv_s = csv.display().to_string();
+    let mut all = vec![
+        "--lockstep",
+        "--no-record",
+        "--duration",
+        DURATION,
+        "--csv",
+        &csv_s,
+    ];
+    all.extend_from_slice(args);
+    let (out, _) = t.run(&all);
+    assert!(out.status.success(), "{}", text(&out));
+    std::fs::read_to_string(csv).expect("lockstep csv")
+}
+
+/// The first row where `a` and `b` differ (`None`: identical, same number of rows).
+fn first_difference(a: &str, b: &str) -> Option<(usize, String, String)> {
+    let (la, lb): (Vec<&str>, Vec<&str>) = (a.lines().collect(), b.lines().collect());
+    (0..la.len().max(lb.len())).find_map(|i| {
+        let (x, y) = (la.get(i).copied(), lb.get(i).copied());
+        (x != y).then(|| {
+            (
+                i,
+                x.unwrap_or("<none>").to_string(),
+                y.unwrap_or("<none>").to_string(),
+            )
+        })
+    })
+}
+
+/// Batch and lockstep with `inject` give the same rows; batch without it differs.
+fn batch_equals_lockstep(tag: &str, inject: &str) {
+    let t = TestRun::new(tag);
+    let args = ["--inject", inject];
+    let with = batch(&t, &t.dir.join("batch.csv"), &args);
+    let ls = lockstep(&t, &t.dir.join("lockstep.csv"), &args);
+    // 8 s at 500 Hz: ticks 0..=4000 and the header
+    assert_eq!(with.lines().count(), 4002, "rows of the batch run");
+    if let Some((i, b, l)) = first_difference(&with, &ls) {
+        panic!(
+            "--inject {inject}: batch and lockstep differ first at row {i}:\nbatch    {b}\nlockstep {l}"
+        );
+    }
+    let without = batch(&t, &t.dir.join("clean.csv"), &[]);
+    let (i, _, _) = first_difference(&with, &without)
+        .unwrap_or_else(|| panic!("--inject {inject} changed nothing in the batch rows"));
+    // row i is tick i - 1 (the header is row 0); nothing changes before the fault at 5 s
+    assert!(
+        i > 2500,
+        "--inject {inject}: batch rows differ from the clean run already at row {i}, before 5 s"
+    );
+    assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
+}
+
+#[test]
+fn nan_commands_batch_equals_lockstep() {
+    batch_equals_lockstep("inan", "controller:nan@5");
+}
+
+#[test]
+fn frozen_encoder_batch_equals_lockstep() {
+    batch_equals_lockstep("ifrz", "encoder:freeze@5");
+}
+
+#[test]
+fn encoder_spike_batch_equals_lockstep() {
+    batch_equals_lockstep("ispk", "encoder:spike@5");
+}
+
+#[test]
+fn malformed_inject_is_refused_naming_the_argument_and_the_fix() {
+    let t = TestRun::new("ibad");
+    for cmd in ["batch", "run"] {
+        for (bad, hint) in [
+            ("controller:nan5", "--inject encoder:freeze@3"),
+            (
+                "encoder:nan@5",
+                "controller:nan, encoder:freeze and encoder:spike",
+            ),
+            ("encoder:freeze@-2", "seconds ≥ 0"),
+        ] {
+            let out = t
+                .polyknee()
+                .args([cmd, "--quiet", "--lockstep", "--no-record", "--inject", bad])
+                .output()
+                .expect("polyknee");
+            assert!(!out.status.success(), "{cmd} --inject {bad} accepted");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(
+                err.contains("--inject") && err.contains(bad) && err.contains(hint),
+                "{cmd} --inject {bad}: {err}"
+            );
+        }
+    }
+}
