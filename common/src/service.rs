@@ -267,3 +267,24 @@ pub fn exit_code(name: &str, result: Result<(), impl std::fmt::Display>) -> std:
         }
     }
 }
+/// Environment variable naming the directory of polyknee's executables (services, bench peer).
+pub const BIN_DIR_ENV: &str = "POLYKNEE_BIN_DIR";
+
+/// Finds the executable `name` in [`BIN_DIR_ENV`], next to the running executable, or one
+/// level up (a test executable lives in `target/<profile>/deps/`): the one search for
+/// polyknee's executables (the supervisor's services, the bench's peer, `polyknee` itself).
+pub fn find_binary(name: &str) -> Option<PathBuf> {
+    let mut dirs = Vec::new();
+    if let Some(d) = std::env::var_os(BIN_DIR_ENV) {
+        dirs.push(PathBuf::from(d));
+    }
+    if let Some(d) = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(std::path::Path::to_path_buf))
+    {
+        let up = d.parent().map(std::path::Path::to_path_buf);
+        dirs.push(d);
+        dirs.extend(up);
+    }
+    dirs.iter().map(|d| d.join(name)).find(|p| p.is_file())
+}

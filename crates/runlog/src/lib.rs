@@ -135,10 +135,12 @@ pub struct Summary {
     pub rms_true_error_deg: f64,
     /// Fraction of periods with a saturated command.
     pub saturated_fraction: f64,
-    /// Deadline misses over all services.
+    /// Deadline misses over all services: what their readers counted (the sum of the `inputs`'
+    /// misses, plus those of dead instances of restarted services).
     pub deadline_misses: u64,
-    /// Deadline misses per service (encoder: periods overrun; controller: encoder silent past
-    /// its deadline; motor: command older than `safety.command_deadline_periods`).
+    /// Deadline misses per service: deadlines of its inputs that passed without a sample, one
+    /// per deadline (controller: encoder and reference; motor: command older than
+    /// `safety.command_deadline_periods`, and encoder; real time only).
     pub deadline_misses_by_service: std::collections::BTreeMap<String, u64>,
     /// Interventions of the motor guard (rejected commands, stale and range-of-motion holds).
     pub rejected_commands: u64,

@@ -6,6 +6,7 @@ use std::time::{Duration, Instant};
 
 use polyknee_common::ipc::DOMAIN_ENV;
 use polyknee_common::msg::ServiceId;
+use polyknee_common::signals::{self, Signal};
 
 /// One running service process.
 pub struct ServiceProcess {
@@ -27,23 +28,9 @@ pub fn service_binary(id: ServiceId) -> Result<PathBuf, String> {
     })
 }
 
-/// Finds the executable `name` in `POLYKNEE_BIN_DIR`, next to the running executable, or one
-/// level up (a test executable lives in `target/<profile>/deps/`).
-pub fn find_binary(name: &str) -> Option<PathBuf> {
-    let mut dirs = Vec::new();
-    if let Some(d) = std::env::var_os("POLYKNEE_BIN_DIR") {
-        dirs.push(PathBuf::from(d));
-    }
-    if let Some(d) = std::env::current_exe()
-        .ok()
-        .and_then(|e| e.parent().map(Path::to_path_buf))
-    {
-        let up = d.parent().map(Path::to_path_buf);
-        dirs.push(d);
-        dirs.extend(up);
-    }
-    dirs.iter().map(|d| d.join(name)).find(|p| p.is_file())
-}
+/// The one search for polyknee's executables (`POLYKNEE_BIN_DIR`, next to the running
+/// executable, one level up), in `polyknee-common` so the bench tools use it too.
+pub use polyknee_common::service::find_binary;
 
 /// Starts service `id` on `profile` in `domain`; its stderr goes to `<log_dir>/<name>.log`.
 pub fn spawn(
@@ -118,11 +105,9 @@ impl ServiceProcess {
         all[all.len().saturating_sub(lines)..].join("\n")
     }
 
-    fn signal(&self, sig: libc::c_int) {
-        // SAFETY: kill(2) on our own child's pid; harmless if it already exited.
-        unsafe {
-            libc::kill(self.child.id() as libc::pid_t, sig);
-        }
+    fn signal(&self, sig: Signal) {
+        // our own child's pid; an error only says it already exited
+        let _ = signals::send(self.child.id(), sig);
     }
 }
 
@@ -149,7 +134,7 @@ pub fn stop_all(procs: &mut [ServiceProcess], grace: Duration) -> Vec<String> {
                 "{}: did not stop in {grace:?}, sent SIGTERM",
                 p.id.name()
             ));
-            p.signal(libc::SIGTERM);
+            p.signal(Signal::Term);
         }
     }
     if wait_all(procs, Duration::from_secs(2)) {

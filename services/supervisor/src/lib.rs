@@ -5,24 +5,23 @@
 //! records every tick, stops them cleanly and reports; `batch` runs the same cores in one
 //! process without IPC; `clean` removes a domain's stale shared memory.
 //!
-//! - [`record`]: per-tick rows and the summary (max/RMS error, misses) — shared by `run` and `batch`.
+//! - [`record`]: per-tick rows and the summary (max/RMS error, misses) — crate
+//!   `polyknee-runlog`, shared by `run`, `batch` and the tools.
 //! - [`batch::run_batch`]: the five cores closed in one loop, exactly the lockstep chain.
 //! - [`graph`]: spawning, watching and stopping the service processes.
 //! - [`run::run`]: the `polyknee run` orchestration.
-//! - [`bench`]: benchmarks that print their figures.
 //! - [`rundir`]: run directories (`runs/<timestamp>-<profile>-<mode>/`) with bounded disk use.
-//! - [`replay`]: an MCAP recording back into rows; [`plot`]: PNG figures; [`sweep`]: the
-//!   frequency-response experiment; [`top`]: the live terminal view.
+//! - [`replay`]: an MCAP recording back into rows.
+//!
+//! The tools the `polyknee` binary also exposes live in crates of their own under `tools/`, so
+//! this library links no terminal UI and no plotting: `polyknee bench` (crate `polyknee-bench`),
+//! `polyknee top` (`polyknee-top`), `polyknee plot` (`polyknee-plot`), `polyknee sweep`
+//! (`polyknee-sweep`).
 #![warn(missing_docs)]
 
 pub mod batch;
-pub mod bench;
 pub mod graph;
-pub mod perf;
-pub mod plot;
-pub mod record;
+pub use polyknee_runlog as record;
 pub mod replay;
 pub mod run;
 pub mod rundir;
-pub mod sweep;
-pub mod top;

@@ -39,57 +39,22 @@ enum Cmd {
     /// Benchmarks that print their figures.
     Bench {
         #[command(subcommand)]
-        which: BenchCmd,
+        which: polyknee_bench::BenchCmd,
     },
     /// Draw a recording (run directory, .mcap or .csv) as a PNG: tracking and error (like the
     /// paper's Fig. 12), motor speed with its limit, chamber pressures.
-    Plot(polyknee_supervisor::plot::PlotArgs),
+    Plot(polyknee_plot::PlotArgs),
     /// The frequency-response experiment (the paper's Fig. 13): gain and phase per frequency,
     /// the −3 dB frequency, a table, CSV and a Bode PNG.
-    Sweep(polyknee_supervisor::sweep::SweepArgs),
+    Sweep(polyknee_sweep::SweepArgs),
     /// Live terminal view of a running graph: per topic rate, sample age, latency, misses; per
     /// service liveness, restarts, state (`--once` prints one frame as text).
-    Top(polyknee_supervisor::top::TopArgs),
+    Top(polyknee_top::TopArgs),
     /// Remove the shared memory and files a crashed run left in a domain.
     Clean {
         /// Domain (iceoryx2 prefix); default: the default profile's, or POLYKNEE_DOMAIN.
         #[arg(long)]
         domain: Option<String>,
-    },
-}
-
-#[derive(Subcommand)]
-enum BenchCmd {
-    /// Repeat each fault (kill -9 of encoder, planner, controller, motor, plant-sim; SIGSTOP of
-    /// the controller) in real time and report fault → hold, restart and recovery times.
-    Faults {
-        /// Runs per fault.
-        #[arg(long, default_value_t = 20)]
-        runs: usize,
-        /// Print JSON.
-        #[arg(long)]
-        json: bool,
-        /// Profile file (TOML); the built-in default profile when omitted.
-        #[arg(long)]
-        profile: Option<PathBuf>,
-        /// Override a profile value, e.g. `--set drive.consumer_heartbeat_ms=12` (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
-    },
-    /// Latency, jitter, memory and start-up benches of issue #6 (hop, chain, jitter, startup).
-    #[command(flatten)]
-    Perf(polyknee_supervisor::perf::PerfCmd),
-    /// EPOS4 driver ↔ simulated EPOS4 over cannelloni on 127.0.0.1: RPDO sent → TPDO received.
-    CanLoopback {
-        /// Cycle rate, Hz.
-        #[arg(long, default_value_t = 1000)]
-        rate: u64,
-        /// Duration, s.
-        #[arg(long, default_value_t = 10.0)]
-        seconds: f64,
-        /// Print JSON (latencies in µs).
-        #[arg(long)]
-        json: bool,
     },
 }
 
@@ -287,7 +252,7 @@ fn plot_rows(
     rows: &[polyknee_supervisor::record::Row],
     png: &std::path::Path,
 ) -> Result<(), String> {
-    use polyknee_supervisor::plot::{
+    use polyknee_plot::{
         DEFAULT_HEIGHT_PX, DEFAULT_WIDTH_PX, PlotData, motor_limit_rpm, render_png, titles,
     };
     let (title, subtitle) = titles(profile, rows);
@@ -365,6 +330,43 @@ fn cmd_clean(domain: Option<String>) -> Result<(), String> {
     Ok(())
 }
 
+/// `polyknee plot`: a CSV, or a recording (run directory or .mcap) read back into rows.
+fn cmd_plot(a: &polyknee_plot::PlotArgs) -> Result<(), String> {
+    let read = |p: &std::path::Path| -> Result<
+        Vec<polyknee_supervisor::record::Row>,
+        Box<dyn std::error::Error + Send + Sync>,
+    > {
+        let r = polyknee_supervisor::replay::load(p)?;
+        if r.truncated {
+            eprintln!(
+                "polyknee: {} was cut off (recorder killed?): plotting the {} rows up to its last complete chunk",
+                r.mcap.display(),
+                r.rows.len()
+            );
+        }
+        Ok(r.rows)
+    };
+    let png = polyknee_plot::plot_main(a, Some(&read)).map_err(|e| e.to_string())?;
+    println!("plot written to {}", png.display());
+    Ok(())
+}
+
+/// The graph `polyknee bench faults` injects its faults into: `profile` in real time, the
+/// services' pid files and logs in `work_dir`, no recording.
+fn bench_graph(
+    profile: &Profile,
+    work_dir: &std::path::Path,
+) -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
+    let opts = polyknee_supervisor::run::RunOptions {
+        profile: profile.clone(),
+        work_dir: work_dir.to_path_buf(),
+        progress: false,
+        record: None,
+    };
+    polyknee_supervisor::run::run(&opts)?;
+    Ok(())
+}
+
 fn main() -> ExitCode {
     polyknee_common::service::init_tracing();
     let cli = Cli::parse();
@@ -373,83 +375,22 @@ fn main() -> ExitCode {
         Some(Cmd::Run(a)) => cmd_run(&a),
         Some(Cmd::Batch(a)) => cmd_batch(&a),
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
-        Some(Cmd::Top(a)) => polyknee_supervisor::top::run_top(&a),
-        Some(Cmd::Plot(a)) => {
-            let read = |p: &std::path::Path| -> Result<Vec<polyknee_supervisor::record::Row>, String> {
-                let r = polyknee_supervisor::replay::load(p)?;
-                if r.truncated {
-                    eprintln!(
-                        "polyknee: {} was cut off (recorder killed?): plotting the {} rows up to its last complete chunk",
-                        r.mcap.display(),
-                        r.rows.len()
-                    );
-                }
-                Ok(r.rows)
-            };
-            polyknee_supervisor::plot::plot_main(&a, Some(&read)).map(|png| {
-                println!("plot written to {}", png.display());
-            })
-        }
+        Some(Cmd::Top(a)) => polyknee_top::run_top(&a),
+        Some(Cmd::Plot(a)) => cmd_plot(&a),
         Some(Cmd::Sweep(a)) => {
-            let lockstep = |p: &Profile| lockstep_rows(p);
-            polyknee_supervisor::sweep::sweep_main(&a, Some(&lockstep)).map(|_| ())
+            let batch = |p: &Profile| {
+                polyknee_supervisor::batch::run_batch(p).map_err(polyknee_sweep::RunnerError::from)
+            };
+            let lockstep = |p: &Profile| lockstep_rows(p).map_err(polyknee_sweep::RunnerError::from);
+            polyknee_sweep::sweep_main(&a, &batch, Some(&lockstep))
+                .map(|_| ())
+                .map_err(|e| e.to_string())
         }
         Some(Cmd::Arm { domain }) => cmd_arm(domain, true),
         Some(Cmd::Disarm { domain }) => cmd_arm(domain, false),
-        Some(Cmd::Bench {
-            which:
-                BenchCmd::Faults {
-                    runs,
-                    json,
-                    profile,
-                    set,
-                },
-        }) => Profile::load(profile.as_deref(), &set).map_err(|e| e.to_string()).and_then(|p| {
-            let figs = polyknee_supervisor::bench::faults(&p, runs)?;
-            if json {
-                println!("{}", serde_json::to_string(&figs).unwrap_or_default());
-            } else {
-                println!("| fault | runs | fault → hold p50 / max (ms) | last good sample → hold p50 / max (ms) | deadline (ms) | restart p50 / max (ms) | recovery p50 / max (ms) | stale files |");
-                println!("|---|---|---|---|---|---|---|---|");
-                // "p50 / max" with `digits` decimals; "—" where nothing was measured (no restart)
-                let pair = |p50: f64, max: f64, digits: usize| {
-                    if p50.is_finite() && max.is_finite() {
-                        format!("{p50:.digits$} / {max:.digits$}")
-                    } else {
-                        "—".to_string()
-                    }
-                };
-                for f in &figs {
-                    println!(
-                        "| {} | {} | {} | {} | {:.0} | {} | {} | {} |",
-                        f.fault,
-                        f.runs,
-                        pair(f.to_hold_p50_ms, f.to_hold_max_ms, 1),
-                        pair(f.last_good_to_hold_p50_ms, f.last_good_to_hold_max_ms, 1),
-                        f.deadline_ms,
-                        pair(f.restart_p50_ms, f.restart_max_ms, 0),
-                        pair(f.recovery_p50_ms, f.recovery_max_ms, 0),
-                        f.stale_files
-                    );
-                }
-            }
-            Ok(())
-        }),
-        Some(Cmd::Bench {
-            which: BenchCmd::Perf(c),
-        }) => polyknee_supervisor::perf::run(&c),
-        Some(Cmd::Bench {
-            which: BenchCmd::CanLoopback { rate, seconds, json },
-        }) => polyknee_supervisor::bench::can_loopback(rate, seconds).map(|l| {
-            if json {
-                println!("{}", serde_json::to_string(&l).unwrap_or_default());
-            } else {
-                println!(
-                    "cannelloni loopback at {rate} Hz over {seconds} s ({} cycles): RPDO sent -> TPDO received p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
-                    l.samples, l.p50_us, l.p99_us, l.p999_us, l.max_us
-                );
-            }
-        }),
+        Some(Cmd::Bench { which }) => {
+            polyknee_bench::run(&which, &bench_graph).map_err(|e| e.to_string())
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
