@@ -29,6 +29,19 @@ pub struct ChannelInfo {
     pub message_encoding: String,
     /// Messages read on this channel.
     pub message_count: u64,
+    /// The channel's metadata: on data channels [`crate::schema::TYPE_NAME_KEY`], the
+    /// message's versioned type name (absent in recordings made before it was recorded).
+    pub metadata: BTreeMap<String, String>,
+}
+
+impl ChannelInfo {
+    /// The versioned type name of the channel's messages (`polyknee::EncoderSample/v1`), if
+    /// the recording has it.
+    pub fn type_name(&self) -> Option<&str> {
+        self.metadata
+            .get(crate::schema::TYPE_NAME_KEY)
+            .map(String::as_str)
+    }
 }
 
 /// One message of a recording.
@@ -94,6 +107,7 @@ impl State {
                     schema_encoding,
                     message_encoding: c.message_encoding,
                     message_count: 0,
+                    metadata: c.metadata,
                 });
             }
             Record::Message { header, data } => {

@@ -2,7 +2,8 @@
 //!
 //! Every channel uses message encoding `json` and schema encoding `jsonschema`:
 //! - data topics: the iceoryx2 topic name (`polyknee/encoder` …), schema `polyknee.<Type>` from
-//!   schemars (see [`Recorded`]);
+//!   schemars (see [`Recorded`]); the channel's metadata `type_name` is the message's versioned
+//!   iceoryx2 type name (`polyknee::EncoderSample/v1`), so a reader can tell an older version;
 //! - `/timing/<service>/<topic>`: the timing a service reports for one of its inputs in its
 //!   heartbeat ([`InputTiming`]);
 //! - `/timing/recorder/<topic>`: the recorder's own receive age of every sample ([`ReceiveAge`]);
@@ -35,6 +36,9 @@ pub const INPUT_TIMING_SCHEMA_NAME: &str = "polyknee.InputTiming";
 pub const RECEIVE_AGE_SCHEMA_NAME: &str = "polyknee.ReceiveAge";
 /// Name of the MCAP metadata record with the run's profile, mode, rate and clock offset.
 pub const METADATA_NAME: &str = "polyknee";
+/// Key of a data channel's metadata entry with the message's versioned type name
+/// (`polyknee::EncoderSample/v1`; absent in recordings made before it was recorded).
+pub const TYPE_NAME_KEY: &str = "type_name";
 
 /// A sample type recorded on the channel named after its iceoryx2 topic.
 pub trait Recorded: Serialize + JsonSchema + HasHeader {
@@ -42,6 +46,9 @@ pub trait Recorded: Serialize + JsonSchema + HasHeader {
     const TOPIC: &'static str;
     /// Schema name: `polyknee.<Type>`.
     const SCHEMA_NAME: &'static str;
+    /// The versioned iceoryx2 type name (`polyknee::EncoderSample/v1`), recorded as the
+    /// channel's [`TYPE_NAME_KEY`] metadata.
+    fn type_name() -> &'static str;
 }
 
 macro_rules! recorded {
@@ -49,6 +56,11 @@ macro_rules! recorded {
         impl Recorded for $t {
             const TOPIC: &'static str = $topic.name;
             const SCHEMA_NAME: &'static str = $name;
+            fn type_name() -> &'static str {
+                // SAFETY: reading the name has no precondition (`unsafe` is on implementing
+                // it: the name must identify the layout, which msg.rs's `type_name` does)
+                unsafe { <$t as iceoryx2::prelude::ZeroCopySend>::type_name() }
+            }
         }
     )*};
 }

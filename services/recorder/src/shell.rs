@@ -134,7 +134,7 @@ impl Taps {
         data(&self.reference, rec, |_, _| {})?;
         let clock = &mut p.encoder_clock;
         data(&self.encoder, rec, |s, now| {
-            clock.on_sample(s.header.stamp_ns, now)
+            clock.on_sample(s.header.stamp_ns, now);
         })?;
         data(&self.plant, rec, |_, _| {})?;
         // heartbeats of several publishers: write them in stamp order

@@ -135,7 +135,14 @@ impl McapRecorder {
     }
 
     fn add_recorded<T: Recorded>(&mut self) -> Result<usize, RecorderError> {
-        self.channel(T::TOPIC, T::SCHEMA_NAME, schema::json_schema::<T>)
+        if let Some(&i) = self.by_topic.get(T::TOPIC) {
+            return Ok(i);
+        }
+        let meta = BTreeMap::from([(
+            schema::TYPE_NAME_KEY.to_string(),
+            T::type_name().to_string(),
+        )]);
+        self.channel_with(T::TOPIC, T::SCHEMA_NAME, schema::json_schema::<T>, &meta)
     }
 
     /// The channel of `topic`, added with its schema on first use.
@@ -144,6 +151,17 @@ impl McapRecorder {
         topic: &str,
         schema_name: &str,
         schema_data: impl FnOnce() -> Vec<u8>,
+    ) -> Result<usize, RecorderError> {
+        self.channel_with(topic, schema_name, schema_data, &BTreeMap::new())
+    }
+
+    /// [`Self::channel`] with the channel's `metadata` (used when it is added).
+    fn channel_with(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_data: impl FnOnce() -> Vec<u8>,
+        metadata: &BTreeMap<String, String>,
     ) -> Result<usize, RecorderError> {
         if let Some(&i) = self.by_topic.get(topic) {
             return Ok(i);
@@ -155,7 +173,7 @@ impl McapRecorder {
             .map_err(|e| write_err(&self.path, e))?;
         let id = self
             .mcap
-            .add_channel(schema_id, topic, schema::MESSAGE_ENCODING, &BTreeMap::new())
+            .add_channel(schema_id, topic, schema::MESSAGE_ENCODING, metadata)
             .map_err(|e| write_err(&self.path, e))?;
         self.open_chunk_bytes += (data.len() + 2 * topic.len() + 64) as u64;
         self.channels.push(Channel {

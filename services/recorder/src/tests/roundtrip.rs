@@ -32,12 +32,18 @@ fn every_channel_comes_back_with_its_schema_counts_and_values() {
             .channel(topic)
             .unwrap_or_else(|| panic!("no channel {topic}"));
         assert_eq!(c.schema_name, schema);
+        let version = c.type_name().unwrap_or_default();
+        assert!(
+            version.starts_with(&schema.replace('.', "::")) && version.contains("/v"),
+            "{topic}: type name `{version}`"
+        );
         assert_eq!(
             (c.schema_encoding.as_str(), c.message_encoding.as_str()),
             ("jsonschema", "json")
         );
     }
     assert_eq!(rec.channel("/events").unwrap().schema_name, "foxglove.Log");
+    assert_eq!(rec.channel("/events").unwrap().type_name(), None);
     assert_eq!(
         rec.channel("/timing/planner/polyknee/encoder")
             .unwrap()
