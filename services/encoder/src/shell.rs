@@ -88,14 +88,7 @@ fn open_backend(p: &polyknee_common::profile::Profile) -> Result<Source, Service
             SpiLink::Virtual => {
                 let spi = VirtualSpi::from_config(&e.amt203)
                     .map_err(|err| ServiceError::Model(err.to_string()))?;
-                let b = Amt203Backend::new(
-                    spi,
-                    NoDelay,
-                    &e.amt203,
-                    e.max_speed_deg_s,
-                    p.run.period_s(),
-                )
-                .map_err(ServiceError::Model)?;
+                let b = Amt203Backend::new(spi, NoDelay, &e.amt203);
                 Ok(Source::Device(Box::new(b)))
             }
             SpiLink::Spidev => open_spidev(p),
@@ -110,14 +103,7 @@ fn open_spidev(p: &polyknee_common::profile::Profile) -> Result<Source, ServiceE
     let e = &p.encoder;
     let spi = crate::amt203::open_spidev(&e.amt203)
         .map_err(|err| ServiceError::Model(err.to_string()))?;
-    let b = Amt203Backend::new(
-        spi,
-        StdDelay,
-        &e.amt203,
-        e.max_speed_deg_s,
-        p.run.period_s(),
-    )
-    .map_err(ServiceError::Model)?;
+    let b = Amt203Backend::new(spi, StdDelay, &e.amt203);
     Ok(Source::Device(Box::new(b)))
 }
 
@@ -242,6 +228,14 @@ fn real_time(
     let period = ctx.profile.run.period_ns();
     let mut tick = now_ns().saturating_sub(start.start_ns) / period;
     let mut plant_clock = plant_clock(ctx);
+    // with plant-sim in the graph its state is due from a period after the start
+    if ctx.profile.services.plant_sim {
+        plant_clock.arm(
+            polyknee_common::timing::start_of(start),
+            now_ns().max(start.start_ns + period),
+        );
+    }
+    let mut overruns = 0u64;
     let mut truth = None;
     let wait = ctx
         .profile
@@ -255,9 +249,15 @@ fn real_time(
         polyknee_common::rt::sleep_until(wait, due);
         let now = now_ns();
         if now > due + period {
-            // overran a whole period: count the missed samples and realign
+            // overran a whole period: skip the missed samples and realign (the readers count
+            // the deadlines that pass without a sample; the overruns are logged)
             let late = (now - due) / period;
-            ctx.counters.deadline_misses += late;
+            overruns += late;
+            if overruns.is_power_of_two() || late > 1 {
+                tracing::warn!(
+                    "encoder: clock overran {late} period(s) at tick {tick} ({overruns} so far)"
+                );
+            }
             tick += late;
         }
         plant.drain_timed(&mut plant_clock, |s| truth = Some(s.encoder_deg))?;
@@ -266,7 +266,9 @@ fn real_time(
         } else if !plant_clock.fresh(now_ns()) {
             backend.clear_truth();
         }
+        plant_clock.check(now_ns());
         ctx.counters.inputs[0] = plant_clock.health();
+        ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
         let out = sample(tick, core, backend, &mut faults, ctx);
         publisher.publish(out)?;
         ctx.counters.published += 1;
