@@ -3,7 +3,7 @@
 
 use embedded_hal::delay::DelayNs;
 use embedded_hal::spi::SpiDevice;
-use polyknee_common::amt203::{Amt203Config, Plausibility};
+use polyknee_common::amt203::Amt203Config;
 
 use crate::amt203::Amt203;
 
@@ -16,16 +16,6 @@ pub enum EncoderReadError {
     /// The AMT203 gave no valid reading (bus or protocol error, after the driver's retries).
     #[error("{0}")]
     Device(String),
-    /// The reading jumped further than the linkage can move in one period.
-    #[error(
-        "implausible step of {step_counts} counts (at most {allowed_counts} allowed): rejected"
-    )]
-    Implausible {
-        /// Step from the last accepted reading, counts.
-        step_counts: i32,
-        /// Largest step allowed, counts.
-        allowed_counts: i32,
-    },
 }
 
 /// A source of absolute encoder counts.
@@ -97,35 +87,26 @@ impl EncoderBackend for SimEncoder {
 }
 
 /// The AMT203-V through its driver on any SPI link (spidev, the virtual link to plant-sim, or
-/// the in-process simulated device), with the plausibility filter.
+/// the in-process simulated device). Its readings go to the encoder core unfiltered: the core's
+/// one plausibility filter judges every encoder path alike (a spike is `IMPLAUSIBLE` there).
 pub struct Amt203Backend<SPI, D> {
     driver: Amt203<SPI, D>,
-    plausibility: Plausibility,
 }
 
 impl<SPI: SpiDevice, D: DelayNs> Amt203Backend<SPI, D>
 where
     SPI::Error: std::fmt::Display,
 {
-    /// A backend over `spi`; `max_speed_deg_s` and `period_s` set the plausibility limit.
-    pub fn new(
-        spi: SPI,
-        delay: D,
-        cfg: &Amt203Config,
-        max_speed_deg_s: f64,
-        period_s: f64,
-    ) -> Result<Self, String> {
-        let plausibility = Plausibility::from_speed(max_speed_deg_s, period_s)
-            .map_err(|e| format!("encoder.max_speed_deg_s: {e}"))?;
-        Ok(Self {
+    /// A backend over `spi`.
+    pub fn new(spi: SPI, delay: D, cfg: &Amt203Config) -> Self {
+        Self {
             driver: Amt203::new(spi, delay, cfg),
-            plausibility,
-        })
+        }
     }
 
-    /// Readings rejected as implausible so far.
-    pub fn rejected(&self) -> u64 {
-        self.plausibility.rejected()
+    /// The driver (e.g. to reach a simulated device in a test).
+    pub fn driver_mut(&mut self) -> &mut Amt203<SPI, D> {
+        &mut self.driver
     }
 }
 
@@ -134,20 +115,10 @@ where
     SPI::Error: std::fmt::Display,
 {
     fn read_counts(&mut self) -> Result<u32, EncoderReadError> {
-        let counts = match self.driver.read_position() {
-            Ok(c) => c,
-            Err(e) => {
-                self.plausibility.missed();
-                return Err(EncoderReadError::Device(e.to_string()));
-            }
-        };
-        match self.plausibility.check(counts) {
-            Ok(c) => Ok(u32::from(c.get())),
-            Err(e) => Err(EncoderReadError::Implausible {
-                step_counts: i32::from(e.step_counts),
-                allowed_counts: e.allowed_counts as i32,
-            }),
-        }
+        self.driver
+            .read_position()
+            .map(|c| u32::from(c.get()))
+            .map_err(|e| EncoderReadError::Device(e.to_string()))
     }
 }
 

@@ -1,5 +1,6 @@
 //! Counts → encoder angle → knee angle (eq. 1–7) → rod length (eq. 10). No I/O.
 
+use polyknee_common::amt203::{Plausibility, PlausibilityLimitError};
 use polyknee_common::kinematics::{FourBar, KinematicsError, rod_mm_from_knee_deg};
 use polyknee_common::msg::{EncoderSample, Header, encoder_status};
 use polyknee_common::profile::Profile;
@@ -10,40 +11,39 @@ pub struct EncoderCore {
     fourbar: FourBar,
     counts_per_turn: u32,
     last: Option<EncoderSample>,
-    max_step_counts: f64,
-    last_good_counts: Option<u32>,
-    periods_since_good: u32,
+    /// The one plausibility filter of every encoder path (model level, AMT203 over SPI).
+    plausibility: Plausibility,
     /// Readings rejected as implausible (a jump larger than the linkage can move).
     pub implausible: u64,
 }
 
+/// Why the encoder core could not be built from a profile.
+#[derive(Debug, thiserror::Error)]
+pub enum EncoderCoreError {
+    /// The linkage of `[kinematics]` does not close.
+    #[error(transparent)]
+    Kinematics(#[from] KinematicsError),
+    /// `encoder.max_speed_deg_s`, `run.rate_hz` and `encoder.counts_per_turn` give no limit.
+    #[error("encoder.max_speed_deg_s: {0}")]
+    Plausibility(#[from] PlausibilityLimitError),
+}
+
 impl EncoderCore {
-    /// Builds the converter from the profile's linkage and encoder resolution.
-    pub fn new(profile: &Profile) -> Result<Self, KinematicsError> {
-        let cpt = profile.encoder.counts_per_turn as f64;
-        let per_period_deg = profile.encoder.max_speed_deg_s * profile.run.period_s();
+    /// Builds the converter from the profile's linkage and encoder resolution; the
+    /// plausibility limit comes from `encoder.max_speed_deg_s` over one control period.
+    pub fn new(profile: &Profile) -> Result<Self, EncoderCoreError> {
+        let counts_per_turn = profile.encoder.counts_per_turn as u32;
         Ok(Self {
             fourbar: FourBar::new(&profile.kinematics)?,
-            counts_per_turn: profile.encoder.counts_per_turn as u32,
+            counts_per_turn,
             last: None,
-            max_step_counts: (per_period_deg / 360.0 * cpt).ceil() + 1.0,
-            last_good_counts: None,
-            periods_since_good: 0,
+            plausibility: Plausibility::from_speed_and_resolution(
+                profile.encoder.max_speed_deg_s,
+                profile.run.period_s(),
+                counts_per_turn,
+            )?,
             implausible: 0,
         })
-    }
-
-    /// True if `counts` is a step no larger than the linkage can move since the last good one.
-    fn plausible(&mut self, counts: u32) -> bool {
-        let Some(prev) = self.last_good_counts else {
-            return true;
-        };
-        let cpt = i64::from(self.counts_per_turn);
-        let mut d = (i64::from(counts) - i64::from(prev)).rem_euclid(cpt);
-        if d > cpt / 2 {
-            d -= cpt;
-        }
-        (d.abs() as f64) <= self.max_step_counts * f64::from(self.periods_since_good.max(1))
     }
 
     /// Encoder angle at the centre of the count's bin, degrees.
@@ -62,10 +62,11 @@ impl EncoderCore {
             let mut s = self.last.unwrap_or_default();
             s.header = header;
             s.status |= encoder_status::NO_READING;
+            // the shaft may move while no reading comes: the next limit widens
+            self.plausibility.missed();
             return s;
         };
-        self.periods_since_good += 1;
-        if !self.plausible(counts) {
+        if self.plausibility.judge(counts).is_err() {
             self.implausible += 1;
             let mut s = self.last.unwrap_or_default();
             s.header = header;
@@ -85,8 +86,7 @@ impl EncoderCore {
                     rod_mm: rod_mm_from_knee_deg(knee_deg),
                 };
                 self.last = Some(s);
-                self.last_good_counts = Some(counts);
-                self.periods_since_good = 0;
+                self.plausibility.accept(counts);
                 s
             }
             Err(_) => {

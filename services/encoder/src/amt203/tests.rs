@@ -269,3 +269,41 @@ proptest! {
 
 #[path = "udp_tests.rs"]
 mod udp_tests;
+
+/// One plausibility filter: the same spike reads `IMPLAUSIBLE` (never `NO_READING`) whether
+/// it comes from the model-level encoder or from the AMT203 over its SPI driver.
+#[test]
+fn a_spike_is_flagged_alike_through_the_model_and_the_amt203_paths() {
+    use crate::backend::{Amt203Backend, EncoderBackend};
+    use crate::core::EncoderCore;
+    use polyknee_common::kinematics::FourBar;
+    use polyknee_common::msg::encoder_status;
+    use polyknee_common::profile::Profile;
+    let p = Profile::default();
+    let fb = FourBar::new(&p.kinematics).unwrap();
+    let good_deg = fb.encoder_deg_from_knee_deg(30.0).unwrap();
+    let spike_deg = good_deg + 90.0; // a quarter turn in one period
+    let mut amt = Amt203Backend::new(
+        SimSpi::new(Amt203Device::new(&Amt203DeviceConfig::default())),
+        NoDelay,
+        &Amt203Config::default(),
+    );
+    let mut via_spi = EncoderCore::new(&p).unwrap();
+    let mut via_model = EncoderCore::new(&p).unwrap();
+    for (tick, deg) in [(0, good_deg), (1, spike_deg), (2, good_deg)] {
+        amt.driver_mut().spi_mut().device_mut().set_angle_deg(deg);
+        let counts = amt.read_counts().unwrap();
+        let model_counts = Counts::from_deg(deg).unwrap().get() as u32;
+        assert_eq!(counts, model_counts, "both paths read the same counts");
+        let a = via_spi.convert(tick, Some(counts));
+        let b = via_model.convert(tick, Some(model_counts));
+        assert_eq!(a.status, b.status, "tick {tick}");
+        let want = if tick == 1 {
+            encoder_status::IMPLAUSIBLE
+        } else {
+            encoder_status::OK
+        };
+        assert_eq!(a.status, want, "tick {tick}");
+    }
+    assert_eq!((via_spi.implausible, via_model.implausible), (1, 1));
+}
