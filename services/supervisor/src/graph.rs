@@ -105,6 +105,17 @@ impl ServiceProcess {
         all[all.len().saturating_sub(lines)..].join("\n")
     }
 
+    /// SIGTERM: the service stops as on Ctrl-C (a hold first).
+    pub fn terminate(&self) {
+        self.signal(Signal::Term);
+    }
+
+    /// SIGKILL, then reap the process.
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
     fn signal(&self, sig: Signal) {
         // our own child's pid; an error only says it already exited
         let _ = signals::send(self.child.id(), sig);
@@ -134,7 +145,7 @@ pub fn stop_all(procs: &mut [ServiceProcess], grace: Duration) -> Vec<String> {
                 "{}: did not stop in {grace:?}, sent SIGTERM",
                 p.id.name()
             ));
-            p.signal(Signal::Term);
+            p.terminate();
         }
     }
     if wait_all(procs, Duration::from_secs(2)) {
@@ -143,8 +154,7 @@ pub fn stop_all(procs: &mut [ServiceProcess], grace: Duration) -> Vec<String> {
     for p in procs.iter_mut() {
         if p.exited().is_none() {
             notes.push(format!("{}: killed", p.id.name()));
-            let _ = p.child.kill();
-            let _ = p.child.wait();
+            p.kill();
         }
     }
     notes

@@ -9,7 +9,8 @@
 //!   `polyknee-runlog`, shared by `run`, `batch` and the tools.
 //! - [`batch::run_batch`]: the five cores closed in one loop, exactly the lockstep chain.
 //! - [`graph`]: spawning, watching and stopping the service processes.
-//! - [`run::run`]: the `polyknee run` orchestration.
+//! - [`run::run`]: the `polyknee run` orchestration (the shell); [`supervise`]: its decisions,
+//!   an I/O-free state machine.
 //! - [`rundir`]: run directories (`runs/<timestamp>-<profile>-<mode>/`) with bounded disk use.
 //! - [`replay`]: an MCAP recording back into rows.
 //!
@@ -25,3 +26,4 @@ pub use polyknee_runlog as record;
 pub mod replay;
 pub mod run;
 pub mod rundir;
+pub mod supervise;

@@ -76,6 +76,10 @@ struct RunArgs {
     /// (repeatable; never active unless asked).
     #[arg(long = "inject", value_name = "SERVICE:KIND@SECONDS")]
     inject: Vec<String>,
+    /// Allow `--inject` (or the profile's `inject.faults`) on a profile with hardware backends
+    /// (an EPOS4 on SocketCAN, an AMT203-V on spidev): refused without it.
+    #[arg(long)]
+    allow_inject_on_hardware: bool,
     /// Write the summary as JSON.
     #[arg(long)]
     summary: Option<PathBuf>,
@@ -145,6 +149,8 @@ fn outputs(
 
 fn cmd_run(args: &RunArgs) -> Result<(), String> {
     let profile = load(args)?;
+    polyknee_supervisor::supervise::inject_guard::check(&profile, args.allow_inject_on_hardware)
+        .map_err(|e| e.to_string())?;
     if let Some(d) = &args.domain {
         // the command line wins over the environment
         // SAFETY: single-threaded at this point; no other thread reads the environment.

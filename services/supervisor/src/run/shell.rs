@@ -1,0 +1,366 @@
+//! The shell of `polyknee run`: the supervisor's ports, the service processes and the clock.
+//! It moves samples, reads the clock and does what the core says; every decision is
+//! [`SupervisorCore`]'s.
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Duration;
+
+use iceoryx2::prelude::{Node, ipc as iox};
+use polyknee_common::clock::now_ns;
+use polyknee_common::ipc::{self, Domain, Pub, Sub};
+use polyknee_common::msg::{
+    ArmRequest, ControllerStatus, EncoderSample, EventLog, Health, MotorState, PlantState,
+    ReferenceSample, RunControl, ServiceId, event_level,
+};
+use polyknee_common::topics;
+
+use super::join::Recorder;
+use super::{RunOptions, spawn};
+use crate::graph::ServiceProcess;
+use crate::record::{Row, Summary};
+use crate::supervise::{Action, Event, Failure, Phase, SupervisorCore};
+
+fn ipc_err(e: ipc::IpcError) -> String {
+    e.to_string()
+}
+
+/// The supervisor's subscribers of the recorded topics and of the heartbeats.
+struct Taps {
+    enc: Sub<EncoderSample>,
+    reference: Sub<ReferenceSample>,
+    status: Sub<ControllerStatus>,
+    motor: Sub<MotorState>,
+    plant: Sub<PlantState>,
+    health: Sub<Health>,
+}
+
+impl Taps {
+    fn open(domain: &Domain, node: &Node<iox::Service>) -> Result<Self, String> {
+        let buf = topics::RECORDER_BUFFER;
+        Ok(Self {
+            enc: domain
+                .subscriber(node, &topics::ENCODER, buf)
+                .map_err(ipc_err)?,
+            reference: domain
+                .subscriber(node, &topics::REFERENCE, buf)
+                .map_err(ipc_err)?,
+            status: domain
+                .subscriber(node, &topics::CONTROLLER_STATUS, buf)
+                .map_err(ipc_err)?,
+            motor: domain
+                .subscriber(node, &topics::MOTOR_STATE, buf)
+                .map_err(ipc_err)?,
+            plant: domain
+                .subscriber(node, &topics::PLANT_STATE, buf)
+                .map_err(ipc_err)?,
+            health: domain
+                .subscriber(node, &topics::HEALTH, 256)
+                .map_err(ipc_err)?,
+        })
+    }
+
+    /// Takes every waiting sample into `rec` and every heartbeat into `health`.
+    fn drain(&self, rec: &mut Recorder, health: &mut Vec<Health>) -> Result<(), String> {
+        // order matters for lockstep: the chain publishes plant k → encoder k → reference k →
+        // status k → motor k (→ plant k+1). Draining from the last stage back to the first means
+        // that once motor k has been taken, every earlier stage's tick k was already published
+        // and is taken by the drains that follow (the reverse order races: the whole chain can
+        // complete a tick between draining the plant and draining the motor)
+        self.motor
+            .drain(|s| {
+                rec.motor.insert(s.header.tick, s);
+            })
+            .map_err(ipc_err)?;
+        self.status
+            .drain(|s| {
+                rec.status.insert(s.header.tick, s);
+            })
+            .map_err(ipc_err)?;
+        self.reference
+            .drain(|s| {
+                rec.reference.insert(s.header.tick, s);
+            })
+            .map_err(ipc_err)?;
+        self.enc
+            .drain(|s| {
+                rec.enc.insert(s.header.tick, s);
+            })
+            .map_err(ipc_err)?;
+        self.plant
+            .drain(|s| {
+                rec.plant.insert(s.header.tick, s);
+            })
+            .map_err(ipc_err)?;
+        self.health.drain(|h| health.push(h)).map_err(ipc_err)?;
+        Ok(())
+    }
+}
+
+/// The supervisor's side of one run: ports, the joined rows, what was reported to the core.
+pub(super) struct Shell<'a> {
+    opts: &'a RunOptions,
+    domain: &'a Domain,
+    resolved: &'a Path,
+    taps: Taps,
+    arm: Sub<ArmRequest>,
+    run_ctl: Pub<RunControl>,
+    event_pub: Pub<EventLog>,
+    events_sent: usize,
+    rec: Recorder,
+    /// Services whose current process's exit the core was told of.
+    reported: Vec<ServiceId>,
+    last_progress_ns: u64,
+    // dropped last: the ports above belong to it
+    _node: Node<iox::Service>,
+}
+
+impl<'a> Shell<'a> {
+    /// Opens the supervisor's node and ports in `domain`.
+    pub(super) fn open(
+        opts: &'a RunOptions,
+        domain: &'a Domain,
+        resolved: &'a Path,
+    ) -> Result<Self, String> {
+        let node = domain.node("polyknee-supervisor").map_err(ipc_err)?;
+        Ok(Self {
+            opts,
+            domain,
+            resolved,
+            taps: Taps::open(domain, &node)?,
+            arm: domain
+                .subscriber(&node, &topics::ARM, 16)
+                .map_err(ipc_err)?,
+            run_ctl: domain
+                .publisher(&node, &topics::RUN_CONTROL)
+                .map_err(ipc_err)?,
+            event_pub: domain.publisher(&node, &topics::EVENTS).map_err(ipc_err)?,
+            events_sent: 0,
+            rec: Recorder::new(opts.profile.run.period_s()),
+            reported: Vec::new(),
+            last_progress_ns: 0,
+            _node: node,
+        })
+    }
+
+    /// Does what the core asks, in order, until it asks nothing more; `true` once the stop
+    /// sequence is over ([`Action::Finish`]).
+    pub(super) fn act(
+        &mut self,
+        core: &mut SupervisorCore,
+        procs: &mut Vec<ServiceProcess>,
+        events: &mut Vec<String>,
+    ) -> Result<bool, String> {
+        let mut finished = false;
+        while let Some(action) = core.poll_action() {
+            match action {
+                Action::Spawn { id, instance } => {
+                    let pid = self.spawn(id, instance, procs)?;
+                    core.handle_event(now_ns(), Event::Spawned { id, pid });
+                }
+                Action::Send(rc) => self.run_ctl.publish(rc).map_err(ipc_err)?,
+                Action::CleanDeadNodes { after } => {
+                    let n = self.domain.cleanup_dead_nodes().len();
+                    events.push(format!(
+                        "cleaned {n} dead node(s) after {} died",
+                        after.name()
+                    ));
+                }
+                Action::Log(line) => events.push(line),
+                Action::Warn(line) => tracing::warn!("{line}"),
+                Action::Terminate(id) => {
+                    if let Some(p) = procs.iter().find(|p| p.id == id) {
+                        p.terminate();
+                    }
+                }
+                Action::Kill(id) => {
+                    if let Some(p) = procs.iter_mut().find(|p| p.id == id) {
+                        p.kill();
+                    }
+                }
+                Action::Finish => finished = true,
+                Action::Fail(f) => return Err(self.failure(&f, procs)),
+            }
+        }
+        self.publish_events(events);
+        Ok(finished)
+    }
+
+    /// Starts `instance` of `id` (replacing its dead predecessor); returns the pid.
+    fn spawn(
+        &mut self,
+        id: ServiceId,
+        instance: u64,
+        procs: &mut Vec<ServiceProcess>,
+    ) -> Result<u32, String> {
+        // a new plant-sim resumes the leg where the dead one left it
+        let env: Vec<(&str, String)> = match self.rec.last_plant() {
+            Some(st) if id == ServiceId::PlantSim && instance > 0 => vec![(
+                polyknee_plant_sim::shell::RESUME_ROD_ENV,
+                st.rod_mm.to_string(),
+            )],
+            _ => Vec::new(),
+        };
+        let p = spawn(
+            id,
+            self.opts,
+            self.resolved,
+            self.domain,
+            instance as usize,
+            &env,
+        )?;
+        let pid = p.child.id();
+        match procs.iter_mut().find(|q| q.id == id) {
+            Some(slot) => *slot = p,
+            None => procs.push(p),
+        }
+        self.reported.retain(|r| *r != id);
+        Ok(pid)
+    }
+
+    /// The error message of `f`, with the end of the service's log.
+    fn failure(&self, f: &Failure, procs: &[ServiceProcess]) -> String {
+        let proc = f.service().and_then(|id| procs.iter().find(|p| p.id == id));
+        match (f, proc) {
+            (Failure::StartupTimeout { .. }, _) => {
+                format!("{f}; see `{}`", self.opts.work_dir.display())
+            }
+            (Failure::Interrupted, _) | (_, None) => f.to_string(),
+            (_, Some(p)) => format!(
+                "{f}; its log `{}` ends with:\n{}",
+                p.log.display(),
+                p.log_tail(8)
+            ),
+        }
+    }
+
+    /// The event log goes to the recorder too.
+    fn publish_events(&mut self, events: &[String]) {
+        for line in events.iter().skip(self.events_sent) {
+            let level = if line.starts_with("WARNING") {
+                event_level::WARNING
+            } else {
+                event_level::INFO
+            };
+            let _ = self.event_pub.publish(EventLog::new(level, line));
+        }
+        self.events_sent = self.events_sent.max(events.len());
+    }
+
+    /// One pass: waits for the core's pass period, then feeds it what arrived, the time, a
+    /// Ctrl-C and the processes that ended.
+    pub(super) fn pass(
+        &mut self,
+        core: &mut SupervisorCore,
+        procs: &mut [ServiceProcess],
+    ) -> Result<(), String> {
+        let mut wait_ns = core.poll_interval_ns();
+        if let Some(due) = core.poll_timeout() {
+            wait_ns = wait_ns.min(due.saturating_sub(now_ns()));
+        }
+        std::thread::sleep(Duration::from_nanos(wait_ns));
+        let mut health = Vec::new();
+        self.taps.drain(&mut self.rec, &mut health)?;
+        let now = now_ns();
+        for h in health {
+            core.handle_event(now, Event::Health(h));
+        }
+        self.arm
+            .drain(|r| core.handle_event(now, Event::ArmRequest(r.arm == 1)))
+            .map_err(ipc_err)?;
+        if core.phase() == Phase::Running {
+            self.join_rows();
+            let (next_tick, t_s) = (self.rec.next_tick, self.rec.last_t_s());
+            core.handle_event(now, Event::Progress { next_tick, t_s });
+        }
+        core.handle_timeout(now);
+        if polyknee_common::signals::stop_requested() {
+            core.handle_event(now, Event::StopRequested);
+        }
+        for p in procs.iter_mut() {
+            if self.reported.contains(&p.id) {
+                continue;
+            }
+            if let Some((status, success)) = p.exit_status() {
+                self.reported.push(p.id);
+                let id = p.id;
+                core.handle_event(
+                    now,
+                    Event::Exited {
+                        id,
+                        status,
+                        success,
+                    },
+                );
+            }
+        }
+        self.print_progress(core);
+        Ok(())
+    }
+
+    /// Joins the complete ticks into rows: in lockstep tick k is complete once the motor (last
+    /// in the chain) has answered it; in real time, 5 ticks after the newest encoder sample.
+    fn join_rows(&mut self) {
+        let rec = &mut self.rec;
+        if self.opts.profile.run.lockstep {
+            if let Some((&k, _)) = rec.motor.iter().next_back() {
+                rec.finalize(k.min(self.opts.profile.run.end_tick()));
+            }
+        } else if let Some((&k, _)) = rec.enc.iter().next_back() {
+            rec.finalize(k.saturating_sub(5));
+        }
+    }
+
+    fn print_progress(&mut self, core: &SupervisorCore) {
+        let (Some(started), Phase::Running) = (core.run_started_ns(), core.phase()) else {
+            return;
+        };
+        let now = now_ns();
+        if !self.opts.progress || now.saturating_sub(self.last_progress_ns) <= 250_000_000 {
+            return;
+        }
+        self.last_progress_ns = now;
+        let t = self.rec.last_t_s();
+        let err = self.rec.rows.last().map_or(0.0, |r| r.error_deg);
+        eprint!(
+            "\r  t = {t:7.2} s / {:.1} s   knee error {err:+.3} deg   wall {:.1} s   ",
+            self.opts.profile.run.duration_s,
+            now.saturating_sub(started) as f64 * 1e-9
+        );
+        let _ = std::io::stderr().flush();
+    }
+
+    /// After the stop sequence: the last samples and heartbeats, the rows and the summary.
+    pub(super) fn summary(
+        mut self,
+        core: &mut SupervisorCore,
+        events: &mut Vec<String>,
+    ) -> (Vec<Row>, Summary) {
+        let profile = &self.opts.profile;
+        if self.opts.progress {
+            eprintln!();
+        }
+        let mut health = Vec::new();
+        let _ = self.taps.drain(&mut self.rec, &mut health);
+        let now = now_ns();
+        for h in health {
+            core.handle_event(now, Event::Health(h));
+        }
+        if !profile.run.lockstep {
+            let last = self.rec.enc.keys().next_back().copied().unwrap_or(0);
+            self.rec.finalize(last);
+        }
+        let done = core.finished(self.rec.last_motor().as_ref());
+        events.extend(done.log);
+        let mut rows = std::mem::take(&mut self.rec.rows);
+        if !profile.run.lockstep {
+            let limit = profile.run.duration_s + 1e-9;
+            rows.retain(|r| r.t_s <= limit);
+        }
+        let summary = Summary::new(profile, &rows, done.facts);
+        if core.interrupted() {
+            events.push(format!("recorded {} rows before the interrupt", rows.len()));
+        }
+        (rows, summary)
+    }
+}
