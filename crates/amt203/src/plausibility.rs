@@ -83,7 +83,10 @@ impl Plausibility {
     /// counts per sample period (at least 1, at most 2047: beyond half a turn any reading would
     /// pass).
     pub fn new(max_step_counts_per_sample: u16) -> Self {
-        Self::with_resolution(u32::from(max_step_counts_per_sample), u32::from(COUNTS_PER_TURN))
+        Self::with_resolution(
+            u32::from(max_step_counts_per_sample),
+            u32::from(COUNTS_PER_TURN),
+        )
     }
 
     /// A filter for an encoder of `counts_per_turn` (at least 4) allowing
@@ -108,11 +111,7 @@ impl Plausibility {
         max_speed_deg_per_s: f64,
         period_s: f64,
     ) -> Result<Self, PlausibilityLimitError> {
-        Self::from_speed_and_resolution(
-            max_speed_deg_per_s,
-            period_s,
-            u32::from(COUNTS_PER_TURN),
-        )
+        Self::from_speed_and_resolution(max_speed_deg_per_s, period_s, u32::from(COUNTS_PER_TURN))
     }
 
     /// The limit from the fastest physical shaft speed, deg/s, the sample period, s, and the
@@ -282,7 +281,10 @@ mod tests {
         assert_eq!(p.judge((1 << 20) - 3000), Ok(()));
         // judged but not accepted: the reference stays at 1000, two periods now
         let e = p.judge(1_000 + 9_000).unwrap_err();
-        assert_eq!((e.step_counts, e.allowed_counts, e.periods), (9_000, 4196 * 2, 2));
+        assert_eq!(
+            (e.step_counts, e.allowed_counts, e.periods),
+            (9_000, 4196 * 2, 2)
+        );
         assert_eq!(p.rejected(), 1);
         assert!(Plausibility::from_speed_and_resolution(720.0, 0.002, 2).is_err());
     }
