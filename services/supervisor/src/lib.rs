@@ -13,6 +13,8 @@
 //!   an I/O-free state machine.
 //! - [`rundir`]: run directories (`runs/<timestamp>-<profile>-<mode>/`) with bounded disk use.
 //! - [`replay`]: an MCAP recording back into rows.
+//! - [`regress`]: `polyknee replay`, one service's core fed a recording's inputs, its outputs
+//!   compared tick by tick with the recorded ones.
 //!
 //! The tools the `polyknee` binary also exposes live in crates of their own under `tools/`, so
 //! this library links no terminal UI and no plotting: `polyknee bench` (crate `polyknee-bench`),
@@ -23,6 +25,7 @@
 pub mod batch;
 pub mod graph;
 pub use polyknee_runlog as record;
+pub mod regress;
 pub mod replay;
 pub mod run;
 pub mod rundir;

@@ -50,6 +50,10 @@ enum Cmd {
     /// Live terminal view of a running graph: per topic rate, sample age, latency, misses; per
     /// service liveness, restarts, state (`--once` prints one frame as text).
     Top(polyknee_top::TopArgs),
+    /// Replay regression: feed one service's core the inputs recorded in a run directory,
+    /// tick by tick, and compare its outputs with the recorded ones (exit 0: nothing differs,
+    /// 1: something does, 2: bad input).
+    Replay(polyknee_supervisor::regress::ReplayArgs),
     /// Remove the shared memory and files a crashed run left in a domain.
     Clean {
         /// Domain (iceoryx2 prefix); default: the default profile's, or POLYKNEE_DOMAIN.
@@ -381,6 +385,8 @@ fn main() -> ExitCode {
         Some(Cmd::Run(a)) => cmd_run(&a),
         Some(Cmd::Batch(a)) => cmd_batch(&a),
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
+        // its own exit status: 1 when outputs differ, 2 on bad input
+        Some(Cmd::Replay(a)) => return polyknee_supervisor::regress::replay_main(&a),
         Some(Cmd::Top(a)) => polyknee_top::run_top(&a),
         Some(Cmd::Plot(a)) => cmd_plot(&a),
         Some(Cmd::Sweep(a)) => {
