@@ -53,7 +53,10 @@ impl fmt::Display for InjectEvent {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             InjectEvent::Frozen { tick, counts } => {
-                write!(f, "encoder reading frozen at {counts} counts from tick {tick}")
+                write!(
+                    f,
+                    "encoder reading frozen at {counts} counts from tick {tick}"
+                )
             }
             InjectEvent::Spike { tick, from, to } => write!(
                 f,
@@ -174,7 +177,7 @@ impl FaultInjector {
     /// The controller's command of `tick` as sent to the motor: from the NaN tick on, a NaN
     /// speed in run mode (the motor's guard must reject it and hold).
     pub fn command(&mut self, tick: u64, cmd: &mut MotorCommand) -> Option<InjectEvent> {
-        if !self.nan_from.is_some_and(|k| tick >= k) {
+        if self.nan_from.is_none_or(|k| tick < k) {
             return None;
         }
         cmd.speed_rpm = f64::NAN;
@@ -232,7 +235,11 @@ mod tests {
         let mut f = inj(InjectKind::Freeze, 0.1); // tick 50
         let out = run_counts(&mut f, 200);
         for (k, (c, e)) in out.iter().enumerate().take(50) {
-            assert_eq!((*c, *e), (100 + k as u32, None), "tick {k} before the freeze");
+            assert_eq!(
+                (*c, *e),
+                (100 + k as u32, None),
+                "tick {k} before the freeze"
+            );
         }
         assert_eq!(
             out[50],
@@ -415,6 +422,9 @@ mod tests {
         assert!(parse_inject_arg("encoder:freeze@inf").is_err());
         let e = parse_inject_arg("encoder:nan@5").expect_err("no such fault");
         assert!(matches!(e, InjectError::Unknown { .. }), "{e:?}");
-        assert!(e.to_string().contains("controller:nan, encoder:freeze"), "{e}");
+        assert!(
+            e.to_string().contains("controller:nan, encoder:freeze"),
+            "{e}"
+        );
     }
 }

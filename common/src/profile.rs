@@ -218,10 +218,14 @@ pub const INJECT_SYNTAX: &str = "SERVICE:KIND@SECONDS with controller:nan, encod
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum InjectError {
     /// Not `SERVICE:KIND@SECONDS`.
-    #[error("`{0}` is not SERVICE:KIND@SECONDS; write e.g. --inject encoder:freeze@3 (faults: controller:nan, encoder:freeze, encoder:spike)")]
+    #[error(
+        "`{0}` is not SERVICE:KIND@SECONDS; write e.g. --inject encoder:freeze@3 (faults: controller:nan, encoder:freeze, encoder:spike)"
+    )]
     Syntax(String),
     /// The time is not a finite number of seconds ≥ 0.
-    #[error("`{entry}`: `{at}` is not a time in seconds ≥ 0; write e.g. --inject {service}:{kind}@5")]
+    #[error(
+        "`{entry}`: `{at}` is not a time in seconds ≥ 0; write e.g. --inject {service}:{kind}@5"
+    )]
     Time {
         /// The entry as given.
         entry: String,
@@ -233,7 +237,9 @@ pub enum InjectError {
         kind: String,
     },
     /// A service/kind pair no injector knows.
-    #[error("`{entry}`: no fault `{kind}` for service `{service}`; the faults are controller:nan, encoder:freeze and encoder:spike")]
+    #[error(
+        "`{entry}`: no fault `{kind}` for service `{service}`; the faults are controller:nan, encoder:freeze and encoder:spike"
+    )]
     Unknown {
         /// The entry as given.
         entry: String,
@@ -298,12 +304,7 @@ impl InjectConfig {
     fn validate(&self) -> Result<(), ConfigError> {
         for e in &self.faults {
             Injection::parse(e).map_err(|_| {
-                crate::validate::relation_error(
-                    "inject",
-                    "faults",
-                    format!("{e:?}"),
-                    INJECT_SYNTAX,
-                )
+                crate::validate::relation_error("inject", "faults", format!("{e:?}"), INJECT_SYNTAX)
             })?;
         }
         Ok(())
