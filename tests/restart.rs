@@ -2,9 +2,10 @@
 //! cleans the dead node, restarts it by policy, the run completes and tracking recovers; no
 //! stale shared memory afterwards.
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use polyknee_tests::{TestRun, read_csv, signal, wait_for_pid};
+use polyknee_common::msg::ServiceId;
+use polyknee_tests::{HealthWatch, TICKS_PER_S, TestRun, read_csv, signal, wait_for_pid};
 
 /// Real-time runs of this file take turns: six processes each on a 2-core machine.
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -16,8 +17,14 @@ const SIGKILL: i32 = 9;
 const SIGCONT: i32 = 18;
 const SIGSTOP: i32 = 19;
 
+/// When a disturbance is applied: 3 s into the run, in control periods.
+const DISTURB_AT_TICK: u64 = 3 * TICKS_PER_S;
+
+/// Longest wait for the graph to start and reach [`DISTURB_AT_TICK`].
+const START_TIMEOUT: Duration = Duration::from_secs(30);
+
 fn kill_and_recover(service: &str) -> String {
-    let (s, log) = disturb(service, |pid| signal(pid, SIGKILL));
+    let (s, log) = disturb(service, |pid, _| signal(pid, SIGKILL));
     assert_eq!(s["restarts_by_service"][service], 1, "{service}: {s}");
     eprintln!(
         "kill -9 {service} at ~3 s: restarted once; max error over t >= 7.5 s {:.3} deg",
@@ -26,10 +33,10 @@ fn kill_and_recover(service: &str) -> String {
     log
 }
 
-/// Runs 10 s in real time, applies `act` to `service`'s pid 3 s in, checks the run completes,
-/// tracking recovers (t >= 7.5 s) and nothing is left behind; returns the summary and the
-/// service's log.
-fn disturb(service: &str, act: impl FnOnce(u32)) -> (serde_json::Value, String) {
+/// Runs 10 s in real time, applies `act` to `service`'s pid once the encoder's heartbeat says
+/// the run is 3 s in, checks the run completes, tracking recovers (t >= 7.5 s) and nothing is
+/// left behind; returns the summary and the service's log.
+fn disturb(service: &str, act: impl FnOnce(u32, &mut HealthWatch)) -> (serde_json::Value, String) {
     let _one_at_a_time = serial();
     let t = TestRun::new(&format!("rs_{}", service.replace('-', "")));
     let work = t.dir.join("work");
@@ -46,10 +53,16 @@ fn disturb(service: &str, act: impl FnOnce(u32)) -> (serde_json::Value, String) 
             &summary_arg,
         ],
     );
-    // wait until the run is 3 s in (the pid files exist from the start), then kill -9
     let pid = wait_for_pid(&work, service);
-    std::thread::sleep(Duration::from_secs(3));
-    act(pid);
+    let mut watch = t.health_watch();
+    watch.wait_running(
+        &ServiceId::ALL,
+        ServiceId::Encoder,
+        DISTURB_AT_TICK,
+        START_TIMEOUT,
+    );
+    act(pid, &mut watch);
+    drop(watch);
     let out = run.wait_with_output().expect("run");
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{service}: {}\n{err}", out.status);
@@ -67,22 +80,49 @@ fn disturb(service: &str, act: impl FnOnce(u32)) -> (serde_json::Value, String) 
     (s, log)
 }
 
+/// Command deadlines the motor misses while the controller is stopped: one per deadline
+/// (3 periods, 6 ms) that passed without a command, so 33 ≈ 100 periods = 200 ms at 500 Hz.
+const STOPPED_DEADLINES: u64 = 33;
+
 #[test]
-fn a_controller_stopped_for_200_ms_makes_the_motor_hold_then_tracking_recovers() {
-    let (s, _) = disturb("controller", |pid| {
+fn a_controller_stopped_for_33_command_deadlines_makes_the_motor_hold_then_tracking_recovers() {
+    let (s, _) = disturb("controller", |pid, watch| {
+        let motor_misses = |hb: &polyknee_tests::Heartbeats| {
+            hb.get(ServiceId::Motor).map_or(0, |h| h.deadline_misses)
+        };
+        let before = motor_misses(watch.update());
         signal(pid, SIGSTOP);
-        std::thread::sleep(Duration::from_millis(200));
+        // the safety bound: the motor holds once the command is 3 periods (6 ms) old; its
+        // heartbeat comes every 100 ms; the rest is slack for a loaded 2-core machine
+        let held = watch.try_wait(
+            "the motor holding (missed command deadlines rising) after SIGSTOP of the controller",
+            Duration::from_secs(1),
+            |hb| motor_misses(hb) > before,
+        );
+        let through = held.and_then(|_| {
+            watch.try_wait(
+                &format!("the motor holding through {STOPPED_DEADLINES} missed command deadlines"),
+                Duration::from_secs(10),
+                |hb| motor_misses(hb) >= before + STOPPED_DEADLINES,
+            )
+        });
+        // continue the controller before any failure, or it would stay stopped
         signal(pid, SIGCONT);
+        if let Err(e) = through {
+            panic!("{e}");
+        }
     });
     let motor_misses = s["deadline_misses_by_service"]["motor"]
         .as_u64()
         .unwrap_or(0);
     eprintln!(
-        "SIGSTOP controller 200 ms: motor stale periods {motor_misses}, restarts {}, max error after {:.3} deg",
+        "SIGSTOP controller for {STOPPED_DEADLINES} of the motor's command deadlines: motor deadline misses {motor_misses}, restarts {}, max error after {:.3} deg",
         s["restarts_by_service"], s["max_abs_error_deg"]
     );
-    // 200 ms at 500 Hz is 100 periods; the motor holds once the command is 3 periods old
-    assert!(motor_misses >= 50, "the motor did not hold: {s}");
+    assert!(
+        motor_misses >= STOPPED_DEADLINES,
+        "the summary counts fewer missed deadlines than the motor's heartbeat showed: {s}"
+    );
     assert!(
         s["restarts_by_service"].get("controller").is_none(),
         "a stopped process is not dead: {s}"
@@ -137,14 +177,21 @@ fn with_manual_arming_the_motor_holds_until_polyknee_arm() {
             &csv_arg,
         ],
     );
-    let t0 = Instant::now();
-    while !work.join("controller.pid").exists() && t0.elapsed() < Duration::from_secs(20) {
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    std::thread::sleep(Duration::from_secs(2));
+    wait_for_pid(&work, "controller");
+    // arm once the run is past the unarmed stretch checked below (t < 1 s), with a margin
+    let mut watch = t.health_watch();
+    let hb = watch.wait_running(
+        &ServiceId::ALL,
+        ServiceId::Encoder,
+        TICKS_PER_S * 3 / 2,
+        START_TIMEOUT,
+    );
+    drop(watch);
     let arm = t.polyknee().arg("arm").output().expect("polyknee arm");
     assert!(arm.status.success(), "{}", polyknee_tests::text(&arm));
-    let armed_at = t0.elapsed().as_secs_f64();
+    let armed_at = hb
+        .get(ServiceId::Encoder)
+        .map_or(0.0, |h| h.header.tick as f64 / TICKS_PER_S as f64);
     let out = run.wait_with_output().expect("run");
     assert!(
         out.status.success(),
@@ -166,7 +213,7 @@ fn with_manual_arming_the_motor_holds_until_polyknee_arm() {
         .filter(|r| r[t_col] > 5.0)
         .any(|r| r[rpm_col].abs() > 100.0);
     eprintln!(
-        "armed by `polyknee arm` about {armed_at:.1} s after start; the motor followed after it: {moved}"
+        "armed by `polyknee arm` at t ≥ {armed_at:.1} s; the motor followed after it: {moved}"
     );
     assert!(moved, "the motor never moved after `polyknee arm`");
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());

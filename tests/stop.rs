@@ -6,7 +6,8 @@
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use polyknee_tests::{TestRun, signal, wait_for_pid};
+use polyknee_common::msg::ServiceId;
+use polyknee_tests::{TICKS_PER_S, TestRun, signal, try_wait_until, wait_exit, wait_for_pid};
 
 const SIGINT: i32 = 2;
 const SIGKILL: i32 = 9;
@@ -49,14 +50,30 @@ fn service_pids(work: &Path) -> Vec<(&'static str, u32)> {
 
 /// Waits up to `limit` for all of `pids` to exit; returns those still alive.
 fn wait_all_gone(pids: &[(&'static str, u32)], limit: Duration) -> Vec<(&'static str, u32)> {
-    let t0 = Instant::now();
-    loop {
-        let left: Vec<_> = pids.iter().copied().filter(|(_, p)| alive(*p)).collect();
-        if left.is_empty() || t0.elapsed() > limit {
-            return left;
+    let left = || -> Vec<_> { pids.iter().copied().filter(|(_, p)| alive(*p)).collect() };
+    match try_wait_until("every service to exit", limit, polyknee_tests::POLL, || {
+        let l = left();
+        if l.is_empty() {
+            Ok(())
+        } else {
+            Err(format!("{l:?}"))
         }
-        std::thread::sleep(Duration::from_millis(20));
+    }) {
+        Ok(()) => Vec::new(),
+        Err(_) => left(),
     }
+}
+
+/// Waits until every service of the run in `t`'s domain runs and the run is 2 s in (its
+/// encoder's heartbeat tick): a stop from then on interrupts a running graph.
+fn wait_until_running(t: &TestRun) {
+    let mut watch = t.health_watch();
+    watch.wait_running(
+        &ServiceId::ALL,
+        ServiceId::Encoder,
+        2 * TICKS_PER_S,
+        Duration::from_secs(30),
+    );
 }
 
 #[test]
@@ -68,19 +85,15 @@ fn ctrl_c_stops_every_service_writes_the_summary_and_leaves_nothing() {
     let summary_arg = summary.display().to_string();
     let mut run = t.spawn_run(&work, &["--duration", "30", "--summary", &summary_arg]);
     let pids = service_pids(&work);
-    std::thread::sleep(Duration::from_secs(2));
+    wait_until_running(&t);
     let t_int = Instant::now();
     signal(run.id(), SIGINT);
-    let status = loop {
-        if let Some(s) = run.try_wait().expect("wait") {
-            break s;
-        }
-        assert!(
-            t_int.elapsed() < Duration::from_secs(15),
-            "polyknee run still running 15 s after SIGINT"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    };
+    let status = wait_exit(
+        &mut run,
+        "polyknee run after SIGINT",
+        Duration::from_secs(15),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     let stopped_in = t_int.elapsed();
     let err = run
         .stderr
@@ -102,7 +115,7 @@ fn ctrl_c_stops_every_service_writes_the_summary_and_leaves_nothing() {
     )
     .expect("summary json");
     let samples = s["samples"].as_u64().expect("samples");
-    // about 2 s at 500 Hz were run before the interrupt (30 s were asked for)
+    // 2 s at 500 Hz or a little more were run before the interrupt (30 s were asked for)
     assert!(
         (200..5000).contains(&samples),
         "{samples} samples before the interrupt\n{s}"
@@ -118,7 +131,7 @@ fn a_killed_supervisor_takes_its_services_down_with_a_hold() {
     let work = t.dir.join("work");
     let mut run = t.spawn_run(&work, &["--duration", "30"]);
     let pids = service_pids(&work);
-    std::thread::sleep(Duration::from_secs(2));
+    wait_until_running(&t);
     signal(run.id(), SIGKILL);
     let _ = run.wait();
     let left = wait_all_gone(&pids, Duration::from_secs(5));

@@ -1,9 +1,15 @@
 //! Helpers for the multi-process tests: find the binaries, give every test its own iceoryx2
-//! domain and work directory, and check that nothing is left behind.
+//! domain and work directory, wait on conditions (a file, a heartbeat, a child's exit) instead
+//! of sleeping, and check that nothing is left behind.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, ExitStatus, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use polyknee_common::ipc::{Domain, Sub};
+use polyknee_common::msg::{Health, ServiceId, service_state};
+use polyknee_common::topics;
 
 /// Directory holding `polyknee` and the `polyknee-*` service binaries (target/<profile>/).
 pub fn bin_dir() -> PathBuf {
@@ -101,11 +107,23 @@ impl TestRun {
         (out, json)
     }
 
+    /// A subscriber to this run's heartbeats (a node `polyknee-test-watch` in its domain).
+    pub fn health_watch(&self) -> HealthWatch {
+        let domain = Domain::new(&self.domain).expect("domain");
+        let node = domain.node("polyknee-test-watch").expect("test node");
+        let health = domain
+            .subscriber(&node, &topics::HEALTH, 64)
+            .expect("subscribe to polyknee/health");
+        HealthWatch {
+            health,
+            seen: Heartbeats::default(),
+            _node: Box::new(node),
+        }
+    }
+
     /// Files of this domain left in /dev/shm or its iceoryx2 root.
     pub fn leftovers(&self) -> Vec<PathBuf> {
-        polyknee_common::ipc::Domain::new(&self.domain)
-            .expect("domain")
-            .files()
+        Domain::new(&self.domain).expect("domain").files()
     }
 }
 
@@ -116,7 +134,7 @@ fn uniq() -> u32 {
 
 impl Drop for TestRun {
     fn drop(&mut self) {
-        if let Ok(d) = polyknee_common::ipc::Domain::new(&self.domain) {
+        if let Ok(d) = Domain::new(&self.domain) {
             d.remove_files();
         }
         let _ = std::fs::remove_dir_all(&self.dir);
@@ -135,32 +153,226 @@ pub fn text(out: &Output) -> String {
 
 /// The pid of `service` of a run whose work directory is `work` (its `<service>.pid` file),
 /// waiting up to 20 s for the graph to start it.
-pub fn wait_for_pid(work: &std::path::Path, service: &str) -> u32 {
+pub fn wait_for_pid(work: &Path, service: &str) -> u32 {
     let pid_file = work.join(format!("{service}.pid"));
-    let t0 = std::time::Instant::now();
-    loop {
-        if let Some(pid) = std::fs::read_to_string(&pid_file)
-            .ok()
-            .and_then(|s| s.trim().parse().ok())
-        {
-            return pid;
-        }
-        assert!(
-            t0.elapsed() < std::time::Duration::from_secs(20),
-            "no pid file {}",
-            pid_file.display()
-        );
-        std::thread::sleep(std::time::Duration::from_millis(20));
+    wait_until(
+        &format!("the pid file {}", pid_file.display()),
+        Duration::from_secs(20),
+        || match std::fs::read_to_string(&pid_file) {
+            Ok(s) => s.trim().parse().map_err(|_| format!("contents {s:?}")),
+            Err(e) => Err(e.to_string()),
+        },
+    )
+}
+
+/// How long [`wait_until`] sleeps between two checks.
+pub const POLL: Duration = Duration::from_millis(10);
+
+/// Control periods per second of the profiles these tests run (`run.rate_hz = 500`): the
+/// `tick` of a real-time run's heartbeats is its time since START in these periods.
+pub const TICKS_PER_S: u64 = 500;
+
+/// A wait that ran out of time: what was awaited and what was seen last.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Timeout {
+    /// What the test waited for.
+    pub what: String,
+    /// How long it waited.
+    pub waited: Duration,
+    /// The last state seen instead.
+    pub last_seen: String,
+}
+
+impl std::fmt::Display for Timeout {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "timed out after {:?} waiting for {}; last seen: {}",
+            self.waited, self.what, self.last_seen
+        )
     }
 }
 
-/// Sends `sig` to `pid` (a process this test started).
-pub fn signal(pid: u32, sig: i32) {
-    unsafe extern "C" {
-        fn kill(pid: i32, sig: i32) -> i32;
+impl std::error::Error for Timeout {}
+
+/// Calls `check` every `every` until it returns `Ok(value)` (the condition holds) or `timeout`
+/// has passed since the first call; `check` returns `Err(what it saw instead)`, which the
+/// [`Timeout`] reports. `check` runs at least once.
+pub fn try_wait_until<T>(
+    what: &str,
+    timeout: Duration,
+    every: Duration,
+    mut check: impl FnMut() -> Result<T, String>,
+) -> Result<T, Timeout> {
+    let t0 = Instant::now();
+    loop {
+        match check() {
+            Ok(v) => return Ok(v),
+            Err(seen) if t0.elapsed() >= timeout => {
+                return Err(Timeout {
+                    what: what.to_string(),
+                    waited: t0.elapsed(),
+                    last_seen: seen,
+                });
+            }
+            Err(_) => std::thread::sleep(every),
+        }
     }
-    // SAFETY: kill(2) on a process of our own test run.
-    unsafe { kill(pid as i32, sig) };
+}
+
+/// [`try_wait_until`] every [`POLL`]; panics with the [`Timeout`] (what was awaited, what was
+/// seen last) when `timeout` passes first.
+pub fn wait_until<T>(what: &str, timeout: Duration, check: impl FnMut() -> Result<T, String>) -> T {
+    try_wait_until(what, timeout, POLL, check).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Waits up to `timeout` for `child` to exit; when it does not, kills it (so that no process
+/// outlives the test) and returns the [`Timeout`].
+pub fn wait_exit(child: &mut Child, what: &str, timeout: Duration) -> Result<ExitStatus, Timeout> {
+    let waited = try_wait_until(&format!("{what} to exit"), timeout, POLL, || {
+        match child.try_wait() {
+            Ok(Some(status)) => Ok(status),
+            Ok(None) => Err("still running".into()),
+            Err(e) => Err(format!("wait failed: {e}")),
+        }
+    });
+    if waited.is_err() {
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+    waited
+}
+
+/// The newest heartbeat (`polyknee/health`) of each service, as a test saw them.
+#[derive(Debug, Default, Clone)]
+pub struct Heartbeats(Vec<Health>);
+
+impl Heartbeats {
+    /// The newest heartbeat of `id`, if one arrived.
+    pub fn get(&self, id: ServiceId) -> Option<&Health> {
+        self.0.iter().find(|h| h.service == id as u32)
+    }
+
+    /// Whether `id`'s newest heartbeat says RUNNING at `tick` or later.
+    pub fn running_at(&self, id: ServiceId, tick: u64) -> bool {
+        self.get(id)
+            .is_some_and(|h| h.state == service_state::RUNNING && h.header.tick >= tick)
+    }
+
+    fn update(&mut self, h: Health) {
+        match self.0.iter_mut().find(|o| o.service == h.service) {
+            Some(o) => *o = h,
+            None => self.0.push(h),
+        }
+    }
+}
+
+impl std::fmt::Display for Heartbeats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.0.is_empty() {
+            return write!(f, "no heartbeat");
+        }
+        for (i, h) in self.0.iter().enumerate() {
+            let name = ServiceId::from_u32(h.service).map_or("?", ServiceId::name);
+            let state = match h.state {
+                service_state::STARTING => "starting",
+                service_state::READY => "ready",
+                service_state::RUNNING => "running",
+                service_state::DONE => "done",
+                service_state::STOPPING => "stopping",
+                _ => "state ?",
+            };
+            let sep = if i == 0 { "" } else { ", " };
+            write!(
+                f,
+                "{sep}{name} {state} at tick {} ({} deadline misses)",
+                h.header.tick, h.deadline_misses
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// A subscriber to a test run's heartbeats, to wait on the services' states. Drop it once the
+/// wait is over: a node of the test in the run's domain would outlive the run's clean-up.
+pub struct HealthWatch {
+    health: Sub<Health>,
+    seen: Heartbeats,
+    // dropped after the subscriber: the iceoryx2 node the subscriber belongs to
+    _node: Box<dyn std::any::Any>,
+}
+
+impl HealthWatch {
+    /// Takes the heartbeats that arrived since the last call.
+    pub fn update(&mut self) -> &Heartbeats {
+        let seen = &mut self.seen;
+        if let Err(e) = self.health.drain(|h| seen.update(h)) {
+            panic!("polyknee/health: {e}");
+        }
+        &self.seen
+    }
+
+    /// Waits up to `timeout` until `cond` holds for the newest heartbeats; panics naming `what`
+    /// and the heartbeats seen last.
+    pub fn wait(
+        &mut self,
+        what: &str,
+        timeout: Duration,
+        mut cond: impl FnMut(&Heartbeats) -> bool,
+    ) -> Heartbeats {
+        self.try_wait(what, timeout, &mut cond)
+            .unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    /// [`HealthWatch::wait`] that returns the [`Timeout`] instead of panicking (for a test
+    /// that must undo something first, e.g. SIGCONT a stopped process).
+    pub fn try_wait(
+        &mut self,
+        what: &str,
+        timeout: Duration,
+        mut cond: impl FnMut(&Heartbeats) -> bool,
+    ) -> Result<Heartbeats, Timeout> {
+        try_wait_until(what, timeout, POLL, || {
+            let seen = self.update();
+            if cond(seen) {
+                Ok(seen.clone())
+            } else {
+                Err(seen.to_string())
+            }
+        })
+    }
+
+    /// Waits until every one of `services` reports RUNNING and `clock` (the encoder in a
+    /// real-time run: its tick is the run's time) has reached `tick`.
+    pub fn wait_running(
+        &mut self,
+        services: &[ServiceId],
+        clock: ServiceId,
+        tick: u64,
+        timeout: Duration,
+    ) -> Heartbeats {
+        let names: Vec<&str> = services.iter().map(|s| s.name()).collect();
+        let what = format!(
+            "{} running and {} at tick {tick} ({:.1} s into the run)",
+            names.join(", "),
+            clock.name(),
+            tick as f64 / TICKS_PER_S as f64
+        );
+        self.wait(&what, timeout, |hb| {
+            hb.running_at(clock, tick) && services.iter().all(|s| hb.running_at(*s, 0))
+        })
+    }
+}
+
+/// Sends `sig` (2, 9, 15, 18, 19) to `pid` (a process this test started) through the workspace's
+/// one kill(2) wrapper; a process already gone is no error, an unknown signal number panics.
+pub fn signal(pid: u32, sig: i32) {
+    let sig = polyknee_common::signals::Signal::try_from(sig)
+        .unwrap_or_else(|e| panic!("signal({pid}, {sig}): {e}"));
+    match polyknee_common::signals::send(pid, sig) {
+        Ok(()) | Err(polyknee_common::signals::SignalError::Gone(_)) => {}
+        Err(e) => panic!("{e}"),
+    }
 }
 
 /// The rows of a `--csv` file as numbers (header skipped; unparsable fields are NaN).

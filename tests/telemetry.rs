@@ -4,8 +4,9 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
+use polyknee_common::msg::ServiceId;
 use polyknee_recorder::reader::read_recording;
-use polyknee_tests::{TestRun, read_csv, signal, text, wait_for_pid};
+use polyknee_tests::{TICKS_PER_S, TestRun, read_csv, signal, text, wait_for_pid};
 
 const DATA_TOPICS: [&str; 6] = [
     "polyknee/encoder",
@@ -185,7 +186,16 @@ fn a_killed_recorder_leaves_a_readable_file_and_is_restarted() {
         &["--duration", "6", "--set", "recorder.chunk_kib=16"],
     );
     let pid = wait_for_pid(&work, "recorder");
-    std::thread::sleep(Duration::from_secs(3));
+    // kill it once it has recorded 3 s of the run (its heartbeat's tick is the newest motor
+    // tick it recorded)
+    let mut watch = t.health_watch();
+    watch.wait_running(
+        &ServiceId::ALL,
+        ServiceId::Recorder,
+        3 * TICKS_PER_S,
+        Duration::from_secs(30),
+    );
+    drop(watch);
     signal(pid, 9);
     let out = run.wait_with_output().expect("run");
     assert!(
@@ -262,9 +272,23 @@ fn top_once_shows_the_running_graph() {
     let t = TestRun::new("top");
     let work = t.dir.join("work");
     let run = t.spawn_run(&work, &["--no-record", "--duration", "6"]);
-    // the controller starts last: once its pid file is there the graph is up
+    // the controller starts last: once its pid file is there the graph is starting; top shows
+    // it running once every service's heartbeat says so
     wait_for_pid(&work, "controller");
-    std::thread::sleep(Duration::from_secs(2));
+    let mut watch = t.health_watch();
+    watch.wait_running(
+        &[
+            ServiceId::PlantSim,
+            ServiceId::Motor,
+            ServiceId::Encoder,
+            ServiceId::Planner,
+            ServiceId::Controller,
+        ],
+        ServiceId::Encoder,
+        0,
+        Duration::from_secs(30),
+    );
+    drop(watch);
     let out = t
         .polyknee()
         .args(["top", "--once", "--interval-ms", "1000"])

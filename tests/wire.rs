@@ -11,7 +11,13 @@ use polyknee_common::msg::{
     sim_drive,
 };
 use polyknee_common::topics;
-use polyknee_tests::{TestRun, signal, text};
+use polyknee_tests::{TICKS_PER_S, TestRun, signal, text, try_wait_until, wait_exit, wait_for_pid};
+
+/// The control period of the sim-wire profile (500 Hz), at which this test commands the motor.
+const PERIOD: Duration = Duration::from_millis(2);
+
+/// Consecutive plant samples at the commanded speed that count as "the drive follows".
+const FOLLOWING_SAMPLES: u32 = 50;
 
 /// Free UDP ports on 127.0.0.1 so parallel tests never share a port: bound, then released,
 /// and never handed out twice by this process (another process may still take one between
@@ -83,14 +89,15 @@ struct Killed {
     last: PlantState,
     /// plant-sim's log (the simulated EPOS4's EMCYs, in hex).
     plant_log: String,
-    /// The restarted motor service's log and the plant after 1 s at 1000 rpm, if restarted.
+    /// The restarted motor service's log and the plant once it followed 1000 rpm again, if
+    /// restarted.
     restarted: Option<(String, PlantState)>,
 }
 
 /// This test is the supervisor and the controller of a real-time sim-wire run: plant-sim and
-/// the motor service with `extra` settings, 1000 rpm for 1 s, kill -9 the motor service, wait
-/// until the simulated drive stands; with `restart`, start a new motor service as the
-/// supervisor would, run again and command 1000 rpm for 1 s.
+/// the motor service with `extra` settings, 1000 rpm until the drive follows, kill -9 the
+/// motor service, wait until the simulated drive stands; with `restart`, start a new motor
+/// service as the supervisor would, run again and command 1000 rpm until the drive follows.
 fn kill_the_motor_service(tag: &str, extra: &[&str], restart: bool) -> Killed {
     let _one_at_a_time = real_time();
     let t = TestRun::new(tag);
@@ -143,25 +150,55 @@ fn kill_the_motor_service(tag: &str, extra: &[&str], restart: bool) -> Killed {
         reserved: 0,
     };
     let wait_ready = |id: ServiceId| {
-        let t0 = Instant::now();
-        let mut ready = false;
-        while !ready && t0.elapsed() < Duration::from_secs(20) {
-            health
-                .drain(|h: Health| {
-                    ready |= h.service == id as u32 && h.state == service_state::READY
-                })
-                .expect("health");
-            std::thread::sleep(Duration::from_millis(5));
+        let mut seen = String::from("no heartbeat");
+        let ready = try_wait_until(
+            &format!("{} READY", id.name()),
+            Duration::from_secs(20),
+            polyknee_tests::POLL,
+            || {
+                let mut ready = false;
+                health
+                    .drain(|h: Health| {
+                        if h.service == id as u32 {
+                            ready |= h.state == service_state::READY;
+                            seen = format!("state {} at tick {}", h.state, h.header.tick);
+                        }
+                    })
+                    .expect("health");
+                if ready { Ok(()) } else { Err(seen.clone()) }
+            },
+        );
+        if let Err(e) = ready {
+            panic!("{e}\n{}", logs());
         }
-        assert!(ready, "{} not ready\n{}", id.name(), logs());
     };
-    // 1000 rpm for 1 s at 500 Hz; the plant's last state
-    let mut command_1000_rpm = |last: &mut PlantState| {
-        for k in 0..500u64 {
-            cmd.publish(MotorCommand::run(k, 1000.0)).expect("command");
-            std::thread::sleep(Duration::from_millis(2));
-            plant.drain(|p| *last = p).expect("plant");
-        }
+    // 1000 rpm each period, until the drive follows it in FOLLOWING_SAMPLES plant samples in a
+    // row; the plant's last state
+    let mut command_1000_rpm = |last: &mut PlantState| -> Result<(), polyknee_tests::Timeout> {
+        let mut k = 0u64;
+        let mut following = 0u32;
+        try_wait_until(
+            "the drive following 1000 rpm (operation enabled, within 20 rpm)",
+            Duration::from_secs(10),
+            PERIOD,
+            || {
+                cmd.publish(MotorCommand::run(k, 1000.0)).expect("command");
+                k += 1;
+                plant
+                    .drain(|p| {
+                        let follows = p.drive_state == sim_drive::OPERATION_ENABLED
+                            && (p.motor_rpm - 1000.0).abs() < 20.0;
+                        following = if follows { following + 1 } else { 0 };
+                        *last = p;
+                    })
+                    .expect("plant");
+                if following >= FOLLOWING_SAMPLES {
+                    Ok(())
+                } else {
+                    Err(format!("{last:?}"))
+                }
+            },
+        )
     };
     run_ctl.publish(ctl(run_command::WAIT)).expect("wait");
     let mut plant_sim = spawn("plant-sim", "plant-sim.log");
@@ -170,71 +207,69 @@ fn kill_the_motor_service(tag: &str, extra: &[&str], restart: bool) -> Killed {
     wait_ready(ServiceId::Motor);
     run_ctl.publish(ctl(run_command::START)).expect("start");
     let mut last = PlantState::default();
-    command_1000_rpm(&mut last);
-    assert_eq!(
-        last.drive_state,
-        sim_drive::OPERATION_ENABLED,
-        "{last:?}\n{}",
-        logs()
-    );
-    assert!(
-        (last.motor_rpm - 1000.0).abs() < 20.0,
-        "drive follows 1000 rpm: {last:?}"
-    );
+    if let Err(e) = command_1000_rpm(&mut last) {
+        for c in [&mut motor, &mut plant_sim] {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        panic!("{e}\n{}", logs());
+    }
     signal(motor.id(), 9);
     let killed = Instant::now();
     let _ = motor.wait();
-    let mut stopped_after = None;
-    while killed.elapsed() < Duration::from_secs(5) && stopped_after.is_none() {
-        plant
-            .drain(|p| {
-                let stopping =
-                    p.drive_state == sim_drive::QUICK_STOP || p.drive_state == sim_drive::FAULT;
-                if stopping && p.motor_rpm.abs() < 5.0 && stopped_after.is_none() {
-                    stopped_after = Some(killed.elapsed());
-                }
-                last = p;
-            })
-            .expect("plant");
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let after =
-        stopped_after.unwrap_or_else(|| panic!("the drive kept running: {last:?}\n{}", logs()));
+    let stopped_after = try_wait_until(
+        "the drive standing (quick stop or fault, |speed| < 5 rpm) after kill -9 of the motor service",
+        Duration::from_secs(5),
+        Duration::from_millis(1),
+        || {
+            let mut stood = None;
+            plant
+                .drain(|p| {
+                    let stopping =
+                        p.drive_state == sim_drive::QUICK_STOP || p.drive_state == sim_drive::FAULT;
+                    if stopping && p.motor_rpm.abs() < 5.0 && stood.is_none() {
+                        stood = Some(killed.elapsed());
+                    }
+                    last = p;
+                })
+                .expect("plant");
+            stood.ok_or_else(|| format!("{last:?}"))
+        },
+    );
+    let after = stopped_after.unwrap_or_else(|e| panic!("{e}\n{}", logs()));
     let stopped = last;
     let mut restarted = None;
+    let mut motor_exit = None;
+    let mut followed_again = None;
     if restart {
         // the supervisor's restart: a new instance, then the run goes on
         let mut motor = spawn("motor", "motor-2.log");
         wait_ready(ServiceId::Motor);
         run_ctl.publish(ctl(run_command::START)).expect("start");
         let mut again = PlantState::default();
-        command_1000_rpm(&mut again);
+        followed_again = Some(command_1000_rpm(&mut again));
         restarted = Some((read("motor-2.log"), again));
         run_ctl.publish(ctl(run_command::STOP)).expect("stop");
-        let t0 = Instant::now();
-        while t0.elapsed() < Duration::from_secs(5) && motor.try_wait().ok().flatten().is_none() {
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        let _ = motor.kill();
-        let _ = motor.wait();
+        motor_exit = Some(wait_exit(
+            &mut motor,
+            "the restarted motor service after STOP",
+            Duration::from_secs(5),
+        ));
     }
     run_ctl.publish(ctl(run_command::STOP)).expect("stop");
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_secs(5) && plant_sim.try_wait().ok().flatten().is_none() {
-        std::thread::sleep(Duration::from_millis(10));
+    let plant_exit = wait_exit(
+        &mut plant_sim,
+        "plant-sim after STOP",
+        Duration::from_secs(5),
+    );
+    for exit in motor_exit.into_iter().chain([plant_exit]) {
+        if let Err(e) = exit {
+            panic!("{e}\n{}", logs());
+        }
     }
-    let _ = plant_sim.kill();
-    let _ = plant_sim.wait();
-    if let Some((_, again)) = &restarted {
-        assert_eq!(
-            again.drive_state,
-            sim_drive::OPERATION_ENABLED,
-            "the restarted motor service did not bring the drive back: {again:?}\n{}",
-            logs()
-        );
-        assert!(
-            (again.motor_rpm - 1000.0).abs() < 20.0,
-            "the drive follows 1000 rpm again: {again:?}\n{}",
+    if let Some(Err(e)) = followed_again {
+        panic!(
+            "the restarted motor service did not bring the drive back: {e}\n{}",
             logs()
         );
     }
@@ -371,8 +406,16 @@ fn the_supervisor_restarts_a_killed_motor_service_which_resets_the_drive_fault()
         args.push(s);
     }
     let run = t.spawn_run(&work, &args.iter().map(String::as_str).collect::<Vec<_>>());
-    let pid = polyknee_tests::wait_for_pid(&work, "motor");
-    std::thread::sleep(Duration::from_secs(3));
+    let pid = wait_for_pid(&work, "motor");
+    // kill -9 once the run is 3 s in (the encoder's heartbeat tick), the drive following
+    let mut watch = t.health_watch();
+    watch.wait_running(
+        &ServiceId::ALL,
+        ServiceId::Encoder,
+        3 * TICKS_PER_S,
+        Duration::from_secs(30),
+    );
+    drop(watch);
     signal(pid, 9);
     let out = run.wait_with_output().expect("run");
     let log = std::fs::read_to_string(work.join("motor.log")).unwrap_or_default();
