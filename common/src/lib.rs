@@ -1,7 +1,8 @@
 //! # polyknee-common
 //!
 //! The shared library of polyknee, a control stack for the polycentric knee exoskeleton with an
-//! electro-hydraulic actuator (EHA) of the paper in *Design and Control of a Polycentric Knee Exoskeleton Using an Electro-Hydraulic Actuator*.
+//! electro-hydraulic actuator (EHA) of the paper *Design and Control of a Polycentric Knee
+//! Exoskeleton Using an Electro-Hydraulic Actuator*.
 //!
 //! What is here:
 //! - the paper's models, free of I/O: [`kinematics`] (four-bar linkage, eq. 1–7, rod-length

@@ -1,9 +1,8 @@
 //! # The CUI AMT203-V absolute encoder over SPI, free of I/O
 //!
-//! The protocol of the 12-bit encoder on the knee linkage (notes
-//! `shared/notes/hardware-protocols.md` §10–11; CUI AMT20 datasheet rev 1.14), shared by the
-//! host driver in the encoder service and the simulated encoder in plant-sim, so that both
-//! speak the same bytes. No I/O, no clock, no threads: callers move the bytes.
+//! The protocol of the 12-bit encoder on the knee linkage (CUI AMT20 datasheet rev 1.14), shared
+//! by the host driver in the encoder service and the simulated encoder in plant-sim, so that
+//! both speak the same bytes. No I/O, no clock, no threads: callers move the bytes.
 //!
 //! - byte codec: [`NOP`], [`RD_POS`], [`SET_ZERO`], [`WAIT`], [`ZERO_DONE`], [`Command`], and
 //!   the 12-bit position [`Counts`];
