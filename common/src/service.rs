@@ -267,6 +267,7 @@ pub fn exit_code(name: &str, result: Result<(), impl std::fmt::Display>) -> std:
         }
     }
 }
+
 /// Environment variable naming the directory of polyknee's executables (services, bench peer).
 pub const BIN_DIR_ENV: &str = "POLYKNEE_BIN_DIR";
 

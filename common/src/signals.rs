@@ -123,7 +123,7 @@ impl Signal {
 }
 
 impl TryFrom<i32> for Signal {
-    type Error = std::io::Error;
+    type Error = SignalError;
 
     /// The [`Signal`] of a signal number (2, 15, 9, 19, 18 on Linux); other numbers are refused.
     fn try_from(number: i32) -> Result<Self, Self::Error> {
@@ -136,38 +136,56 @@ impl TryFrom<i32> for Signal {
         ]
         .into_iter()
         .find(|s| s.number() == number)
-        .ok_or_else(|| {
-            std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                format!("signal {number} is not one polyknee sends (INT, TERM, KILL, STOP, CONT)"),
-            )
-        })
+        .ok_or(SignalError::Unknown(number))
     }
+}
+
+/// Why [`send`] did not signal a process.
+#[derive(Debug, thiserror::Error)]
+pub enum SignalError {
+    /// The pid names no single process (0, or above `i32::MAX`: a process group to kill(2)).
+    #[error("pid {0} names no single process; refusing to signal it")]
+    BadPid(u32),
+    /// The process is gone (ESRCH): it exited and was reaped.
+    #[error("process {0} is gone")]
+    Gone(u32),
+    /// The kernel refused (EPERM: not our process).
+    #[error("kill({pid}, {sig:?}): {source}")]
+    Os {
+        /// The process.
+        pid: u32,
+        /// The signal.
+        sig: Signal,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A signal number polyknee does not send.
+    #[error("signal {0} is not one polyknee sends (INT, TERM, KILL, STOP, CONT)")]
+    Unknown(i32),
 }
 
 /// Sends `sig` to the one process `pid` (kill(2)): the workspace's only call of `kill`.
 ///
 /// Refuses pid 0 and pids above `i32::MAX` (kill(2) would read them as "my process group" or
 /// as a negative group id, or -1 as "every process I may signal"), so a bad pid from a pid file
-/// can never signal more than one process. Errors are the OS's: `NotFound` (ESRCH) when the
-/// process is gone, `PermissionDenied` (EPERM) when it is not ours.
-pub fn send(pid: u32, sig: Signal) -> std::io::Result<()> {
-    let pid = match libc::pid_t::try_from(pid) {
+/// can never signal more than one process: [`SignalError::BadPid`]. A process that is gone is
+/// [`SignalError::Gone`] (most callers ignore it), any other refusal [`SignalError::Os`].
+pub fn send(pid: u32, sig: Signal) -> Result<(), SignalError> {
+    let raw = match libc::pid_t::try_from(pid) {
         Ok(p) if p > 0 => p,
-        _ => {
-            return Err(std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                format!("pid {pid} names no single process; refusing to signal it"),
-            ));
-        }
+        _ => return Err(SignalError::BadPid(pid)),
     };
-    // SAFETY: kill(2) takes two integers and touches no memory of ours; `pid` is positive, so it
+    // SAFETY: kill(2) takes two integers and touches no memory of ours; `raw` is positive, so it
     // names exactly one process.
-    let rc = unsafe { libc::kill(pid, sig.number()) };
+    let rc = unsafe { libc::kill(raw, sig.number()) };
     if rc == 0 {
-        Ok(())
+        return Ok(());
+    }
+    let source = std::io::Error::last_os_error();
+    if source.raw_os_error() == Some(libc::ESRCH) {
+        Err(SignalError::Gone(pid))
     } else {
-        Err(std::io::Error::last_os_error())
+        Err(SignalError::Os { pid, sig, source })
     }
 }
 
@@ -179,7 +197,10 @@ mod tests {
     fn send_refuses_pids_that_name_a_group() {
         for pid in [0, u32::MAX, i32::MAX as u32 + 1] {
             let e = send(pid, Signal::Cont).expect_err("refused");
-            assert_eq!(e.kind(), std::io::ErrorKind::InvalidInput, "pid {pid}: {e}");
+            assert!(
+                matches!(e, SignalError::BadPid(p) if p == pid),
+                "pid {pid}: {e}"
+            );
         }
     }
 
@@ -198,7 +219,13 @@ mod tests {
         assert_eq!(status.signal(), Some(libc::SIGKILL), "{status}");
         // reaped: the pid names no process of ours any more (unless reused at once)
         if let Err(e) = send(pid, Signal::Cont) {
-            assert_eq!(e.kind(), std::io::ErrorKind::NotFound, "{e}");
+            assert!(matches!(e, SignalError::Gone(p) if p == pid), "{e}");
+        }
+        // init is not ours to signal
+        // SAFETY: geteuid(2) cannot fail and touches no memory.
+        if unsafe { libc::geteuid() } != 0 {
+            let e = send(1, Signal::Cont).expect_err("EPERM");
+            assert!(matches!(e, SignalError::Os { pid: 1, .. }), "{e}");
         }
     }
 
@@ -213,7 +240,10 @@ mod tests {
         ] {
             assert_eq!(Signal::try_from(s.number()).ok(), Some(s));
         }
-        assert!(Signal::try_from(libc::SIGUSR1).is_err());
+        assert!(matches!(
+            Signal::try_from(libc::SIGUSR1),
+            Err(SignalError::Unknown(n)) if n == libc::SIGUSR1
+        ));
         assert!(Signal::try_from(0).is_err());
     }
 }

@@ -387,7 +387,7 @@ fn main() -> ExitCode {
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
         // its own exit status: 1 when outputs differ, 2 on bad input
         Some(Cmd::Replay(a)) => return polyknee_supervisor::regress::replay_main(&a),
-        Some(Cmd::Top(a)) => polyknee_top::run_top(&a),
+        Some(Cmd::Top(a)) => polyknee_top::run_top(&a).map_err(|e| e.to_string()),
         Some(Cmd::Plot(a)) => cmd_plot(&a),
         Some(Cmd::Sweep(a)) => {
             let batch = |p: &Profile| {

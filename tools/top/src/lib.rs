@@ -28,7 +28,7 @@ pub mod shell;
 use std::io::IsTerminal;
 use std::time::Duration;
 
-use polyknee_common::ipc::{self, Domain};
+use polyknee_common::ipc::{self, Domain, IpcError};
 use ratatui::DefaultTerminal;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 
@@ -65,22 +65,65 @@ impl Default for TopArgs {
     }
 }
 
+/// Why `polyknee top` stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum TopError {
+    /// `--interval-ms` outside [`MIN_INTERVAL_MS`]..=[`MAX_INTERVAL_MS`].
+    #[error(
+        "top: --interval-ms {0} is outside {MIN_INTERVAL_MS}..={MAX_INTERVAL_MS} ms; pick a value in that range"
+    )]
+    Interval(u64),
+    /// The domain name is not one iceoryx2 accepts.
+    #[error("top: {0}")]
+    Domain(Box<IpcError>),
+    /// Interactive mode without a terminal.
+    #[error("top: stdout is not a terminal; use `polyknee top --once` for plain text")]
+    NotATerminal,
+    /// Raw mode or the alternate screen could not be set up.
+    #[error("top: cannot set up the terminal ({0}); use `polyknee top --once` for plain text")]
+    Terminal(std::io::Error),
+    /// Drawing on the terminal failed.
+    #[error("top: cannot draw on the terminal: {0}")]
+    Draw(std::io::Error),
+    /// Reading the keyboard failed.
+    #[error("top: cannot read the keyboard: {0}")]
+    Keyboard(std::io::Error),
+    /// The plain-text frame of `--once` could not be drawn (ratatui's message).
+    #[error("top: cannot draw the text frame: {0}")]
+    Text(String),
+    /// The observer could not open the domain's topics.
+    #[error("top: cannot watch domain `{domain}`: {source}{hint}")]
+    Watch {
+        /// The domain.
+        domain: String,
+        /// iceoryx2's refusal.
+        source: Box<IpcError>,
+        /// What to do about it ("" when nothing specific).
+        hint: &'static str,
+    },
+    /// The observer could not wait on the domain's topics (iceoryx2's message).
+    #[error("top: cannot wait on domain `{domain}`: {what}")]
+    Wait {
+        /// The domain.
+        domain: String,
+        /// What iceoryx2 said.
+        what: String,
+    },
+}
+
 /// The domain `args` names: `--domain`, else `POLYKNEE_DOMAIN`, else the default profile's.
-pub fn domain_of(args: &TopArgs) -> Result<Domain, String> {
+pub fn domain_of(args: &TopArgs) -> Result<Domain, TopError> {
     let d = match &args.domain {
         Some(d) => Domain::new(d),
         None => Domain::from_env_or(&polyknee_common::profile::RunConfig::default().domain),
     };
-    d.map_err(|e| format!("top: {e}"))
+    d.map_err(|e| TopError::Domain(Box::new(e)))
 }
 
 /// Runs `polyknee top` until `q` (or, with `--once`, for one interval).
-pub fn run_top(args: &TopArgs) -> Result<(), String> {
+pub fn run_top(args: &TopArgs) -> Result<(), TopError> {
     if !(MIN_INTERVAL_MS..=MAX_INTERVAL_MS).contains(&args.interval_ms) {
-        return Err(format!(
-            "top: --interval-ms {} is outside {MIN_INTERVAL_MS}..={MAX_INTERVAL_MS} ms; pick a value in that range",
-            args.interval_ms
-        ));
+        return Err(TopError::Interval(args.interval_ms));
     }
     let domain = domain_of(args)?;
     let interval = Duration::from_millis(args.interval_ms);
@@ -90,15 +133,11 @@ pub fn run_top(args: &TopArgs) -> Result<(), String> {
         return shell::watch(&domain, interval, &mut PrintOnce, true);
     }
     if !std::io::stdout().is_terminal() {
-        return Err(
-            "top: stdout is not a terminal; use `polyknee top --once` for plain text".into(),
-        );
+        return Err(TopError::NotATerminal);
     }
     // restores the terminal when dropped: on return, on error and on unwinding
     let _restore = Restore;
-    let terminal = ratatui::try_init().map_err(|e| {
-        format!("top: cannot set up the terminal ({e}); use `polyknee top --once` for plain text")
-    })?;
+    let terminal = ratatui::try_init().map_err(TopError::Terminal)?;
     let mut view = Screen {
         terminal,
         last: None,
@@ -119,12 +158,12 @@ impl Drop for Restore {
 struct PrintOnce;
 
 impl View for PrintOnce {
-    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, String> {
+    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, TopError> {
         print!("{}", render::to_text(snap, render::TEXT_WIDTH)?);
         Ok(Flow::Quit)
     }
 
-    fn keys(&mut self) -> Result<Flow, String> {
+    fn keys(&mut self) -> Result<Flow, TopError> {
         Ok(Flow::Continue)
     }
 }
@@ -136,11 +175,11 @@ struct Screen {
 }
 
 impl Screen {
-    fn draw(&mut self) -> Result<(), String> {
+    fn draw(&mut self) -> Result<(), TopError> {
         if let Some(snap) = &self.last {
             self.terminal
                 .draw(|f| render::render(snap, f))
-                .map_err(|e| format!("top: cannot draw on the terminal: {e}"))?;
+                .map_err(TopError::Draw)?;
         }
         Ok(())
     }
@@ -153,16 +192,15 @@ fn quits(code: KeyCode, modifiers: KeyModifiers) -> bool {
 }
 
 impl View for Screen {
-    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, String> {
+    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, TopError> {
         self.last = Some(snap.clone());
         self.draw()?;
         Ok(Flow::Continue)
     }
 
-    fn keys(&mut self) -> Result<Flow, String> {
-        let err = |e: std::io::Error| format!("top: cannot read the keyboard: {e}");
-        while event::poll(Duration::ZERO).map_err(err)? {
-            match event::read().map_err(err)? {
+    fn keys(&mut self) -> Result<Flow, TopError> {
+        while event::poll(Duration::ZERO).map_err(TopError::Keyboard)? {
+            match event::read().map_err(TopError::Keyboard)? {
                 Event::Key(k) if k.kind == KeyEventKind::Press && quits(k.code, k.modifiers) => {
                     return Ok(Flow::Quit);
                 }
@@ -204,12 +242,13 @@ mod tests {
             interval_ms: 1,
             ..TopArgs::default()
         });
-        assert!(e.is_err_and(|e| e.contains("--interval-ms 1")));
+        assert!(matches!(e, Err(TopError::Interval(1))), "{e:?}");
+        assert!(e.is_err_and(|e| e.to_string().contains("--interval-ms 1")));
         let e = domain_of(&TopArgs {
             domain: Some("no/slash".into()),
             ..TopArgs::default()
         });
-        assert!(e.is_err_and(|e| e.contains("no/slash")));
+        assert!(e.is_err_and(|e| e.to_string().contains("no/slash")));
     }
 
     #[test]
@@ -223,7 +262,7 @@ mod tests {
 
     /// Run with a graph going: `polyknee run --duration 20 --quiet &` (or set POLYKNEE_DOMAIN /
     /// pass its `--domain` through the environment), then
-    /// `cargo test -p polyknee --lib top::tests::once_against_a_running_graph -- --ignored --nocapture`.
+    /// `cargo test -p polyknee-top --lib tests::once_against_a_running_graph -- --ignored --nocapture`.
     #[test]
     #[ignore = "needs a running graph in the default domain (or POLYKNEE_DOMAIN)"]
     fn once_against_a_running_graph() {

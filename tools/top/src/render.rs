@@ -9,6 +9,7 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Block, Borders, Cell, Paragraph, Row, Table};
 
+use super::TopError;
 use super::model::{ServiceRow, Snapshot, TopicRow};
 use super::names;
 
@@ -33,12 +34,12 @@ pub fn render(snap: &Snapshot, frame: &mut Frame) {
 }
 
 /// `snap` as plain text, `width` columns wide (the `--once` output), trailing blanks trimmed.
-pub fn to_text(snap: &Snapshot, width: u16) -> Result<String, String> {
+pub fn to_text(snap: &Snapshot, width: u16) -> Result<String, TopError> {
     let mut terminal = Terminal::new(TestBackend::new(width, frame_height(snap)))
-        .map_err(|e| format!("top: cannot set up the text frame: {e}"))?;
+        .map_err(|e| TopError::Text(e.to_string()))?;
     terminal
         .draw(|f| draw(snap, f, None))
-        .map_err(|e| format!("top: cannot draw the text frame: {e}"))?;
+        .map_err(|e| TopError::Text(e.to_string()))?;
     Ok(buffer_text(terminal.backend().buffer()))
 }
 

@@ -17,6 +17,7 @@ use polyknee_common::msg::{
 };
 use polyknee_common::topics;
 
+use super::TopError;
 use super::model::{Snapshot, TopModel};
 use super::nodes::{Lineage, LiveNode, NODE_NAME, attached_note, graph_nodes};
 
@@ -35,9 +36,9 @@ pub enum Flow {
 /// Where the frames go: drawn on a terminal, or printed once.
 pub trait View {
     /// Shows one frame.
-    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, String>;
+    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, TopError>;
     /// Looks at the keyboard (without blocking).
-    fn keys(&mut self) -> Result<Flow, String>;
+    fn keys(&mut self) -> Result<Flow, TopError>;
 }
 
 /// How a session with a graph ended.
@@ -58,7 +59,7 @@ pub fn watch(
     interval: Duration,
     view: &mut dyn View,
     fail_on_attach_error: bool,
-) -> Result<(), String> {
+) -> Result<(), TopError> {
     let mut model = TopModel::new(&domain.prefix, now_ns());
     let waiting = format!(
         "no graph in domain `{}`; waiting for `polyknee run`",
@@ -150,17 +151,23 @@ fn session(
     nodes: &[LiveNode],
     model: &mut TopModel,
     view: &mut dyn View,
-) -> Result<End, String> {
-    let fail = |e: IpcError| {
-        let text = e.to_string();
+) -> Result<End, TopError> {
+    let fail = |source: IpcError| {
         // iceoryx2's error name is all `IpcError::Iceoryx` carries
-        let hint = if text.contains("ExceedsMaxSupportedSubscribers") {
+        let hint = if source
+            .to_string()
+            .contains("ExceedsMaxSupportedSubscribers")
+        {
             " (every subscriber slot of the topic is taken: is another `polyknee top` watching \
              this domain? close it)"
         } else {
             ""
         };
-        format!("top: cannot watch domain `{}`: {text}{hint}", domain.prefix)
+        TopError::Watch {
+            domain: domain.prefix.clone(),
+            source: Box::new(source),
+            hint,
+        }
     };
     let node = domain.node(NODE_NAME).map_err(fail)?;
     let buf = topics::RECORDER_BUFFER;
@@ -203,10 +210,10 @@ fn session(
     ];
     let mut guards = Vec::with_capacity(listeners.len());
     for l in listeners {
-        guards.push(
-            ws.attach_notification(l)
-                .map_err(|e| format!("top: cannot wait on domain `{}`: {e:?}", domain.prefix))?,
-        );
+        guards.push(ws.attach_notification(l).map_err(|e| TopError::Wait {
+            domain: domain.prefix.clone(),
+            what: format!("{e:?}"),
+        })?);
     }
     // the first interval starts once every subscriber is in place
     *model = TopModel::new(&domain.prefix, now_ns());

@@ -17,7 +17,7 @@ struct Collect {
 }
 
 impl View for Collect {
-    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, String> {
+    fn frame(&mut self, snap: &Snapshot) -> Result<Flow, TopError> {
         self.frames.push(snap.clone());
         Ok(if self.frames.len() >= self.want {
             Flow::Quit
@@ -25,7 +25,7 @@ impl View for Collect {
             Flow::Continue
         })
     }
-    fn keys(&mut self) -> Result<Flow, String> {
+    fn keys(&mut self) -> Result<Flow, TopError> {
         Ok(Flow::Continue)
     }
 }
@@ -74,7 +74,7 @@ fn an_empty_domain_gives_a_no_data_frame_and_leaves_no_files() {
         want: 1,
     };
     let r = watch(&d, Duration::from_millis(100), &mut view, true);
-    assert_eq!(r, Ok(()));
+    assert!(r.is_ok(), "{r:?}");
     assert_eq!(view.frames.len(), 1);
     let f = &view.frames[0];
     assert!(f.note.contains("no graph"), "{}", f.note);
@@ -115,7 +115,7 @@ fn attaches_to_a_live_graph_counts_its_samples_and_detaches() {
     stop.store(true, Ordering::SeqCst);
     let published = graph.join();
     assert!(matches!(published, Ok(Ok(()))), "fake graph: {published:?}");
-    assert_eq!(r, Ok(()));
+    assert!(r.is_ok(), "{r:?}");
     assert!(
         !names.contains(NODE_NAME),
         "observer detached on quit: {names}"
@@ -145,10 +145,8 @@ fn attaches_to_a_live_graph_counts_its_samples_and_detaches() {
         frames: Vec::new(),
         want: 1,
     };
-    assert_eq!(
-        watch(&d, Duration::from_millis(100), &mut view, true),
-        Ok(())
-    );
+    let r = watch(&d, Duration::from_millis(100), &mut view, true);
+    assert!(r.is_ok(), "{r:?}");
     assert!(
         view.frames[0].note.contains("no graph"),
         "{}",
