@@ -1,9 +1,11 @@
 //! The services' last heartbeats and what the summary reports from them.
 //!
 //! A dead instance's counters stay in the totals (carried over to its successor's); deadline
-//! misses are taken when the run ends (holds during the shutdown are not misses), faults and
-//! input timing after the services left; the `inputs` list is sorted by (service, topic), so
-//! two lockstep runs give the same list.
+//! misses are taken when the run ends (holds during the shutdown are not misses) together with
+//! the input timing of the same heartbeats (a service's misses are its readers' misses, so the
+//! summary's total is the sum over `inputs`, dead instances aside), faults after the services
+//! left; the `inputs` list is sorted by (service, topic), so two lockstep runs give the same
+//! list.
 
 use std::collections::BTreeMap;
 
@@ -18,6 +20,7 @@ pub struct Counters {
     /// (deadline misses, faults) of dead instances, per service.
     carried: BTreeMap<u32, (u64, u64)>,
     misses_at_end: Option<BTreeMap<String, u64>>,
+    inputs_at_end: Option<Vec<InputTiming>>,
 }
 
 impl Counters {
@@ -53,6 +56,7 @@ impl Counters {
     /// Takes the deadline misses per service as of now (the end of the run).
     pub fn take_misses(&mut self) {
         self.misses_at_end = Some(self.by_service(|h| h.deadline_misses, |c| c.0));
+        self.inputs_at_end = Some(self.inputs_now());
     }
 
     /// Deadline misses per service as taken by [`Counters::take_misses`] (now, if not taken).
@@ -72,8 +76,15 @@ impl Counters {
         self.latest(ServiceId::Motor).map_or(0, |h| h.faults)
     }
 
-    /// Input timing of every service, sorted by (service, topic).
+    /// Input timing of every service, sorted by (service, topic), as taken with the misses by
+    /// [`Counters::take_misses`] (now, if not taken).
     pub fn inputs(&self) -> Vec<InputTiming> {
+        self.inputs_at_end
+            .clone()
+            .unwrap_or_else(|| self.inputs_now())
+    }
+
+    fn inputs_now(&self) -> Vec<InputTiming> {
         let mut v: Vec<InputTiming> = self
             .latest
             .values()
