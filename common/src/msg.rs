@@ -108,6 +108,39 @@ pub struct ReferenceSample {
     pub rod_mm_s3: f64,
 }
 
+impl ReferenceSample {
+    /// The payload of `reference` for the instant `t_s`, s (the one conversion between the
+    /// model's [`Reference`](polyknee_models::reference::Reference) and the topic's payload).
+    pub fn new(header: Header, t_s: f64, r: &polyknee_models::reference::Reference) -> Self {
+        Self {
+            header,
+            t_s,
+            knee_deg: r.knee_deg,
+            knee_deg_s: r.knee_deg_s,
+            knee_deg_s2: r.knee_deg_s2,
+            knee_deg_s3: r.knee_deg_s3,
+            rod_mm: r.rod_mm,
+            rod_mm_s: r.rod_mm_s,
+            rod_mm_s2: r.rod_mm_s2,
+            rod_mm_s3: r.rod_mm_s3,
+        }
+    }
+
+    /// The model's reference value this payload carries.
+    pub fn reference(&self) -> polyknee_models::reference::Reference {
+        polyknee_models::reference::Reference {
+            knee_deg: self.knee_deg,
+            knee_deg_s: self.knee_deg_s,
+            knee_deg_s2: self.knee_deg_s2,
+            knee_deg_s3: self.knee_deg_s3,
+            rod_mm: self.rod_mm,
+            rod_mm_s: self.rod_mm_s,
+            rod_mm_s2: self.rod_mm_s2,
+            rod_mm_s3: self.rod_mm_s3,
+        }
+    }
+}
+
 /// Modes of a [`MotorCommand`].
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -1,7 +1,7 @@
 //! # Control laws: the SMC of eq. 27, a PID baseline, open loop, and the rod state observer
 //!
 //! [`Controller`] is the core one control period calls: measured rod length (mm) and the
-//! reference of the same instant ([`RodReference`]) in, a motor speed command (rpm, ±max speed)
+//! reference of the same instant ([`Reference`]) in, a motor speed command (rpm, ±max speed)
 //! and the law's internals ([`ControlOutput`]) out. It holds one law ([`ControllerKind`]) and a
 //! [`RodObserver`] that gives x, ẋ, ẍ from the quantised rod length and the command sent.
 //! No I/O; the period is fixed at construction, time advances one period per `step`.
@@ -60,6 +60,7 @@ pub use pid::{Pid, PidConfig, PidTerms};
 pub use rejoin::Rejoin;
 pub use smc::{Smc, SmcConfig, SmcTerms, sat, switching_gain};
 
+pub use crate::reference::Reference;
 use crate::validate::{ConfigError, check_range, key, relation_error};
 
 /// Which law runs.
@@ -127,37 +128,6 @@ impl ControllerConfig {
         self.smc.validate(&key(prefix, "smc"))?;
         self.pid.validate(&key(prefix, "pid"))?;
         self.observer.validate(&key(prefix, "observer"))
-    }
-}
-
-/// The reference for one instant: rod length and its first three time derivatives.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct RodReference {
-    /// x_d, mm.
-    pub rod_mm: f64,
-    /// ẋ_d, mm/s.
-    pub rod_mm_s: f64,
-    /// ẍ_d, mm/s².
-    pub rod_mm_s2: f64,
-    /// x_d‴, mm/s³.
-    pub rod_mm_s3: f64,
-}
-
-impl RodReference {
-    /// A reference at rest at `rod_mm`.
-    pub fn at_rest(rod_mm: f64) -> Self {
-        Self {
-            rod_mm,
-            ..Self::default()
-        }
-    }
-
-    /// Whether all four values are finite.
-    pub fn is_finite(&self) -> bool {
-        self.rod_mm.is_finite()
-            && self.rod_mm_s.is_finite()
-            && self.rod_mm_s2.is_finite()
-            && self.rod_mm_s3.is_finite()
     }
 }
 
@@ -272,7 +242,7 @@ impl Controller {
 
     /// One control period: measured rod length and the reference for the same instant →
     /// motor speed command. Non-finite inputs give a hold (see the module doc).
-    pub fn step(&mut self, measured_rod_mm: f64, reference: &RodReference) -> ControlOutput {
+    pub fn step(&mut self, measured_rod_mm: f64, reference: &Reference) -> ControlOutput {
         let measured_ok = measured_rod_mm.is_finite();
         if measured_ok && !self.observer.is_initialized() {
             self.reset(measured_rod_mm);
@@ -291,7 +261,7 @@ impl Controller {
             rod_est_mm_s: est.rod_mm_s,
             rod_est_mm_s2: est.rod_mm_s2,
         };
-        if !(measured_ok && reference.is_finite() && self.observer.is_initialized()) {
+        if !(measured_ok && reference.rod_is_finite() && self.observer.is_initialized()) {
             if let Law::Pid(pid) = &mut self.law {
                 pid.skip();
             }

@@ -7,7 +7,8 @@
 //!   Table 1);
 //! - [`hydraulics`]: pump, single-rod cylinder, valves and motor (eq. 12–17, Table 2);
 //! - [`control`]: the SMC of eq. 27, its observer, the PID baseline, open loop;
-//! - [`trajectory`]: reference generators (sine, gait cycle, chirp, step) with derivatives.
+//! - [`trajectory`]: reference generators (sine, gait cycle, chirp, step) with derivatives;
+//! - [`reference`]: the one [`reference::Reference`] value they produce and the laws track.
 //!
 //! Every configuration section validates itself and reports a
 //! [`polyknee_validate::ConfigError`] naming the key.
@@ -16,6 +17,7 @@
 pub mod control;
 pub mod hydraulics;
 pub mod kinematics;
+pub mod reference;
 pub mod trajectory;
 
 /// Profile validation helpers, re-exported for the models' `validate` methods.

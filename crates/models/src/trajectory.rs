@@ -24,6 +24,7 @@ mod smoothstep;
 mod tests;
 
 use crate::kinematics::rod_derivatives;
+pub use crate::reference::Reference;
 use crate::validate::{ConfigError, check_range, relation_error};
 use std::f64::consts::TAU;
 
@@ -131,29 +132,7 @@ impl PlannerConfig {
     }
 }
 
-/// One reference sample: the knee angle and the rod length (eq. 10) with their 1st–3rd time
-/// derivatives.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct RefPoint {
-    /// Knee angle, deg.
-    pub knee_deg: f64,
-    /// Knee angular velocity, deg/s.
-    pub knee_deg_s: f64,
-    /// Knee angular acceleration, deg/s².
-    pub knee_deg_s2: f64,
-    /// Knee angular jerk, deg/s³.
-    pub knee_deg_s3: f64,
-    /// Rod length, mm (eq. 10).
-    pub rod_mm: f64,
-    /// Rod velocity, mm/s.
-    pub rod_mm_s: f64,
-    /// Rod acceleration, mm/s².
-    pub rod_mm_s2: f64,
-    /// Rod jerk, mm/s³.
-    pub rod_mm_s3: f64,
-}
-
-impl RefPoint {
+impl Reference {
     /// Builds a sample from `[θ, θ', θ'', θ''']` (deg, deg/s, deg/s², deg/s³).
     fn from_knee(knee: [f64; 4]) -> Self {
         let [x, x1, x2, x3] = rod_derivatives(knee);
@@ -252,9 +231,9 @@ impl Trajectory {
 
     /// The reference at time `t_s` (s from the start of the run). Before the start (t < 0), and
     /// for a NaN or infinite time, the start point at rest.
-    pub fn sample(&self, t_s: f64) -> RefPoint {
+    pub fn sample(&self, t_s: f64) -> Reference {
         if !t_s.is_finite() || t_s < 0.0 {
-            return RefPoint::from_knee([self.start_deg, 0.0, 0.0, 0.0]);
+            return Reference::from_knee([self.start_deg, 0.0, 0.0, 0.0]);
         }
         let mid = 0.5 * (self.lo_deg + self.hi_deg);
         let amp = 0.5 * (self.hi_deg - self.lo_deg);
@@ -280,7 +259,7 @@ impl Trajectory {
                 scale,
             } => self.gait(t_s, period_s, fit_min_deg, scale),
         };
-        RefPoint::from_knee(knee)
+        Reference::from_knee(knee)
     }
 
     /// Knee angle at which the reference starts (at rest), deg: `min_knee_deg`, or for `gait`

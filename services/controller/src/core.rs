@@ -1,8 +1,6 @@
 //! One control period over plain values. No I/O, no clock.
 
-use polyknee_common::control::{
-    ControlOutput, Controller, ControllerKind, REJOIN_MIN_MM, Rejoin, RodReference,
-};
+use polyknee_common::control::{ControlOutput, Controller, ControllerKind, REJOIN_MIN_MM, Rejoin};
 use polyknee_common::kinematics::rod_mm_from_knee_deg;
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Header, MotorCommand, MotorState, ReferenceSample,
@@ -173,12 +171,7 @@ impl ControllerCore {
             self.ridden_through_periods += missed;
         }
         self.last_tick = Some(tick);
-        let mut r = RodReference {
-            rod_mm: reference.rod_mm,
-            rod_mm_s: reference.rod_mm_s,
-            rod_mm_s2: reference.rod_mm_s2,
-            rod_mm_s3: reference.rod_mm_s3,
-        };
+        let mut r = reference.reference();
         if let Some(j) = self.rejoin {
             match j.blend(t_s, &r) {
                 Some(blended) => r = blended,

@@ -25,21 +25,11 @@ impl PlannerCore {
     pub fn reference(&self, tick: u64) -> ReferenceSample {
         let t_s = tick as f64 * self.period_s;
         let r = self.trajectory.sample(t_s);
-        ReferenceSample {
-            header: Header {
-                tick,
-                ..Header::default()
-            },
-            t_s,
-            knee_deg: r.knee_deg,
-            knee_deg_s: r.knee_deg_s,
-            knee_deg_s2: r.knee_deg_s2,
-            knee_deg_s3: r.knee_deg_s3,
-            rod_mm: r.rod_mm,
-            rod_mm_s: r.rod_mm_s,
-            rod_mm_s2: r.rod_mm_s2,
-            rod_mm_s3: r.rod_mm_s3,
-        }
+        let header = Header {
+            tick,
+            ..Header::default()
+        };
+        ReferenceSample::new(header, t_s, &r)
     }
 }
 

@@ -65,16 +65,17 @@ impl Plant {
     }
 }
 
-fn sine(t: f64) -> RodReference {
+fn sine(t: f64) -> Reference {
     let mid = 0.5 * (TOP_MM + BOTTOM_MM);
     let amp = 0.5 * (TOP_MM - BOTTOM_MM);
     let w = 2.0 * std::f64::consts::PI * FREQ_HZ;
     let (s, c) = (w * t).sin_cos();
-    RodReference {
+    Reference {
         rod_mm: mid + amp * c,
         rod_mm_s: -amp * w * s,
         rod_mm_s2: -amp * w * w * c,
         rod_mm_s3: amp * w * w * w * s,
+        ..Reference::default()
     }
 }
 

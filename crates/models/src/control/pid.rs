@@ -8,7 +8,7 @@
 //! I += Ki·e·T unless the output is saturated and e pushes further into the saturation.
 //! The derivative acts on the measurement (ẋ_d is analytic), so reference steps give no kick.
 
-use super::RodReference;
+use super::Reference;
 use super::model::ControlModel;
 use crate::validate::{ConfigError, check_range};
 
@@ -141,7 +141,7 @@ impl Pid {
     }
 
     /// One period with a finite measurement (mm) and reference.
-    pub fn control(&mut self, measured_rod_mm: f64, r: &RodReference) -> PidTerms {
+    pub fn control(&mut self, measured_rod_mm: f64, r: &Reference) -> PidTerms {
         let dt = self.period_s * (self.missed as f64 + 1.0);
         let last = self.last_rod_mm.unwrap_or(measured_rod_mm);
         let raw_mm_s = (measured_rod_mm - last) / dt;
@@ -185,12 +185,13 @@ impl Pid {
 mod tests {
     use super::*;
 
-    fn still(rod_mm: f64) -> RodReference {
-        RodReference {
+    fn still(rod_mm: f64) -> Reference {
+        Reference {
             rod_mm,
             rod_mm_s: 0.0,
             rod_mm_s2: 0.0,
             rod_mm_s3: 0.0,
+            ..Reference::default()
         }
     }
 
@@ -212,7 +213,7 @@ mod tests {
         // feedforward: 7.0736 mm/s needs 1000 rpm extending, 7.0736 mm/s retracting 750 rpm
         let mut pid = Pid::new(&cfg, &model, 0.002);
         pid.reset(50.0);
-        let r = RodReference {
+        let r = Reference {
             rod_mm_s: -7.0736,
             ..still(50.0)
         };

@@ -8,7 +8,7 @@
 //! so a leg that stood still while the trajectory went on is brought back at a bounded speed
 //! instead of at the motor's limit. No I/O.
 
-use super::RodReference;
+use super::Reference;
 
 /// A blend from a rod length onto the reference; see the module doc.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,7 +30,7 @@ impl Rejoin {
 
     /// The reference to track at `t_s` for the trajectory's `r`; `None` once the blend is over
     /// (then `r` itself), or for a non-finite input.
-    pub fn blend(&self, t_s: f64, r: &RodReference) -> Option<RodReference> {
+    pub fn blend(&self, t_s: f64, r: &Reference) -> Option<Reference> {
         let tau = (t_s - self.start_s) / self.duration_s;
         // (a NaN τ fails `tau < 1.0` and ends the blend too)
         let inside = tau < 1.0 && self.duration_s.is_finite() && self.duration_s > 0.0;
@@ -44,11 +44,13 @@ impl Rejoin {
         let m2 = (60.0 * tau - 180.0 * tau * tau + 120.0 * tau * tau * tau) / (t * t);
         let m3 = (60.0 - 360.0 * tau + 360.0 * tau * tau) / (t * t * t);
         let d = r.rod_mm - self.from_mm;
-        Some(RodReference {
+        Some(Reference {
             rod_mm: self.from_mm + m * d,
             rod_mm_s: m * r.rod_mm_s + m1 * d,
             rod_mm_s2: m * r.rod_mm_s2 + 2.0 * m1 * r.rod_mm_s + m2 * d,
             rod_mm_s3: m * r.rod_mm_s3 + 3.0 * m1 * r.rod_mm_s2 + 3.0 * m2 * r.rod_mm_s + m3 * d,
+            // the knee fields stay the trajectory's: the blend is on the rod the laws track
+            ..*r
         })
     }
 }
@@ -58,12 +60,13 @@ mod tests {
     use super::*;
 
     /// A reference moving as x = 100 + 5 sin(t) mm.
-    fn sine(t: f64) -> RodReference {
-        RodReference {
+    fn sine(t: f64) -> Reference {
+        Reference {
             rod_mm: 100.0 + 5.0 * t.sin(),
             rod_mm_s: 5.0 * t.cos(),
             rod_mm_s2: -5.0 * t.sin(),
             rod_mm_s3: -5.0 * t.cos(),
+            ..Reference::default()
         }
     }
 
@@ -115,9 +118,9 @@ mod tests {
     fn the_blend_speed_is_bounded_by_the_offset_over_the_duration() {
         // standing 10 mm off a reference at rest: peak speed 1.875·10 mm / 1 s
         let j = Rejoin::new(90.0, 0.0, 1.0);
-        let still = RodReference {
+        let still = Reference {
             rod_mm: 100.0,
-            ..RodReference::default()
+            ..Reference::default()
         };
         let peak = (0..1000)
             .filter_map(|i| j.blend(i as f64 * 1e-3, &still))

@@ -14,7 +14,7 @@
 //! - u = b̂⁻¹(û − k·sat(s/Φ)) (eq. 27), rpm, b̂ = √(b_min·b_max) for the direction of u, then
 //!   saturated to ±`max_speed_rpm`.
 
-use super::RodReference;
+use super::Reference;
 use super::model::{ControlModel, Direction};
 use super::observer::RodEstimate;
 use crate::validate::{ConfigError, check_range};
@@ -187,7 +187,7 @@ impl Smc {
     }
 
     /// Eq. 27 on the estimated state and the reference of the same instant (finite inputs).
-    pub fn control(&self, est: &RodEstimate, r: &RodReference) -> SmcTerms {
+    pub fn control(&self, est: &RodEstimate, r: &Reference) -> SmcTerms {
         let lambda = self.cfg.lambda_per_s;
         let e = est.rod_mm - r.rod_mm;
         let e_d = est.rod_mm_s - r.rod_mm_s;
@@ -233,12 +233,13 @@ mod tests {
         }
     }
 
-    fn reference(rod_mm: f64, rod_mm_s: f64) -> RodReference {
-        RodReference {
+    fn reference(rod_mm: f64, rod_mm_s: f64) -> Reference {
+        Reference {
             rod_mm,
             rod_mm_s,
             rod_mm_s2: 0.0,
             rod_mm_s3: 0.0,
+            ..Reference::default()
         }
     }
 
@@ -288,7 +289,7 @@ mod tests {
         // û/b̂ is the holding speed up to the mass-range geometric mean m_nom/m̂
         assert!((t.speed_rpm - 1000.0 * 1.587 / 1.6).abs() < 1.0);
         // x_d‴ enters û one to one (mm/s³)
-        let r = RodReference {
+        let r = Reference {
             rod_mm_s3: 7.0,
             ..reference(50.0, 0.0)
         };

@@ -16,7 +16,7 @@ fn open_loop_returns_speed_rpm() {
     let mut c = controller(ControllerKind::OpenLoop);
     assert_eq!(c.kind(), ControllerKind::OpenLoop);
     for k in 0..10 {
-        let out = c.step(50.0 + k as f64, &RodReference::at_rest(10.0));
+        let out = c.step(50.0 + k as f64, &Reference::rod_at_rest(10.0));
         assert_eq!(out.speed_rpm, 1200.0);
         assert!(!out.hold && !out.saturated);
     }
@@ -37,7 +37,7 @@ fn non_finite_inputs_hold_without_corrupting_state() {
         ControllerKind::OpenLoop,
     ] {
         let mut c = controller(kind);
-        let r = RodReference::at_rest(60.0);
+        let r = Reference::rod_at_rest(60.0);
         c.step(50.0, &r);
         c.step(50.0, &r);
         let bad = [
@@ -45,14 +45,14 @@ fn non_finite_inputs_hold_without_corrupting_state() {
             (f64::INFINITY, r),
             (
                 50.0,
-                RodReference {
+                Reference {
                     rod_mm_s3: f64::NAN,
                     ..r
                 },
             ),
             (
                 50.0,
-                RodReference {
+                Reference {
                     rod_mm: f64::NEG_INFINITY,
                     ..r
                 },
@@ -79,9 +79,9 @@ fn non_finite_inputs_hold_without_corrupting_state() {
 #[test]
 fn hold_before_the_first_sample() {
     let mut c = controller(ControllerKind::Smc);
-    let out = c.step(f64::NAN, &RodReference::at_rest(60.0));
+    let out = c.step(f64::NAN, &Reference::rod_at_rest(60.0));
     assert!(out.hold && out.speed_rpm == 0.0 && out.rod_est_mm.is_nan());
-    let out = c.step(60.0, &RodReference::at_rest(60.0));
+    let out = c.step(60.0, &Reference::rod_at_rest(60.0));
     assert!(!out.hold && out.rod_est_mm == 60.0 && out.speed_rpm == 0.0);
 }
 

@@ -20,16 +20,16 @@ const KINDS: [TrajectoryKind; 4] = [
     TrajectoryKind::Step,
 ];
 
-fn knee4(p: &RefPoint) -> [f64; 4] {
+fn knee4(p: &Reference) -> [f64; 4] {
     [p.knee_deg, p.knee_deg_s, p.knee_deg_s2, p.knee_deg_s3]
 }
 
-fn rod4(p: &RefPoint) -> [f64; 4] {
+fn rod4(p: &Reference) -> [f64; 4] {
     [p.rod_mm, p.rod_mm_s, p.rod_mm_s2, p.rod_mm_s3]
 }
 
 /// Checks each derivative against a central difference of the one below it.
-fn assert_derivatives(tr: &Trajectory, t: f64, what: &str, get: fn(&RefPoint) -> [f64; 4]) {
+fn assert_derivatives(tr: &Trajectory, t: f64, what: &str, get: fn(&Reference) -> [f64; 4]) {
     let h = 2e-5;
     let (a, b, c) = (
         get(&tr.sample(t - h)),
