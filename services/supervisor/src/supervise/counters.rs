@@ -115,3 +115,39 @@ impl Counters {
         .collect()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use polyknee_common::timing::{InputHealth, misses_of, topic_index};
+
+    /// A motor heartbeat whose command reader counted `misses` (its `deadline_misses` theirs).
+    fn beat(misses: u32) -> Health {
+        let inputs = [
+            InputHealth {
+                topic: topic_index(polyknee_common::topics::MOTOR_COMMAND.name),
+                misses,
+                ..InputHealth::default()
+            },
+            InputHealth::default(),
+        ];
+        Health {
+            service: ServiceId::Motor as u32,
+            deadline_misses: misses_of(&inputs),
+            inputs,
+            ..Health::default()
+        }
+    }
+
+    #[test]
+    fn the_summary_misses_are_the_sum_over_the_inputs_taken_with_them() {
+        let mut c = Counters::default();
+        c.seen(beat(2));
+        c.take_misses();
+        // a later heartbeat (the shutdown) changes neither
+        c.seen(beat(7));
+        let total: u64 = c.misses_by_service().values().sum();
+        let over_inputs: u64 = c.inputs().iter().map(|i| u64::from(i.misses)).sum();
+        assert_eq!((total, over_inputs), (2, 2));
+    }
+}
