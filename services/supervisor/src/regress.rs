@@ -152,6 +152,14 @@ pub enum ReplayError {
         /// The backend the run used.
         backend: String,
     },
+    /// The recording has no tick of the service's inputs.
+    #[error("{}: no tick to replay for the {service}: the run stopped before its first tick (see its events.log and the services' logs)", mcap.display())]
+    Empty {
+        /// The recording.
+        mcap: PathBuf,
+        /// The service.
+        service: Service,
+    },
     /// The core cannot be built from the profile.
     #[error("cannot build the {service} core from the run's profile: {detail}")]
     Core {
@@ -192,6 +200,12 @@ pub fn replay(service: Service, run: &RecordedRun) -> Result<Report, ReplayError
         Service::Planner => services::planner(run, &mut cmp)?,
         Service::Motor => services::motor(run, &mut cmp)?,
         Service::Encoder => services::encoder(run, &mut cmp)?,
+    }
+    if cmp.ticks() == 0 {
+        return Err(ReplayError::Empty {
+            mcap: run.mcap.clone(),
+            service,
+        });
     }
     let first = cmp.first().map(<[Difference]>::to_vec).unwrap_or_default();
     Ok(Report {

@@ -130,8 +130,15 @@ fn bad_input_exits_2_with_a_message() {
     )
     .expect("copy");
     let missing = tmp.path().join("no-such-run");
-    let cases: [(&[&str], &str); 5] = [
+    // every channel, no message: the run stopped before its first tick
+    let empty = tmp.path().join("empty");
+    rewrite(&recording(), &empty, |_, _, _| {}, |_, _| false);
+    let cases: [(&[&str], &str); 6] = [
         (&["replay", "gearbox", dir], "gearbox"),
+        (
+            &["replay", "planner", empty.to_str().unwrap_or("")],
+            "no tick to replay",
+        ),
         (
             &["replay", "controller", missing.to_str().unwrap_or("")],
             "not a recording",
@@ -173,12 +180,12 @@ fn bad_input_exits_2_with_a_message() {
 }
 
 /// Writes `src`'s recording again into `dst` (with its profile), with `alter` applied to each
-/// channel's schema name and metadata and `edit` to each message.
+/// channel's schema name and metadata and `edit` to each message (dropped when it says false).
 fn rewrite(
     src: &Path,
     dst: &Path,
     alter: impl Fn(&str, &mut String, &mut BTreeMap<String, String>),
-    edit: impl Fn(&str, &mut serde_json::Value),
+    edit: impl Fn(&str, &mut serde_json::Value) -> bool,
 ) {
     let rec = read_recording(src.join("run.mcap")).expect("reads");
     std::fs::create_dir_all(dst).expect("mkdir");
@@ -208,7 +215,9 @@ fn rewrite(
     .expect("metadata");
     for (i, m) in rec.messages.iter().enumerate() {
         let mut data = m.data.clone();
-        edit(&m.topic, &mut data);
+        if !edit(&m.topic, &mut data) {
+            continue;
+        }
         let header = mcap::records::MessageHeader {
             channel_id: ids[&m.topic],
             sequence: i as u32,
@@ -235,7 +244,7 @@ fn a_recording_of_an_older_message_version_is_named_not_a_panic() {
                 meta.insert("type_name".into(), "polyknee::ControllerStatus/v1".into());
             }
         },
-        |_, _| {},
+        |_, _| true,
     );
     match replay_dir(Service::Controller, &old, &[]) {
         Err(ReplayError::OldVersion {
@@ -273,6 +282,7 @@ fn a_recording_of_an_older_message_version_is_named_not_a_panic() {
             {
                 o.insert("speed_rpm".into(), v);
             }
+            true
         },
     );
     let e = replay_dir(Service::Controller, &unversioned, &[]).expect_err("cannot decode");
@@ -291,7 +301,7 @@ fn a_recording_of_an_older_message_version_is_named_not_a_panic() {
                 meta.remove("type_name");
             }
         },
-        |_, _| {},
+        |_, _| true,
     );
     let e = replay_dir(Service::Controller, &renamed, &[]).expect_err("another schema");
     assert!(matches!(e, ReplayError::OldVersion { .. }), "{e}");

@@ -124,11 +124,12 @@ pub fn planner(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError>
 }
 
 /// Whether the graph was armed for the motor state published at `stamp_ns`: the latest run
-/// control before it (none: not armed, as the shell's guard before START).
+/// control before it in `runs` (sorted by stamp; none: not armed, as the shell's guard before
+/// START).
 fn armed_at(runs: &[RunControl], stamp_ns: u64) -> bool {
-    runs.iter()
-        .filter(|r| r.header.stamp_ns <= stamp_ns)
-        .max_by_key(|r| r.header.stamp_ns)
+    let n = runs.partition_point(|r| r.header.stamp_ns <= stamp_ns);
+    n.checked_sub(1)
+        .and_then(|i| runs.get(i))
         .is_some_and(|r| r.armed == 1)
 }
 
@@ -150,7 +151,8 @@ pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
         .filter(|e| e.status == encoder_status::OK)
         .map(|e| (e.header.tick, e.knee_deg))
         .collect();
-    let runs = run.inputs::<RunControl>()?;
+    let mut runs = run.inputs::<RunControl>()?;
+    runs.sort_by_key(|r| r.header.stamp_ns);
     let recorded = run.outputs::<MotorState>()?;
     let stamp = |tick: u64, or: u64| {
         recorded
