@@ -393,7 +393,8 @@ fn main() -> ExitCode {
             let batch = |p: &Profile| {
                 polyknee_supervisor::batch::run_batch(p).map_err(polyknee_sweep::RunnerError::from)
             };
-            let lockstep = |p: &Profile| lockstep_rows(p).map_err(polyknee_sweep::RunnerError::from);
+            let lockstep =
+                |p: &Profile| lockstep_rows(p).map_err(polyknee_sweep::RunnerError::from);
             polyknee_sweep::sweep_main(&a, &batch, Some(&lockstep))
                 .map(|_| ())
                 .map_err(|e| e.to_string())

@@ -9,6 +9,8 @@
 
 use std::time::Duration;
 
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::{Node, ipc as ipc_service};
 use polyknee_common::clock::now_ns;
 use polyknee_common::ipc::{self, Domain, IpcError, Sub, Wake};
 use polyknee_common::msg::{
@@ -109,7 +111,72 @@ struct Taps {
     run: Sub<RunControl>,
 }
 
+/// The [`TopError::Watch`] of `source` in `domain`, with a hint where one helps.
+fn watch_error(domain: &Domain, source: IpcError) -> TopError {
+    // iceoryx2's error name is all `IpcError::Iceoryx` carries
+    let hint = if source
+        .to_string()
+        .contains("ExceedsMaxSupportedSubscribers")
+    {
+        " (every subscriber slot of the topic is taken: is another `polyknee top` watching \
+         this domain? close it)"
+    } else {
+        ""
+    };
+    TopError::Watch {
+        domain: domain.prefix.clone(),
+        source: Box::new(source),
+        hint,
+    }
+}
+
 impl Taps {
+    /// Subscribes `node` to every topic of `domain`.
+    fn open(domain: &Domain, node: &Node<ipc_service::Service>) -> Result<Self, TopError> {
+        let fail = |source: IpcError| watch_error(domain, source);
+        let buf = topics::RECORDER_BUFFER;
+        Ok(Self {
+            enc: domain
+                .subscriber(node, &topics::ENCODER, buf)
+                .map_err(fail)?,
+            reference: domain
+                .subscriber(node, &topics::REFERENCE, buf)
+                .map_err(fail)?,
+            cmd: domain
+                .subscriber(node, &topics::MOTOR_COMMAND, buf)
+                .map_err(fail)?,
+            motor: domain
+                .subscriber(node, &topics::MOTOR_STATE, buf)
+                .map_err(fail)?,
+            plant: domain
+                .subscriber(node, &topics::PLANT_STATE, buf)
+                .map_err(fail)?,
+            status: domain
+                .subscriber(node, &topics::CONTROLLER_STATUS, buf)
+                .map_err(fail)?,
+            health: domain
+                .subscriber(node, &topics::HEALTH, 256)
+                .map_err(fail)?,
+            run: domain
+                .subscriber(node, &topics::RUN_CONTROL, 16)
+                .map_err(fail)?,
+        })
+    }
+
+    /// The listeners of every tap, for one waitset.
+    fn listeners(&self) -> [&Listener<ipc_service::Service>; 8] {
+        [
+            self.enc.listener(),
+            self.reference.listener(),
+            self.cmd.listener(),
+            self.motor.listener(),
+            self.plant.listener(),
+            self.status.listener(),
+            self.health.listener(),
+            self.run.listener(),
+        ]
+    }
+
     /// Consumes the pending notifications; returns the run control's (the supervisor's).
     fn consume_events(&self) -> Wake {
         self.enc.consume_events();
@@ -152,64 +219,12 @@ fn session(
     model: &mut TopModel,
     view: &mut dyn View,
 ) -> Result<End, TopError> {
-    let fail = |source: IpcError| {
-        // iceoryx2's error name is all `IpcError::Iceoryx` carries
-        let hint = if source
-            .to_string()
-            .contains("ExceedsMaxSupportedSubscribers")
-        {
-            " (every subscriber slot of the topic is taken: is another `polyknee top` watching \
-             this domain? close it)"
-        } else {
-            ""
-        };
-        TopError::Watch {
-            domain: domain.prefix.clone(),
-            source: Box::new(source),
-            hint,
-        }
-    };
+    let fail = |source: IpcError| watch_error(domain, source);
     let node = domain.node(NODE_NAME).map_err(fail)?;
-    let buf = topics::RECORDER_BUFFER;
-    let taps = Taps {
-        enc: domain
-            .subscriber(&node, &topics::ENCODER, buf)
-            .map_err(fail)?,
-        reference: domain
-            .subscriber(&node, &topics::REFERENCE, buf)
-            .map_err(fail)?,
-        cmd: domain
-            .subscriber(&node, &topics::MOTOR_COMMAND, buf)
-            .map_err(fail)?,
-        motor: domain
-            .subscriber(&node, &topics::MOTOR_STATE, buf)
-            .map_err(fail)?,
-        plant: domain
-            .subscriber(&node, &topics::PLANT_STATE, buf)
-            .map_err(fail)?,
-        status: domain
-            .subscriber(&node, &topics::CONTROLLER_STATUS, buf)
-            .map_err(fail)?,
-        health: domain
-            .subscriber(&node, &topics::HEALTH, 256)
-            .map_err(fail)?,
-        run: domain
-            .subscriber(&node, &topics::RUN_CONTROL, 16)
-            .map_err(fail)?,
-    };
+    let taps = Taps::open(domain, &node)?;
     let ws = ipc::waitset().map_err(fail)?;
-    let listeners = [
-        taps.enc.listener(),
-        taps.reference.listener(),
-        taps.cmd.listener(),
-        taps.motor.listener(),
-        taps.plant.listener(),
-        taps.status.listener(),
-        taps.health.listener(),
-        taps.run.listener(),
-    ];
-    let mut guards = Vec::with_capacity(listeners.len());
-    for l in listeners {
+    let mut guards = Vec::with_capacity(8);
+    for l in taps.listeners() {
         guards.push(ws.attach_notification(l).map_err(|e| TopError::Wait {
             domain: domain.prefix.clone(),
             what: format!("{e:?}"),

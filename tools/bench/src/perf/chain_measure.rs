@@ -7,8 +7,8 @@ use serde::Serialize;
 
 use super::PerfError;
 use super::chain::{ChainRt, ChainVariant};
-use super::group::{cpu_pct, cpu_pct_stat, measure};
-use super::peer::{PeerSpec, Role};
+use super::group::{GroupOutput, cpu_pct, cpu_pct_stat, measure};
+use super::peer::{PeerResult, PeerSpec, Role};
 use super::stats::Percentiles;
 /// Figures of one variant.
 #[derive(Debug, Clone, Serialize)]
@@ -123,98 +123,110 @@ pub fn measure_variants(
     let rounds = rounds.max(1);
     let count = ((seconds * rate_hz as f64) as u64).div_ceil(rounds).max(1);
     let run_for = Duration::from_nanos(period_ns * (count + warmup));
-    #[derive(Default)]
-    struct Pool {
-        lat: Vec<u64>,
-        s1: Vec<u64>,
-        s2: Vec<u64>,
-        publish: Vec<u64>,
-        late: Vec<u64>,
-        period: Vec<u64>,
-        cpu: [u64; 3],
-        wall: [u64; 3],
-        ticks: u64,
-        misses: u64,
-        periods: u64,
-        wait: [WaitStats; 2],
-        hwm: [u64; 3],
-    }
     let mut pools: Vec<Pool> = variants.iter().map(|_| Pool::default()).collect();
     let mut warnings = Vec::new();
     for _ in 0..rounds {
         for (v, pool) in variants.iter().zip(pools.iter_mut()) {
             let out = measure("chain", specs(*v, rt, period_ns, warmup, count), run_for)
                 .map_err(|e| e.in_variant(v.label()))?;
-            // specs order: motor, controller, encoder
-            let (mot, ctl, enc) = (&out.results[0], &out.results[1], &out.results[2]);
-            pool.lat.extend_from_slice(&out.files[0].latency);
-            pool.s1.extend_from_slice(&out.files[0].stage1);
-            pool.s2.extend_from_slice(&out.files[0].stage2);
-            pool.late.extend_from_slice(&out.files[2].lateness);
-            pool.publish.extend_from_slice(&out.files[2].publish);
-            pool.period.extend_from_slice(&out.files[2].period);
-            for (i, r) in [enc, ctl, mot].into_iter().enumerate() {
-                pool.cpu[i] += r.cpu_ns;
-                pool.wall[i] += r.wall_ns;
-                pool.ticks += r.cpu_ticks;
-                pool.hwm[i] = pool.hwm[i].max(r.memory.hwm_kib);
-                for w in &r.warnings {
-                    if !warnings.contains(w) {
-                        warnings.push(w.clone());
-                    }
-                }
-            }
-            pool.misses += enc.misses;
-            pool.periods += count;
-            for (i, r) in [ctl, mot].into_iter().enumerate() {
-                let (a, b) = (&mut pool.wait[i], r.wait);
-                a.waits += b.waits;
-                a.ready_at_once += b.ready_at_once;
-                a.ready_in_poll += b.ready_in_poll;
-                a.blocked += b.blocked;
-                a.woke_late += b.woke_late;
-                a.poll_ns += b.poll_ns;
-            }
+            pool.add(&out, count, &mut warnings);
         }
     }
     let figures = variants
         .iter()
         .zip(pools)
-        .map(|(v, mut p)| {
-            let pct = |i: usize| {
-                let r = super::peer::PeerResult {
-                    cpu_ns: p.cpu[i],
-                    wall_ns: p.wall[i],
-                    ..Default::default()
-                };
-                cpu_pct(&r)
-            };
-            let each = [pct(0), pct(1), pct(2)];
-            let stat = cpu_pct_stat(&super::peer::PeerResult {
-                cpu_ticks: p.ticks,
-                wall_ns: p.wall[0],
-                ..Default::default()
-            });
-            ChainFigures {
-                variant: *v,
-                periods: p.periods,
-                lost: p.periods.saturating_sub(p.lat.len() as u64),
-                latency: Percentiles::of_ns(&mut p.lat),
-                stage_controller: Percentiles::of_ns(&mut p.s1),
-                stage_motor: Percentiles::of_ns(&mut p.s2),
-                encoder_publish: Percentiles::of_ns(&mut p.publish),
-                cpu_pct: each.iter().sum(),
-                cpu_pct_each: each,
-                cpu_pct_stat: stat,
-                lateness: Percentiles::of_ns(&mut p.late),
-                period_jitter: Percentiles::of_ns(&mut p.period),
-                misses: p.misses,
-                wait_stats: p.wait,
-                hwm_kib: p.hwm,
-            }
-        })
+        .map(|(v, p)| p.figures(*v))
         .collect();
     Ok((figures, warnings))
+}
+
+/// The samples and counters of one variant over its rounds.
+#[derive(Default)]
+struct Pool {
+    lat: Vec<u64>,
+    s1: Vec<u64>,
+    s2: Vec<u64>,
+    publish: Vec<u64>,
+    late: Vec<u64>,
+    period: Vec<u64>,
+    cpu: [u64; 3],
+    wall: [u64; 3],
+    ticks: u64,
+    misses: u64,
+    periods: u64,
+    wait: [WaitStats; 2],
+    hwm: [u64; 3],
+}
+
+impl Pool {
+    /// Adds one round of `count` periods; new warnings go to `warnings`.
+    fn add(&mut self, out: &GroupOutput, count: u64, warnings: &mut Vec<String>) {
+        // specs order: motor, controller, encoder
+        let (mot, ctl, enc) = (&out.results[0], &out.results[1], &out.results[2]);
+        self.lat.extend_from_slice(&out.files[0].latency);
+        self.s1.extend_from_slice(&out.files[0].stage1);
+        self.s2.extend_from_slice(&out.files[0].stage2);
+        self.late.extend_from_slice(&out.files[2].lateness);
+        self.publish.extend_from_slice(&out.files[2].publish);
+        self.period.extend_from_slice(&out.files[2].period);
+        for (i, r) in [enc, ctl, mot].into_iter().enumerate() {
+            self.cpu[i] += r.cpu_ns;
+            self.wall[i] += r.wall_ns;
+            self.ticks += r.cpu_ticks;
+            self.hwm[i] = self.hwm[i].max(r.memory.hwm_kib);
+            for w in &r.warnings {
+                if !warnings.contains(w) {
+                    warnings.push(w.clone());
+                }
+            }
+        }
+        self.misses += enc.misses;
+        self.periods += count;
+        for (i, r) in [ctl, mot].into_iter().enumerate() {
+            let (a, b) = (&mut self.wait[i], r.wait);
+            a.waits += b.waits;
+            a.ready_at_once += b.ready_at_once;
+            a.ready_in_poll += b.ready_in_poll;
+            a.blocked += b.blocked;
+            a.woke_late += b.woke_late;
+            a.poll_ns += b.poll_ns;
+        }
+    }
+
+    /// The figures of variant `v`.
+    fn figures(mut self, v: ChainVariant) -> ChainFigures {
+        let pct = |i: usize| {
+            let r = PeerResult {
+                cpu_ns: self.cpu[i],
+                wall_ns: self.wall[i],
+                ..Default::default()
+            };
+            cpu_pct(&r)
+        };
+        let each = [pct(0), pct(1), pct(2)];
+        let stat = cpu_pct_stat(&PeerResult {
+            cpu_ticks: self.ticks,
+            wall_ns: self.wall[0],
+            ..Default::default()
+        });
+        ChainFigures {
+            variant: v,
+            periods: self.periods,
+            lost: self.periods.saturating_sub(self.lat.len() as u64),
+            latency: Percentiles::of_ns(&mut self.lat),
+            stage_controller: Percentiles::of_ns(&mut self.s1),
+            stage_motor: Percentiles::of_ns(&mut self.s2),
+            encoder_publish: Percentiles::of_ns(&mut self.publish),
+            cpu_pct: each.iter().sum(),
+            cpu_pct_each: each,
+            cpu_pct_stat: stat,
+            lateness: Percentiles::of_ns(&mut self.late),
+            period_jitter: Percentiles::of_ns(&mut self.period),
+            misses: self.misses,
+            wait_stats: self.wait,
+            hwm_kib: self.hwm,
+        }
+    }
 }
 
 /// The figures as a table.

@@ -36,115 +36,126 @@ fn sock_err(source: std::io::Error) -> PerfError {
 }
 
 pub(crate) fn run(spec: &PeerSpec) -> Result<PeerResult, PerfError> {
-    let sock = |name: &str| spec.dir.join(format!("{name}.sock"));
     match spec.transport {
-        Transport::Raw => {
-            let node = raw::node(&spec.domain)?;
-            // the receivers poll: a notify only when they block
-            let notify = spec.rt.strategy() == WaitStrategy::Block;
-            match spec.role {
-                Role::Encoder => {
-                    let tx = RawTx::open(&node, topics::ENCODER.name, notify)?;
-                    encoder(spec, |mut v| {
-                        v.header.stamp_ns = now_ns();
-                        tx.send(v)
-                    })
-                }
-                Role::Controller => {
-                    let rx = RawRx::<EncoderSample>::open(&node, topics::ENCODER.name)?;
-                    let tx = RawTx::open(&node, topics::MOTOR_COMMAND.name, notify)?;
-                    let mut input = || rx.try_recv().ok().flatten();
-                    let block = |t| rx.wait(t).map(|_| true);
-                    relay(spec, &mut input, block, |v| {
-                        let mut c = relay_command(&v);
-                        c.header.stamp_ns = now_ns();
-                        tx.send(c)
-                    })
-                }
-                _ => {
-                    let rx = RawRx::<MotorCommand>::open(&node, topics::MOTOR_COMMAND.name)?;
-                    let mut input = || rx.try_recv().ok().flatten();
-                    let block = |t| rx.wait(t).map(|_| true);
-                    motor(spec, &mut input, block, || {})
-                }
-            }
+        Transport::Raw => run_raw(spec),
+        Transport::Ours => run_ours(spec),
+        Transport::Uds => run_uds(spec),
+    }
+}
+
+/// The role over iceoryx2 used directly.
+fn run_raw(spec: &PeerSpec) -> Result<PeerResult, PerfError> {
+    let node = raw::node(&spec.domain)?;
+    // the receivers poll: a notify only when they block
+    let notify = spec.rt.strategy() == WaitStrategy::Block;
+    match spec.role {
+        Role::Encoder => {
+            let tx = RawTx::open(&node, topics::ENCODER.name, notify)?;
+            encoder(spec, |mut v| {
+                v.header.stamp_ns = now_ns();
+                tx.send(v)
+            })
         }
-        Transport::Ours => {
-            let domain = Domain::new(&spec.domain).map_err(s)?;
-            let node = domain
-                .node(&format!("bench-{:?}", spec.role).to_lowercase())
+        Role::Controller => {
+            let rx = RawRx::<EncoderSample>::open(&node, topics::ENCODER.name)?;
+            let tx = RawTx::open(&node, topics::MOTOR_COMMAND.name, notify)?;
+            let mut input = || rx.try_recv().ok().flatten();
+            let block = |t| rx.wait(t).map(|_| true);
+            relay(spec, &mut input, block, |v| {
+                let mut c = relay_command(&v);
+                c.header.stamp_ns = now_ns();
+                tx.send(c)
+            })
+        }
+        _ => {
+            let rx = RawRx::<MotorCommand>::open(&node, topics::MOTOR_COMMAND.name)?;
+            let mut input = || rx.try_recv().ok().flatten();
+            let block = |t| rx.wait(t).map(|_| true);
+            motor(spec, &mut input, block, || {})
+        }
+    }
+}
+
+/// The role over our topic helpers.
+fn run_ours(spec: &PeerSpec) -> Result<PeerResult, PerfError> {
+    let domain = Domain::new(&spec.domain).map_err(s)?;
+    let node = domain
+        .node(&format!("bench-{:?}", spec.role).to_lowercase())
+        .map_err(s)?;
+    match spec.role {
+        Role::Encoder => {
+            let mut p = domain.publisher(&node, &topics::ENCODER).map_err(s)?;
+            encoder(spec, |v| p.publish(v).map_err(s))
+        }
+        Role::Controller => {
+            let sub = domain
+                .subscriber(&node, &topics::ENCODER, topics::CONTROL_BUFFER)
                 .map_err(s)?;
-            match spec.role {
-                Role::Encoder => {
-                    let mut p = domain.publisher(&node, &topics::ENCODER).map_err(s)?;
-                    encoder(spec, |v| p.publish(v).map_err(s))
-                }
-                Role::Controller => {
-                    let sub = domain
-                        .subscriber(&node, &topics::ENCODER, topics::CONTROL_BUFFER)
-                        .map_err(s)?;
-                    let mut p = domain.publisher(&node, &topics::MOTOR_COMMAND).map_err(s)?;
-                    let ws = ipc::waitset().map_err(s)?;
-                    let _g = ws
-                        .attach_notification(sub.listener())
-                        .map_err(|e| PerfError::Ipc(format!("attach: {e:?}")))?;
-                    let mut input = || sub.latest().ok().flatten();
-                    let block = |t| {
-                        let go = ipc::wait(&ws, t).map_err(s);
-                        sub.consume_events();
-                        go
-                    };
-                    relay(spec, &mut input, block, |v| {
-                        let r = p.publish(relay_command(&v)).map_err(s);
-                        sub.consume_events();
-                        r
-                    })
-                }
-                _ => {
-                    let sub = domain
-                        .subscriber(&node, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER)
-                        .map_err(s)?;
-                    let ws = ipc::waitset().map_err(s)?;
-                    let _g = ws
-                        .attach_notification(sub.listener())
-                        .map_err(|e| PerfError::Ipc(format!("attach: {e:?}")))?;
-                    let mut input = || sub.latest().ok().flatten();
-                    let block = |t| {
-                        let go = ipc::wait(&ws, t).map_err(s);
-                        sub.consume_events();
-                        go
-                    };
-                    motor(spec, &mut input, block, || {
-                        sub.consume_events();
-                    })
-                }
-            }
+            let mut p = domain.publisher(&node, &topics::MOTOR_COMMAND).map_err(s)?;
+            let ws = ipc::waitset().map_err(s)?;
+            let _g = ws
+                .attach_notification(sub.listener())
+                .map_err(|e| PerfError::Ipc(format!("attach: {e:?}")))?;
+            let mut input = || sub.latest().ok().flatten();
+            let block = |t| {
+                let go = ipc::wait(&ws, t).map_err(s);
+                sub.consume_events();
+                go
+            };
+            relay(spec, &mut input, block, |v| {
+                let r = p.publish(relay_command(&v)).map_err(s);
+                sub.consume_events();
+                r
+            })
         }
-        Transport::Uds => match spec.role {
-            Role::Encoder => {
-                let out = wire::connect(&sock("controller"), Duration::from_secs(10))?;
-                encoder(spec, |mut v| {
-                    v.header.stamp_ns = now_ns();
-                    wire::send(&out, &v).map_err(sock_err)
-                })
-            }
-            Role::Controller => {
-                let listener = UnixListener::bind(sock("controller")).map_err(sock_err)?;
-                let out = wire::connect(&sock("motor"), Duration::from_secs(10))?;
-                let (up, _) = listener.accept().map_err(sock_err)?;
-                let send = |v: EncoderSample| {
-                    let mut c = relay_command(&v);
-                    c.header.stamp_ns = now_ns();
-                    wire::send(&out, &c).map_err(sock_err)
-                };
-                uds_input(spec, &up, |input, block| relay(spec, input, block, send))
-            }
-            _ => {
-                let listener = UnixListener::bind(sock("motor")).map_err(sock_err)?;
-                let (up, _) = listener.accept().map_err(sock_err)?;
-                uds_input(spec, &up, |input, block| motor(spec, input, block, || {}))
-            }
-        },
+        _ => {
+            let sub = domain
+                .subscriber(&node, &topics::MOTOR_COMMAND, topics::CONTROL_BUFFER)
+                .map_err(s)?;
+            let ws = ipc::waitset().map_err(s)?;
+            let _g = ws
+                .attach_notification(sub.listener())
+                .map_err(|e| PerfError::Ipc(format!("attach: {e:?}")))?;
+            let mut input = || sub.latest().ok().flatten();
+            let block = |t| {
+                let go = ipc::wait(&ws, t).map_err(s);
+                sub.consume_events();
+                go
+            };
+            motor(spec, &mut input, block, || {
+                sub.consume_events();
+            })
+        }
+    }
+}
+
+/// The role over Unix stream sockets.
+fn run_uds(spec: &PeerSpec) -> Result<PeerResult, PerfError> {
+    let sock = |name: &str| spec.dir.join(format!("{name}.sock"));
+    match spec.role {
+        Role::Encoder => {
+            let out = wire::connect(&sock("controller"), Duration::from_secs(10))?;
+            encoder(spec, |mut v| {
+                v.header.stamp_ns = now_ns();
+                wire::send(&out, &v).map_err(sock_err)
+            })
+        }
+        Role::Controller => {
+            let listener = UnixListener::bind(sock("controller")).map_err(sock_err)?;
+            let out = wire::connect(&sock("motor"), Duration::from_secs(10))?;
+            let (up, _) = listener.accept().map_err(sock_err)?;
+            let send = |v: EncoderSample| {
+                let mut c = relay_command(&v);
+                c.header.stamp_ns = now_ns();
+                wire::send(&out, &c).map_err(sock_err)
+            };
+            uds_input(spec, &up, |input, block| relay(spec, input, block, send))
+        }
+        _ => {
+            let listener = UnixListener::bind(sock("motor")).map_err(sock_err)?;
+            let (up, _) = listener.accept().map_err(sock_err)?;
+            uds_input(spec, &up, |input, block| motor(spec, input, block, || {}))
+        }
     }
 }
 

@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use polyknee_common::clock::now_ns;
@@ -119,16 +119,50 @@ pub fn startup_once(a: &StartupArgs) -> Result<StartupRun, PerfError> {
             what: format!("cannot start `{}`", exe.display()),
             source,
         })?;
-    let supervisor_pid = child.id();
+    let deadline = Instant::now() + Duration::from_secs_f64(a.duration.max(0.0) + 30.0);
+    let run = observe(&mut child, &work, &scratch.domain, t_spawn, deadline)?;
+    let status = loop {
+        if let Some(s) = child.try_wait().ok().flatten() {
+            break s;
+        }
+        if Instant::now() > deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(PerfError::Protocol(format!(
+                "bench startup: `polyknee run` did not finish in time; its log: {}",
+                log.display()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    if !status.success() {
+        let tail = std::fs::read_to_string(&log).unwrap_or_default();
+        return Err(PerfError::Protocol(format!(
+            "bench startup: `polyknee run` failed ({status}): {}",
+            tail.lines().rev().take(5).collect::<Vec<_>>().join(" | ")
+        )));
+    }
+    Ok(run)
+}
+
+/// Watches the run of `child` (its services' pid files in `work`, the graph in `domain`) until
+/// it exits or `deadline`: the first RUNNING motor state and the first motor command, ms after
+/// `t_spawn` (ns), and each process's memory every 100 ms.
+fn observe(
+    child: &mut Child,
+    work: &Path,
+    domain: &str,
+    t_spawn: u64,
+    deadline: Instant,
+) -> Result<StartupRun, PerfError> {
     let ms = |stamp: u64| stamp.saturating_sub(t_spawn) as f64 / 1e6;
     let mut run = StartupRun {
         first_command_ms: None,
         first_command_sample_ms: None,
         memory: BTreeMap::new(),
     };
-    let deadline = Instant::now() + Duration::from_secs_f64(a.duration.max(0.0) + 30.0);
     // join the domain only once the graph is spawned (`polyknee run` refuses a busy domain)
-    while pid_of(&work, ServiceId::Motor.name()).is_none() {
+    while pid_of(work, ServiceId::Motor.name()).is_none() {
         if child.try_wait().ok().flatten().is_some() || Instant::now() > deadline {
             break;
         }
@@ -136,7 +170,7 @@ pub fn startup_once(a: &StartupArgs) -> Result<StartupRun, PerfError> {
     }
     {
         let ipc = |e: polyknee_common::ipc::IpcError| PerfError::Ipc(e.to_string());
-        let domain = Domain::new(&scratch.domain).map_err(ipc)?;
+        let domain = Domain::new(domain).map_err(ipc)?;
         let node = domain.node("bench-startup").map_err(ipc)?;
         let state = domain
             .subscriber(&node, &topics::MOTOR_STATE, 64)
@@ -158,9 +192,9 @@ pub fn startup_once(a: &StartupArgs) -> Result<StartupRun, PerfError> {
             });
             if last_mem.elapsed() > Duration::from_millis(100) {
                 last_mem = Instant::now();
-                let mut pids = vec![("polyknee".to_string(), Some(supervisor_pid))];
+                let mut pids = vec![("polyknee".to_string(), Some(child.id()))];
                 for id in ServiceId::ALL {
-                    pids.push((id.name().to_string(), pid_of(&work, id.name())));
+                    pids.push((id.name().to_string(), pid_of(work, id.name())));
                 }
                 for (name, pid) in pids {
                     if let Some(m) = pid.and_then(|p| memory(p).ok()) {
@@ -170,27 +204,6 @@ pub fn startup_once(a: &StartupArgs) -> Result<StartupRun, PerfError> {
             }
             std::thread::sleep(Duration::from_micros(500));
         }
-    }
-    let status = loop {
-        if let Some(s) = child.try_wait().ok().flatten() {
-            break s;
-        }
-        if Instant::now() > deadline {
-            let _ = child.kill();
-            let _ = child.wait();
-            return Err(PerfError::Protocol(format!(
-                "bench startup: `polyknee run` did not finish in time; its log: {}",
-                log.display()
-            )));
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    };
-    if !status.success() {
-        let tail = std::fs::read_to_string(&log).unwrap_or_default();
-        return Err(PerfError::Protocol(format!(
-            "bench startup: `polyknee run` failed ({status}): {}",
-            tail.lines().rev().take(5).collect::<Vec<_>>().join(" | ")
-        )));
     }
     Ok(run)
 }
