@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use polyknee_common::msg::ServiceId;
 use polyknee_recorder::reader::read_recording;
-use polyknee_tests::{TICKS_PER_S, TestRun, read_csv, signal, text, wait_for_pid};
+use polyknee_tests::{TestRun, read_csv, signal, text, try_wait_until, wait_for_pid};
 
 const DATA_TOPICS: [&str; 6] = [
     "polyknee/encoder",
@@ -186,16 +186,28 @@ fn a_killed_recorder_leaves_a_readable_file_and_is_restarted() {
         &["--duration", "6", "--set", "recorder.chunk_kib=16"],
     );
     let pid = wait_for_pid(&work, "recorder");
-    // kill it once it has recorded 3 s of the run (its heartbeat's tick is the newest motor
-    // tick it recorded)
-    let mut watch = t.health_watch();
-    watch.wait_running(
-        &ServiceId::ALL,
-        ServiceId::Recorder,
-        3 * TICKS_PER_S,
+    // kill it once its file holds more than 2 s of encoder samples (complete chunks on disk)
+    let on_disk = || -> Result<usize, String> {
+        let runs = t.dir.join("runs");
+        let dir = std::fs::read_dir(&runs)
+            .map_err(|e| format!("{}: {e}", runs.display()))?
+            .filter_map(Result::ok)
+            .map(|e| e.path())
+            .find(|p| p.is_dir())
+            .ok_or("no run directory yet")?;
+        let rec = read_recording(dir.join("run.mcap")).map_err(|e| e.to_string())?;
+        Ok(rec.messages_on("polyknee/encoder").count())
+    };
+    let before_kill = try_wait_until(
+        "the recording on disk holding more than 1000 encoder samples",
         Duration::from_secs(30),
-    );
-    drop(watch);
+        Duration::from_millis(250),
+        || match on_disk()? {
+            n if n > 1000 => Ok(n),
+            n => Err(format!("{n} encoder samples")),
+        },
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     signal(pid, 9);
     let out = run.wait_with_output().expect("run");
     assert!(
@@ -207,8 +219,11 @@ fn a_killed_recorder_leaves_a_readable_file_and_is_restarted() {
     let first = read_recording(dir.join("run.mcap")).expect("the killed recorder's file reads");
     assert!(first.truncated, "a killed recorder cannot finish its file");
     let enc = first.messages_on("polyknee/encoder").count();
-    // 3 s at 500 Hz, less the chunk being written when it died
-    assert!(enc > 1000, "only {enc} encoder samples survived");
+    // everything on disk before the kill still reads: only the chunk being written is lost
+    assert!(
+        enc >= before_kill,
+        "{enc} encoder samples read after the kill, {before_kill} before"
+    );
     let second = read_recording(dir.join("run.restart1.mcap")).expect("the restarted recorder");
     assert!(second.messages_on("polyknee/encoder").count() > 500);
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
