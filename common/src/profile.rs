@@ -823,6 +823,7 @@ impl Profile {
             key: "kinematics".into(),
             value: format!("{e}"),
             allowed: "a closed Grashof double-rocker over the knee range 0..=90 deg".into(),
+            rule: true,
         })?;
         Ok(())
     }

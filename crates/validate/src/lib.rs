@@ -14,17 +14,27 @@ pub struct ConfigError {
     pub key: String,
     /// The offending value as written, with its unit, e.g. `-3 1/s`.
     pub value: String,
-    /// What is allowed, e.g. `0.1..=200 1/s`.
+    /// What is allowed, e.g. `0.1..=200 1/s`, or the rule a value breaks.
     pub allowed: String,
+    /// `allowed` is a rule (a relation, a syntax, a set of names), not a numeric range.
+    pub rule: bool,
 }
 
 impl fmt::Display for ConfigError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(
-            f,
-            "`{}`: {} is outside {}; pick a value in that range",
-            self.key, self.value, self.allowed
-        )
+        if self.rule {
+            write!(
+                f,
+                "`{}`: {} is not allowed; expected {}",
+                self.key, self.value, self.allowed
+            )
+        } else {
+            write!(
+                f,
+                "`{}`: {} is outside {}; pick a value in that range",
+                self.key, self.value, self.allowed
+            )
+        }
     }
 }
 
@@ -61,6 +71,7 @@ pub fn check_range(
         key: key(prefix, field),
         value: format!("{value}{u}"),
         allowed: format!("{min}..={max}{u}"),
+        rule: false,
     })
 }
 
@@ -85,6 +96,7 @@ pub fn check_range_u64(
         key: key(prefix, field),
         value: format!("{value}{u}"),
         allowed: format!("{min}..={max}{u}"),
+        rule: false,
     })
 }
 
@@ -94,6 +106,7 @@ pub fn relation_error(prefix: &str, field: &str, value: String, allowed: &str) -
         key: key(prefix, field),
         value,
         allowed: allowed.to_string(),
+        rule: true,
     }
 }
 
@@ -176,6 +189,15 @@ mod tests {
         );
         assert!(check_range("a", "b", f64::NAN, 0.0, 1.0, "").is_err());
         assert!(check_range("a", "b", 0.5, 0.0, 1.0, "").is_ok());
+    }
+
+    #[test]
+    fn a_broken_rule_reads_as_a_rule_not_a_range() {
+        let e = relation_error("inject", "faults", "\"x\"".into(), "SERVICE:KIND@SECONDS");
+        assert_eq!(
+            e.to_string(),
+            "`inject.faults`: \"x\" is not allowed; expected SERVICE:KIND@SECONDS"
+        );
     }
 
     #[test]
