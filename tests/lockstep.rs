@@ -153,13 +153,30 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
         let o = s.as_object_mut().expect("object");
         o.remove("wall_s");
         o.remove("sim_speed");
-        // sample ages and slack are wall-clock transport figures, not simulation results
-        o.remove("inputs");
+        // sample ages and slack are wall-clock transport figures, and the samples counted by
+        // the last heartbeat before the end depend on when it went out; the list itself, its
+        // order (service, topic), deadlines and misses are the run's
+        for i in o["inputs"].as_array_mut().expect("inputs").iter_mut() {
+            let i = i.as_object_mut().expect("input");
+            for wall in ["samples", "age_last_us", "age_max_us", "slack_min_us"] {
+                i.remove(wall);
+            }
+        }
     }
     assert_eq!(
         sa, sb,
         "summaries differ apart from wall time and transport timing"
     );
+    let inputs: Vec<(String, String)> = sa["inputs"]
+        .as_array()
+        .expect("inputs")
+        .iter()
+        .map(|i| (i["service"].to_string(), i["topic"].to_string()))
+        .collect();
+    let mut sorted = inputs.clone();
+    sorted.sort();
+    assert_eq!(inputs, sorted, "inputs in (service, topic) order");
+    assert!(inputs.len() >= 5, "{inputs:?}");
     let a = std::fs::read_to_string(&a_csv).expect("csv a");
     let b = std::fs::read_to_string(&b_csv).expect("csv b");
     if let Some((i, (la, lb))) = a

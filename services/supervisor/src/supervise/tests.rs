@@ -41,8 +41,10 @@ impl Harness {
     }
 
     fn with(edit: impl FnOnce(&mut Profile)) -> Self {
-        let mut p = Profile::default();
-        p.name = "test".into();
+        let mut p = Profile {
+            name: "test".into(),
+            ..Profile::default()
+        };
         edit(&mut p);
         Self::new(Config::new(&p, GRAPH.to_vec(), "test-domain"))
     }
