@@ -58,14 +58,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             .for_service(polyknee_common::msg::ServiceId::Controller)
             .strategy(),
     );
-    let start_fig_ns = polyknee_common::timing::start_of(&start);
-    if lockstep {
-        core.inputs.start(start_fig_ns);
-    } else {
-        // the first sample is due one period after the start time
-        let first_due_ns = now_ns().max(start.start_ns + ctx.profile.run.period_ns());
-        core.inputs.arm(start_fig_ns, first_due_ns);
-    }
+    start_inputs(&mut core, &start, period_ns);
     loop {
         encoder.consume_events();
         reference.consume_events();
@@ -100,22 +93,17 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         ctx.counters.deadline_misses = core.inputs.deadline_misses();
         ctx.counters.faults = core.faults();
         ctx.heartbeat(last_done.unwrap_or(0), service_state::RUNNING);
-        let timeout = if lockstep {
-            Duration::from_millis(100)
-        } else {
-            deadline
-        };
         if ctx.should_stop() {
             break;
         }
         let go_on = if lockstep {
-            ipc::wait(&ws, timeout)?
+            ipc::wait(&ws, Duration::from_millis(100))?
         } else {
             // the next encoder sample is due at the start of the next tick (rt.controller.wait)
             let expected = start.start_ns + (last_done.map_or(0, |t| t) + 1) * period_ns;
             waiter.wait(
                 Some(expected),
-                timeout,
+                deadline,
                 || encoder.has_samples() || reference.has_samples(),
                 |t| ipc::wait(&ws, t),
             )?
@@ -130,4 +118,20 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let _ = command.publish(cmd);
     ctx.send_health(last_done.unwrap_or(0), service_state::STOPPING);
     Ok(())
+}
+
+/// START for the inputs of the run `start` began: deadlines in real time (the first samples due
+/// a period after the start), figures only in lockstep.
+fn start_inputs(
+    core: &mut ControllerCore,
+    start: &polyknee_common::msg::RunControl,
+    period_ns: u64,
+) {
+    let start_fig_ns = polyknee_common::timing::start_of(start);
+    if start.lockstep == 1 {
+        core.inputs.start(start_fig_ns);
+    } else {
+        let first_due_ns = now_ns().max(start.start_ns + period_ns);
+        core.inputs.arm(start_fig_ns, first_due_ns);
+    }
 }

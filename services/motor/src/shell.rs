@@ -86,16 +86,7 @@ fn run_with<B: MotorBackend>(
     let mut knee: Option<(u64, f64)> = None;
     let period_ns = ctx.profile.run.period_ns();
     let period_s = ctx.profile.run.period_s();
-    let mut next_idle = now_ns();
-    let start = ctx.wait_for_start_with(Duration::from_nanos(period_ns), || {
-        let now = now_ns();
-        if now >= next_idle {
-            core.idle(now);
-            next_idle = now + period_ns;
-        }
-        Ok(())
-    })?;
-    let Some(start) = start else {
+    let Some(start) = wait_for_start_idling(&mut ctx, &mut core)? else {
         core.shutdown_backend();
         return Ok(());
     };
@@ -111,28 +102,15 @@ fn run_with<B: MotorBackend>(
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     // lockstep time: the wall time of the start plus tick × period (monotonic for the drive)
     let t0_ns = now_ns();
-    let deadline_ns = ctx.profile.safety.command_deadline_periods * period_ns;
     let mut last_tick: Option<u64> = None;
     let mut pending = Vec::new();
-    let period = Duration::from_nanos(period_ns);
-    let mut watch = CommandWatch::new(Duration::from_nanos(deadline_ns), period_s);
-    let mut enc_clock = InputClock::new(&topics::ENCODER, period);
+    let (mut watch, mut enc_clock) = input_clocks(&ctx, &start);
     let mut waiter = polyknee_common::rt::Waiter::new(
         ctx.profile
             .rt
             .for_service(polyknee_common::msg::ServiceId::Motor)
             .strategy(),
     );
-    let start_fig_ns = polyknee_common::timing::start_of(&start);
-    if lockstep {
-        watch.start(start_fig_ns);
-        enc_clock.start(start_fig_ns);
-    } else {
-        // the first sample is due one period after the start time
-        let first_due_ns = now_ns().max(start.start_ns + period_ns);
-        watch.arm(start_fig_ns, first_due_ns);
-        enc_clock.arm(start_fig_ns, first_due_ns);
-    }
     loop {
         commands.consume_events();
         run.consume_events();
@@ -181,22 +159,17 @@ fn run_with<B: MotorBackend>(
         ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
         ctx.counters.faults = core.guard.rejected + core.guard.rom_holds;
         ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
-        let timeout = if lockstep {
-            Duration::from_millis(100)
-        } else {
-            Duration::from_nanos(period_ns)
-        };
         if ctx.should_stop() {
             break;
         }
         let go_on = if lockstep {
-            ipc::wait(&ws, timeout)?
+            ipc::wait(&ws, Duration::from_millis(100))?
         } else {
             // the next command follows the next encoder tick (rt.motor.wait)
             let expected = start.start_ns + (last_tick.map_or(0, |t| t) + 1) * period_ns;
             waiter.wait(
                 Some(expected),
-                timeout,
+                Duration::from_nanos(period_ns),
                 || commands.has_samples(),
                 |t| ipc::wait(&ws, t),
             )?
@@ -206,14 +179,67 @@ fn run_with<B: MotorBackend>(
         }
     }
     // leave the drive holding, then safe
-    let now = if lockstep {
-        t0_ns + last_tick.map_or(0, |t| t + 1) * period_ns
-    } else {
-        now_ns()
-    };
+    let now = lockstep.then(|| t0_ns + last_tick.map_or(0, |t| t + 1) * period_ns);
+    leave_holding(&mut ctx, &mut core, &mut state, last_tick, now);
+    Ok(())
+}
+
+/// The last period: a hold at `now_ns` (lockstep time, or the clock's now), then the drive
+/// left safe and the last heartbeat sent.
+fn leave_holding<B: MotorBackend>(
+    ctx: &mut ServiceContext,
+    core: &mut MotorCore<B>,
+    state: &mut ipc::Pub<polyknee_common::msg::MotorState>,
+    last_tick: Option<u64>,
+    now_ns: Option<u64>,
+) {
+    let now = now_ns.unwrap_or_else(polyknee_common::clock::now_ns);
+    let period_s = ctx.profile.run.period_s();
     let s = core.period(last_tick.map_or(0, |t| t + 1), now, None, None, period_s);
     let _ = state.publish(s);
     core.shutdown_backend();
     ctx.send_health(last_tick.unwrap_or(0), service_state::STOPPING);
-    Ok(())
+}
+
+/// Waits for START while keeping the drive alive (its idle cycle once a period).
+fn wait_for_start_idling<B: MotorBackend>(
+    ctx: &mut ServiceContext,
+    core: &mut MotorCore<B>,
+) -> Result<Option<polyknee_common::msg::RunControl>, ServiceError> {
+    let period_ns = ctx.profile.run.period_ns();
+    let mut next_idle = now_ns();
+    ctx.wait_for_start_with(Duration::from_nanos(period_ns), || {
+        let now = now_ns();
+        if now >= next_idle {
+            core.idle(now);
+            next_idle = now + period_ns;
+        }
+        Ok(())
+    })
+}
+
+/// The command's watchdog and the encoder's clock for the run `start` began: deadlines from a
+/// period after the start in real time, figures only in lockstep.
+fn input_clocks(
+    ctx: &ServiceContext,
+    start: &polyknee_common::msg::RunControl,
+) -> (CommandWatch, InputClock) {
+    let period_ns = ctx.profile.run.period_ns();
+    let deadline_ns = ctx.profile.safety.command_deadline_periods * period_ns;
+    let mut watch = CommandWatch::new(
+        Duration::from_nanos(deadline_ns),
+        ctx.profile.run.period_s(),
+    );
+    let mut enc_clock = InputClock::new(&topics::ENCODER, Duration::from_nanos(period_ns));
+    let start_fig_ns = polyknee_common::timing::start_of(start);
+    if start.lockstep == 1 {
+        watch.start(start_fig_ns);
+        enc_clock.start(start_fig_ns);
+    } else {
+        // the first sample is due one period after the start time
+        let first_due_ns = now_ns().max(start.start_ns + period_ns);
+        watch.arm(start_fig_ns, first_due_ns);
+        enc_clock.arm(start_fig_ns, first_due_ns);
+    }
+    (watch, enc_clock)
 }
