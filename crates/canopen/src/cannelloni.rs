@@ -270,27 +270,18 @@ impl UdpCannelloni {
     /// still be absent if the datagram is foreign or malformed). For shells that wait on the
     /// bus; the sans-IO cores never call it. I/O errors read as true (let `recv` report them).
     pub fn wait_readable(&self, timeout: Duration) -> bool {
+        use rustix::event::{PollFd, PollFlags, Timespec, poll};
         if !self.rx.is_empty() {
             return true;
         }
-        let mut probe = [0u8; 1];
-        if timeout.is_zero() {
-            // the socket is non-blocking: a peek answers at once
-            return !matches!(self.socket.peek_from(&mut probe), Err(e) if e.kind() == ErrorKind::WouldBlock);
-        }
-        // a blocking peek bounded by the read timeout (std only: no poll(2) from libc here),
-        // then back to the non-blocking mode `recv` relies on
-        if self.socket.set_nonblocking(false).is_err()
-            || self.socket.set_read_timeout(Some(timeout)).is_err()
-        {
-            return true;
-        }
-        let ready = match self.socket.peek_from(&mut probe) {
-            Ok(_) => true,
-            Err(e) => !matches!(e.kind(), ErrorKind::WouldBlock | ErrorKind::TimedOut),
+        let mut fds = [PollFd::new(&self.socket, PollFlags::IN)];
+        // ppoll(2) with a nanosecond timeout (rustix's raw Linux syscalls: no libc here, and
+        // no rounding up to the kernel's jiffies as a socket read timeout would have)
+        let ts = Timespec {
+            tv_sec: timeout.as_secs().min(i32::MAX as u64) as _,
+            tv_nsec: timeout.subsec_nanos() as _,
         };
-        let _ = self.socket.set_nonblocking(true);
-        ready
+        !matches!(poll(&mut fds, Some(&ts)), Ok(0))
     }
 
     /// Changes the peer (e.g. after binding both ends to port 0 in a test).
