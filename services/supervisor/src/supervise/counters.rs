@@ -2,10 +2,10 @@
 //!
 //! A dead instance's counters stay in the totals (carried over to its successor's); deadline
 //! misses are taken when the run ends (holds during the shutdown are not misses) together with
-//! the input timing of the same heartbeats (a service's misses are its readers' misses, so the
-//! summary's total is the sum over `inputs`, dead instances aside), faults after the services
-//! left; the `inputs` list is sorted by (service, topic), so two lockstep runs give the same
-//! list.
+//! the inputs' misses and slack of the same heartbeats (a service's misses are its readers'
+//! misses, so the summary's total is the sum over `inputs`, dead instances aside), faults and
+//! the inputs' samples and ages after the services left; the `inputs` list is sorted by
+//! (service, topic), so two lockstep runs give the same list.
 
 use std::collections::BTreeMap;
 
@@ -76,12 +76,21 @@ impl Counters {
         self.latest(ServiceId::Motor).map_or(0, |h| h.faults)
     }
 
-    /// Input timing of every service, sorted by (service, topic), as taken with the misses by
-    /// [`Counters::take_misses`] (now, if not taken).
+    /// Input timing of every service, sorted by (service, topic): samples and ages from the
+    /// last heartbeats, misses and slack as taken with the misses by [`Counters::take_misses`]
+    /// (the deadline figures of the run; all from the last heartbeats if not taken).
     pub fn inputs(&self) -> Vec<InputTiming> {
-        self.inputs_at_end
-            .clone()
-            .unwrap_or_else(|| self.inputs_now())
+        let mut v = self.inputs_now();
+        if let Some(end) = &self.inputs_at_end {
+            for i in &mut v {
+                let at_end = end
+                    .iter()
+                    .find(|e| (&e.service, &e.topic) == (&i.service, &i.topic));
+                (i.misses, i.slack_min_us) =
+                    at_end.map_or((0, None), |e| (e.misses, e.slack_min_us));
+            }
+        }
+        v
     }
 
     fn inputs_now(&self) -> Vec<InputTiming> {
@@ -144,10 +153,14 @@ mod tests {
         let mut c = Counters::default();
         c.seen(beat(2));
         c.take_misses();
-        // a later heartbeat (the shutdown) changes neither
-        c.seen(beat(7));
+        // a later heartbeat (the shutdown) changes neither, but its samples count
+        let mut last = beat(7);
+        last.inputs[0].samples = 99;
+        c.seen(last);
         let total: u64 = c.misses_by_service().values().sum();
-        let over_inputs: u64 = c.inputs().iter().map(|i| u64::from(i.misses)).sum();
+        let inputs = c.inputs();
+        let over_inputs: u64 = inputs.iter().map(|i| u64::from(i.misses)).sum();
         assert_eq!((total, over_inputs), (2, 2));
+        assert_eq!(inputs[0].samples, 99);
     }
 }
