@@ -78,7 +78,11 @@ struct RunArgs {
     set: Vec<String>,
     /// Inject a fault, SERVICE:KIND@SECONDS: controller:nan@5, encoder:freeze@3, encoder:spike@4
     /// (repeatable; never active unless asked).
-    #[arg(long = "inject", value_name = "SERVICE:KIND@SECONDS")]
+    #[arg(
+        long = "inject",
+        value_name = "SERVICE:KIND@SECONDS",
+        value_parser = polyknee_common::profile::parse_inject_arg
+    )]
     inject: Vec<String>,
     /// Allow `--inject` (or the profile's `inject.faults`) on a profile with hardware backends
     /// (an EPOS4 on SocketCAN, an AMT203-V on spidev): refused without it.
