@@ -185,7 +185,14 @@ impl Plausibility {
 
     /// A sample period passed without a reading (bus or protocol error): widens the next limit.
     pub fn missed(&mut self) {
-        self.periods_since_accept = self.periods_since_accept.saturating_add(1);
+        self.missed_periods(1);
+    }
+
+    /// `periods` sample periods passed without a reading (e.g. a sampling clock that skipped
+    /// ticks after an overrun): widens the next limit by as many steps.
+    pub fn missed_periods(&mut self, periods: u64) {
+        let n = u32::try_from(periods).unwrap_or(u32::MAX);
+        self.periods_since_accept = self.periods_since_accept.saturating_add(n);
     }
 
     /// Forgets the reference: the next sample is accepted as is (e.g. after a power cycle).

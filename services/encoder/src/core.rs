@@ -13,6 +13,8 @@ pub struct EncoderCore {
     last: Option<EncoderSample>,
     /// The one plausibility filter of every encoder path (model level, AMT203 over SPI).
     plausibility: Plausibility,
+    /// The tick of the last conversion: ticks skipped since widen the plausibility limit.
+    last_tick: Option<u64>,
     /// Readings rejected as implausible (a jump larger than the linkage can move).
     pub implausible: u64,
 }
@@ -42,6 +44,7 @@ impl EncoderCore {
                 profile.run.period_s(),
                 counts_per_turn,
             )?,
+            last_tick: None,
             implausible: 0,
         })
     }
@@ -54,6 +57,13 @@ impl EncoderCore {
     /// One sample for `tick`. `None` (no reading) repeats the last good values with the
     /// `NO_READING` flag; an angle outside the linkage's range is flagged `OUT_OF_RANGE`.
     pub fn convert(&mut self, tick: u64, counts: Option<u32>) -> EncoderSample {
+        // ticks the clock skipped (an overrun in real time): the shaft moved on meanwhile
+        if let Some(prev) = self.last_tick
+            && tick > prev + 1
+        {
+            self.plausibility.missed_periods(tick - prev - 1);
+        }
+        self.last_tick = Some(tick);
         let header = Header {
             tick,
             ..Header::default()
@@ -135,6 +145,24 @@ mod tests {
         assert_ne!(spike.status & encoder_status::IMPLAUSIBLE, 0);
         assert_eq!(core.implausible, 1);
         assert_eq!(core.convert(3, Some(c + 2)).status, encoder_status::OK);
+    }
+
+    #[test]
+    fn skipped_ticks_widen_the_limit_as_the_shaft_moved_meanwhile() {
+        let p = Profile::default();
+        let mut core = EncoderCore::new(&p).unwrap();
+        let fb = FourBar::new(&p.kinematics).unwrap();
+        let c = (fb.encoder_deg_from_knee_deg(30.0).unwrap() / 360.0 * 4096.0) as u32;
+        assert_eq!(core.convert(0, Some(c)).status, encoder_status::OK);
+        // 60 counts in one period is more than the linkage can move...
+        let mut twin = core.clone();
+        assert_ne!(
+            twin.convert(1, Some(c + 60)).status & encoder_status::IMPLAUSIBLE,
+            0
+        );
+        // ...but not over the ten periods a stalled clock skipped
+        assert_eq!(core.convert(10, Some(c + 60)).status, encoder_status::OK);
+        assert_eq!(core.implausible, 0);
     }
 
     #[test]
