@@ -18,14 +18,39 @@ pub struct ServiceProcess {
     pub log: PathBuf,
 }
 
+/// Why a service process could not be started.
+#[derive(Debug, thiserror::Error)]
+pub enum SpawnError {
+    /// The service's executable is in none of the places searched.
+    #[error(
+        "cannot find `{name}`; build every service with `cargo build --workspace --bins` (the supervisor looks in POLYKNEE_BIN_DIR, next to its own executable and one level up)"
+    )]
+    NotFound {
+        /// The executable's name (`polyknee-<service>`).
+        name: String,
+    },
+    /// The service's log file cannot be created.
+    #[error("cannot create log `{}`: {source}", path.display())]
+    Log {
+        /// The log file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The executable was found but did not start.
+    #[error("cannot start `{}`: {source}", exe.display())]
+    Start {
+        /// The executable.
+        exe: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
 /// Finds `polyknee-<name>` next to the running `polyknee` executable (or in `POLYKNEE_BIN_DIR`).
-pub fn service_binary(id: ServiceId) -> Result<PathBuf, String> {
+pub fn service_binary(id: ServiceId) -> Result<PathBuf, SpawnError> {
     let name = format!("polyknee-{}", id.name());
-    find_binary(&name).ok_or_else(|| {
-        format!(
-            "cannot find `{name}`; build every service with `cargo build --workspace --bins` (the supervisor looks in POLYKNEE_BIN_DIR, next to its own executable and one level up)"
-        )
-    })
+    find_binary(&name).ok_or(SpawnError::NotFound { name })
 }
 
 /// The one search for polyknee's executables (`POLYKNEE_BIN_DIR`, next to the running
@@ -38,7 +63,7 @@ pub fn spawn(
     profile: &Path,
     domain: &str,
     log_dir: &Path,
-) -> Result<ServiceProcess, String> {
+) -> Result<ServiceProcess, SpawnError> {
     spawn_with(id, profile, domain, log_dir, &[], &[])
 }
 
@@ -50,7 +75,7 @@ pub fn spawn_with(
     log_dir: &Path,
     args: &[String],
     env: &[(&str, String)],
-) -> Result<ServiceProcess, String> {
+) -> Result<ServiceProcess, SpawnError> {
     let exe = service_binary(id)?;
     let log = log_dir.join(format!("{}.log", id.name()));
     // appended: a restarted service's log follows its predecessor's
@@ -58,7 +83,10 @@ pub fn spawn_with(
         .create(true)
         .append(true)
         .open(&log)
-        .map_err(|e| format!("cannot create log `{}`: {e}", log.display()))?;
+        .map_err(|source| SpawnError::Log {
+            path: log.clone(),
+            source,
+        })?;
     let child = Command::new(&exe)
         .arg("--profile")
         .arg(profile)
@@ -74,7 +102,10 @@ pub fn spawn_with(
         .stdout(Stdio::null())
         .stderr(Stdio::from(file))
         .spawn()
-        .map_err(|e| format!("cannot start `{}`: {e}", exe.display()))?;
+        .map_err(|source| SpawnError::Start {
+            exe: exe.clone(),
+            source,
+        })?;
     // the pid, for tools and fault-injection tests (kill -9 a service of a running graph)
     let _ = std::fs::write(
         log_dir.join(format!("{}.pid", id.name())),

@@ -207,7 +207,7 @@ fn cmd_run(args: &RunArgs) -> Result<(), String> {
             .as_ref()
             .map(|d| d.join(polyknee_supervisor::replay::MCAP_NAME)),
     };
-    let out = polyknee_supervisor::run::run(&opts)?;
+    let out = polyknee_supervisor::run::run(&opts).map_err(|e| e.to_string())?;
     for e in &out.events {
         tracing::info!("{e}");
     }
@@ -239,7 +239,9 @@ fn cmd_run(args: &RunArgs) -> Result<(), String> {
 
 /// Runs `profile` through the multi-process lockstep graph in a private domain (no recording);
 /// returns its rows (the sweep's cross-check).
-fn lockstep_rows(profile: &Profile) -> Result<Vec<polyknee_supervisor::record::Row>, String> {
+fn lockstep_rows(
+    profile: &Profile,
+) -> Result<Vec<polyknee_supervisor::record::Row>, polyknee_supervisor::run::RunError> {
     static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let domain = format!("sweep{}_{n}", std::process::id());

@@ -84,8 +84,8 @@ pub enum ReplayError {
     #[error("unknown service `{0}`: replay one of controller, planner, motor, encoder")]
     UnknownService(String),
     /// The path is neither a run directory nor an MCAP file.
-    #[error("{0}")]
-    NotARecording(String),
+    #[error(transparent)]
+    NotARecording(#[from] crate::replay::NotARecording),
     /// The MCAP file cannot be read.
     #[error(transparent)]
     Read(#[from] polyknee_recorder::RecorderError),

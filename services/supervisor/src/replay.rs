@@ -34,8 +34,39 @@ pub struct Replay {
     pub undecodable: usize,
 }
 
+/// A path that is neither a run directory with a recording nor an MCAP file.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "`{}` is not a recording: give a run directory (runs/<timestamp>-…/ with {MCAP_NAME}) or an .mcap file written by `polyknee run`",
+    mcap.display()
+)]
+pub struct NotARecording {
+    /// The MCAP file looked for.
+    pub mcap: PathBuf,
+}
+
+/// Why a recording cannot be read back into rows.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// The path is neither a run directory nor an MCAP file.
+    #[error(transparent)]
+    NotARecording(#[from] NotARecording),
+    /// The MCAP file cannot be read.
+    #[error("cannot read recording: {0}")]
+    Read(#[from] polyknee_recorder::RecorderError),
+    /// The run directory's resolved profile is invalid.
+    #[error(transparent)]
+    Profile(#[from] polyknee_common::profile::ProfileError),
+    /// The recording has no encoder channel.
+    #[error("`{}` has no channel {}: not a polyknee run recording", mcap.display(), topics::ENCODER.name)]
+    NoEncoder {
+        /// The recording.
+        mcap: PathBuf,
+    },
+}
+
 /// The MCAP file and profile of `input`: a run directory (with `run.mcap`) or an MCAP file.
-pub fn locate(input: &Path) -> Result<(PathBuf, Option<PathBuf>), String> {
+pub fn locate(input: &Path) -> Result<(PathBuf, Option<PathBuf>), NotARecording> {
     let (mcap, dir) = if input.is_dir() {
         (input.join(MCAP_NAME), input.to_path_buf())
     } else {
@@ -43,10 +74,7 @@ pub fn locate(input: &Path) -> Result<(PathBuf, Option<PathBuf>), String> {
         (input.to_path_buf(), dir)
     };
     if !mcap.is_file() {
-        return Err(format!(
-            "`{}` is not a recording: give a run directory (runs/<timestamp>-…/ with {MCAP_NAME}) or an .mcap file written by `polyknee run`",
-            mcap.display()
-        ));
+        return Err(NotARecording { mcap });
     }
     let profile = dir.join(PROFILE_NAME);
     Ok((mcap, profile.is_file().then_some(profile)))
@@ -63,12 +91,11 @@ fn decode<T: DeserializeOwned>(v: &serde_json::Value, bad: &mut usize) -> Option
 }
 
 /// Reads the recording at `input` (run directory or MCAP file) into rows.
-pub fn load(input: &Path) -> Result<Replay, String> {
+pub fn load(input: &Path) -> Result<Replay, LoadError> {
     let (mcap, profile_path) = locate(input)?;
-    let rec = polyknee_recorder::reader::read_recording(&mcap)
-        .map_err(|e| format!("cannot read recording: {e}"))?;
+    let rec = polyknee_recorder::reader::read_recording(&mcap)?;
     let mut profile = match &profile_path {
-        Some(p) => Profile::load(Some(p), &[]).map_err(|e| e.to_string())?,
+        Some(p) => Profile::load(Some(p), &[])?,
         None => Profile::default(),
     };
     if profile_path.is_none() {
@@ -80,11 +107,7 @@ pub fn load(input: &Path) -> Result<Replay, String> {
         }
     }
     if rec.channel(topics::ENCODER.name).is_none() {
-        return Err(format!(
-            "`{}` has no channel {}: not a polyknee run recording",
-            mcap.display(),
-            topics::ENCODER.name
-        ));
+        return Err(LoadError::NoEncoder { mcap });
     }
     let mut join = Recorder::new(profile.run.period_s());
     let mut bad = 0usize;

@@ -15,9 +15,9 @@ use polyknee_common::ipc::{self, Domain};
 use polyknee_common::msg::ServiceId;
 use polyknee_common::profile::Profile;
 
-use crate::graph::{self, ServiceProcess};
+use crate::graph::{self, ServiceProcess, SpawnError};
 use crate::record::{Row, Summary};
-use crate::supervise::{Config, SupervisorCore};
+use crate::supervise::{Config, Failure, SupervisorCore};
 
 pub(crate) use join::Recorder;
 
@@ -45,13 +45,60 @@ pub struct RunOutcome {
     pub events: Vec<String>,
 }
 
+/// Why `polyknee run` failed.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// A port, node or the domain of the supervisor.
+    #[error(transparent)]
+    Ipc(#[from] ipc::IpcError),
+    /// Another graph runs in the domain.
+    #[error(
+        "domain `{domain}` is in use by running processes ({alive}); stop them, or run in another domain with --domain NAME or {}",
+        ipc::DOMAIN_ENV
+    )]
+    DomainInUse {
+        /// The domain's prefix.
+        domain: String,
+        /// The live nodes, comma-separated.
+        alive: String,
+    },
+    /// The work directory cannot be created.
+    #[error("cannot create `{}`: {source}", path.display())]
+    WorkDir {
+        /// The directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The resolved profile cannot be written.
+    #[error("cannot write `{}`: {source}", path.display())]
+    WriteProfile {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A service process did not start.
+    #[error(transparent)]
+    Spawn(#[from] SpawnError),
+    /// The supervisor's core ended the run in an error; `context` points at the work directory
+    /// or at the end of the failed service's log (empty when there is nothing to show).
+    #[error("{failure}{context}")]
+    Failed {
+        /// Why the core failed the run.
+        failure: Failure,
+        /// Where to look.
+        context: String,
+    },
+}
+
 /// Runs the graph of `opts.profile`; returns rows and summary. Nothing is left running and the
 /// domain's shared memory is removed, also on error and on Ctrl-C.
-pub fn run(opts: &RunOptions) -> Result<RunOutcome, String> {
+pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let profile = &opts.profile;
     polyknee_common::signals::install();
     ipc::init_iceoryx_logging();
-    let domain = Domain::from_env_or(&profile.run.domain).map_err(|e| e.to_string())?;
+    let domain = Domain::from_env_or(&profile.run.domain)?;
     let cleaned = domain.cleanup_dead_nodes();
     let mut events = Vec::new();
     if !cleaned.is_empty() {
@@ -61,18 +108,22 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, String> {
         ));
     }
     if let Some(alive) = alive_nodes(&domain) {
-        return Err(format!(
-            "domain `{}` is in use by running processes ({alive}); stop them, or run in another domain with --domain NAME or {}",
-            domain.prefix,
-            ipc::DOMAIN_ENV
-        ));
+        return Err(RunError::DomainInUse {
+            domain: domain.prefix.clone(),
+            alive,
+        });
     }
-    std::fs::create_dir_all(&opts.work_dir)
-        .map_err(|e| format!("cannot create `{}`: {e}", opts.work_dir.display()))?;
+    std::fs::create_dir_all(&opts.work_dir).map_err(|source| RunError::WorkDir {
+        path: opts.work_dir.clone(),
+        source,
+    })?;
     let resolved = opts.work_dir.join("profile.resolved.toml");
     profile
         .write(&resolved)
-        .map_err(|e| format!("cannot write `{}`: {e}", resolved.display()))?;
+        .map_err(|source| RunError::WriteProfile {
+            path: resolved.clone(),
+            source,
+        })?;
 
     let mut procs: Vec<ServiceProcess> = Vec::new();
     let result = run_inner(opts, &domain, &resolved, &mut procs, &mut events);
@@ -131,7 +182,7 @@ fn spawn(
     domain: &Domain,
     restart: usize,
     env: &[(&str, String)],
-) -> Result<ServiceProcess, String> {
+) -> Result<ServiceProcess, SpawnError> {
     let mut args = Vec::new();
     if let (ServiceId::Recorder, Some(path)) = (id, &opts.record) {
         let out = if restart == 0 {
@@ -151,7 +202,7 @@ fn run_inner(
     resolved: &std::path::Path,
     procs: &mut Vec<ServiceProcess>,
     events: &mut Vec<String>,
-) -> Result<(Vec<Row>, Summary), String> {
+) -> Result<(Vec<Row>, Summary), RunError> {
     let mut shell = shell::Shell::open(opts, domain, resolved)?;
     let cfg = Config::new(&opts.profile, graph_of(opts), &domain.prefix);
     let mut core = SupervisorCore::new(cfg);

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use iceoryx2::prelude::{Node, ipc as iox};
 use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::{self, Domain, Pub, Sub};
+use polyknee_common::ipc::{Domain, IpcError, Pub, Sub};
 use polyknee_common::msg::{
     ArmRequest, ControllerStatus, EncoderSample, EventLog, Health, MotorState, PlantState,
     ReferenceSample, RunControl, ServiceId, event_level,
@@ -16,14 +16,10 @@ use polyknee_common::msg::{
 use polyknee_common::topics;
 
 use super::join::Recorder;
-use super::{RunOptions, spawn};
+use super::{RunError, RunOptions, spawn};
 use crate::graph::ServiceProcess;
 use crate::record::{Row, Summary};
 use crate::supervise::{Action, Event, Failure, Phase, SupervisorCore};
-
-fn ipc_err(e: ipc::IpcError) -> String {
-    e.to_string()
-}
 
 /// The supervisor's subscribers of the recorded topics and of the heartbeats.
 struct Taps {
@@ -36,63 +32,41 @@ struct Taps {
 }
 
 impl Taps {
-    fn open(domain: &Domain, node: &Node<iox::Service>) -> Result<Self, String> {
+    fn open(domain: &Domain, node: &Node<iox::Service>) -> Result<Self, IpcError> {
         let buf = topics::RECORDER_BUFFER;
         Ok(Self {
-            enc: domain
-                .subscriber(node, &topics::ENCODER, buf)
-                .map_err(ipc_err)?,
-            reference: domain
-                .subscriber(node, &topics::REFERENCE, buf)
-                .map_err(ipc_err)?,
-            status: domain
-                .subscriber(node, &topics::CONTROLLER_STATUS, buf)
-                .map_err(ipc_err)?,
-            motor: domain
-                .subscriber(node, &topics::MOTOR_STATE, buf)
-                .map_err(ipc_err)?,
-            plant: domain
-                .subscriber(node, &topics::PLANT_STATE, buf)
-                .map_err(ipc_err)?,
-            health: domain
-                .subscriber(node, &topics::HEALTH, 256)
-                .map_err(ipc_err)?,
+            enc: domain.subscriber(node, &topics::ENCODER, buf)?,
+            reference: domain.subscriber(node, &topics::REFERENCE, buf)?,
+            status: domain.subscriber(node, &topics::CONTROLLER_STATUS, buf)?,
+            motor: domain.subscriber(node, &topics::MOTOR_STATE, buf)?,
+            plant: domain.subscriber(node, &topics::PLANT_STATE, buf)?,
+            health: domain.subscriber(node, &topics::HEALTH, 256)?,
         })
     }
 
     /// Takes every waiting sample into `rec` and every heartbeat into `health`.
-    fn drain(&self, rec: &mut Recorder, health: &mut Vec<Health>) -> Result<(), String> {
+    fn drain(&self, rec: &mut Recorder, health: &mut Vec<Health>) -> Result<(), IpcError> {
         // order matters for lockstep: the chain publishes plant k → encoder k → reference k →
         // status k → motor k (→ plant k+1). Draining from the last stage back to the first means
         // that once motor k has been taken, every earlier stage's tick k was already published
         // and is taken by the drains that follow (the reverse order races: the whole chain can
         // complete a tick between draining the plant and draining the motor)
-        self.motor
-            .drain(|s| {
-                rec.motor.insert(s.header.tick, s);
-            })
-            .map_err(ipc_err)?;
-        self.status
-            .drain(|s| {
-                rec.status.insert(s.header.tick, s);
-            })
-            .map_err(ipc_err)?;
-        self.reference
-            .drain(|s| {
-                rec.reference.insert(s.header.tick, s);
-            })
-            .map_err(ipc_err)?;
-        self.enc
-            .drain(|s| {
-                rec.enc.insert(s.header.tick, s);
-            })
-            .map_err(ipc_err)?;
-        self.plant
-            .drain(|s| {
-                rec.plant.insert(s.header.tick, s);
-            })
-            .map_err(ipc_err)?;
-        self.health.drain(|h| health.push(h)).map_err(ipc_err)?;
+        self.motor.drain(|s| {
+            rec.motor.insert(s.header.tick, s);
+        })?;
+        self.status.drain(|s| {
+            rec.status.insert(s.header.tick, s);
+        })?;
+        self.reference.drain(|s| {
+            rec.reference.insert(s.header.tick, s);
+        })?;
+        self.enc.drain(|s| {
+            rec.enc.insert(s.header.tick, s);
+        })?;
+        self.plant.drain(|s| {
+            rec.plant.insert(s.header.tick, s);
+        })?;
+        self.health.drain(|h| health.push(h))?;
         Ok(())
     }
 }
@@ -121,20 +95,16 @@ impl<'a> Shell<'a> {
         opts: &'a RunOptions,
         domain: &'a Domain,
         resolved: &'a Path,
-    ) -> Result<Self, String> {
-        let node = domain.node("polyknee-supervisor").map_err(ipc_err)?;
+    ) -> Result<Self, RunError> {
+        let node = domain.node("polyknee-supervisor")?;
         Ok(Self {
             opts,
             domain,
             resolved,
             taps: Taps::open(domain, &node)?,
-            arm: domain
-                .subscriber(&node, &topics::ARM, 16)
-                .map_err(ipc_err)?,
-            run_ctl: domain
-                .publisher(&node, &topics::RUN_CONTROL)
-                .map_err(ipc_err)?,
-            event_pub: domain.publisher(&node, &topics::EVENTS).map_err(ipc_err)?,
+            arm: domain.subscriber(&node, &topics::ARM, 16)?,
+            run_ctl: domain.publisher(&node, &topics::RUN_CONTROL)?,
+            event_pub: domain.publisher(&node, &topics::EVENTS)?,
             events_sent: 0,
             rec: Recorder::new(opts.profile.run.period_s()),
             reported: Vec::new(),
@@ -150,7 +120,7 @@ impl<'a> Shell<'a> {
         core: &mut SupervisorCore,
         procs: &mut Vec<ServiceProcess>,
         events: &mut Vec<String>,
-    ) -> Result<bool, String> {
+    ) -> Result<bool, RunError> {
         let mut finished = false;
         while let Some(action) = core.poll_action() {
             match action {
@@ -158,7 +128,7 @@ impl<'a> Shell<'a> {
                     let pid = self.spawn(id, instance, procs)?;
                     core.handle_event(now_ns(), Event::Spawned { id, pid });
                 }
-                Action::Send(rc) => self.run_ctl.publish(rc).map_err(ipc_err)?,
+                Action::Send(rc) => self.run_ctl.publish(rc)?,
                 Action::CleanDeadNodes { after } => {
                     let n = self.domain.cleanup_dead_nodes().len();
                     events.push(format!(
@@ -179,7 +149,7 @@ impl<'a> Shell<'a> {
                     }
                 }
                 Action::Finish => finished = true,
-                Action::Fail(f) => return Err(self.failure(&f, procs)),
+                Action::Fail(f) => return Err(self.failure(f, procs)),
             }
         }
         self.publish_events(events);
@@ -192,7 +162,7 @@ impl<'a> Shell<'a> {
         id: ServiceId,
         instance: u64,
         procs: &mut Vec<ServiceProcess>,
-    ) -> Result<u32, String> {
+    ) -> Result<u32, RunError> {
         // a new plant-sim resumes the leg where the dead one left it
         let env: Vec<(&str, String)> = match self.rec.last_plant() {
             Some(st) if id == ServiceId::PlantSim && instance > 0 => vec![(
@@ -218,19 +188,23 @@ impl<'a> Shell<'a> {
         Ok(pid)
     }
 
-    /// The error message of `f`, with the end of the service's log.
-    fn failure(&self, f: &Failure, procs: &[ServiceProcess]) -> String {
+    /// The error of `f`, with the end of the service's log.
+    fn failure(&self, f: Failure, procs: &[ServiceProcess]) -> RunError {
         let proc = f.service().and_then(|id| procs.iter().find(|p| p.id == id));
-        match (f, proc) {
+        let context = match (&f, proc) {
             (Failure::StartupTimeout { .. }, _) => {
-                format!("{f}; see `{}`", self.opts.work_dir.display())
+                format!("; see `{}`", self.opts.work_dir.display())
             }
-            (Failure::Interrupted, _) | (_, None) => f.to_string(),
+            (Failure::Interrupted, _) | (_, None) => String::new(),
             (_, Some(p)) => format!(
-                "{f}; its log `{}` ends with:\n{}",
+                "; its log `{}` ends with:\n{}",
                 p.log.display(),
                 p.log_tail(8)
             ),
+        };
+        RunError::Failed {
+            failure: f,
+            context,
         }
     }
 
@@ -253,7 +227,7 @@ impl<'a> Shell<'a> {
         &mut self,
         core: &mut SupervisorCore,
         procs: &mut [ServiceProcess],
-    ) -> Result<(), String> {
+    ) -> Result<(), RunError> {
         let mut wait_ns = core.poll_interval_ns();
         if let Some(due) = core.poll_timeout() {
             wait_ns = wait_ns.min(due.saturating_sub(now_ns()));
@@ -266,8 +240,7 @@ impl<'a> Shell<'a> {
             core.handle_event(now, Event::Health(h));
         }
         self.arm
-            .drain(|r| core.handle_event(now, Event::ArmRequest(r.arm == 1)))
-            .map_err(ipc_err)?;
+            .drain(|r| core.handle_event(now, Event::ArmRequest(r.arm == 1)))?;
         if core.phase() == Phase::Running {
             self.join_rows();
             let (next_tick, t_s) = (self.rec.next_tick, self.rec.last_t_s());
