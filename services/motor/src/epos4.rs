@@ -10,9 +10,9 @@
 
 use std::time::{Duration, Instant};
 
-use polyknee_common::canopen::host::{DriveEvent, DriveHost, HostPhase};
+use polyknee_common::canopen::host::{DriveEvent, DriveHost, DriveHostError, HostPhase};
 use polyknee_common::canopen::host_config::DriveHostConfig;
-use polyknee_common::canopen::{CanFrame, CanTransport, Cia402State};
+use polyknee_common::canopen::{CanError, CanFrame, CanTransport, Cia402State};
 use polyknee_common::clock::now_ns;
 use polyknee_common::msg::drive_state;
 use polyknee_common::profile::Profile;
@@ -34,13 +34,81 @@ impl CanLink for polyknee_common::canopen::cannelloni::UdpCannelloni {
 /// Fault texts kept in [`Epos4::faults`]; older ones are only counted.
 pub const MAX_FAULTS_KEPT: usize = 16;
 
+/// A `drive.interpolation_period_ms` that does not fit `run.rate_hz` (both keys named).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DriveConfigError {
+    /// The control period is not a whole number of milliseconds in 1..=100.
+    #[error(
+        "drive.interpolation_period_ms = {set} ms cannot match run.rate_hz = {rate_hz} Hz (control period {period_us} µs): the EPOS4's 0x60C2 is set in whole ms here; choose run.rate_hz = 1000, 500, 250, 200 or 100, or set drive.interpolation_period_ms = 0 to turn the drive's RPDO timeout off"
+    )]
+    NotWholeMs {
+        /// `drive.interpolation_period_ms`, ms.
+        set: u8,
+        /// `run.rate_hz`, Hz.
+        rate_hz: u64,
+        /// The control period, µs.
+        period_us: u64,
+    },
+    /// Set to a period other than the control period.
+    #[error(
+        "drive.interpolation_period_ms = {set} ms does not match run.rate_hz = {rate_hz} Hz (control period {want} ms): set drive.interpolation_period_ms = {want}, leave it out (derived), or 0 to turn the drive's RPDO timeout off"
+    )]
+    Mismatch {
+        /// `drive.interpolation_period_ms`, ms.
+        set: u8,
+        /// `run.rate_hz`, Hz.
+        rate_hz: u64,
+        /// The control period, ms.
+        want: u8,
+    },
+}
+
+/// Why the EPOS4 backend failed: start-up (with the drive's own reason) or the CAN link.
+#[derive(Debug, thiserror::Error)]
+pub enum Epos4Error {
+    /// The host configuration is invalid.
+    #[error("drive: {0}")]
+    Config(#[from] polyknee_common::validate::ConfigError),
+    /// The host refused to start.
+    #[error("cannot start the drive host: {0}")]
+    Start(#[source] DriveHostError),
+    /// The drive faulted during start-up.
+    #[error("EPOS4 node {node_id} start-up failed: {faults}")]
+    StartupFault {
+        /// CANopen node id.
+        node_id: u8,
+        /// The faults reported, joined.
+        faults: String,
+    },
+    /// The drive did not reach Operation Enabled in time.
+    #[error(
+        "EPOS4 node {node_id} did not reach Operation Enabled within {timeout:?} (host phase {phase:?}{faults}); check the CAN wiring, bit rate and node id, or that plant-sim simulates the drive (`services.sim_epos4`)"
+    )]
+    NotEnabled {
+        /// CANopen node id.
+        node_id: u8,
+        /// How long it was given.
+        timeout: Duration,
+        /// Where the host's start-up stood.
+        phase: HostPhase,
+        /// `""`, or `", "` and the faults reported.
+        faults: String,
+    },
+    /// A frame could not be sent.
+    #[error("motor: CAN send: {0}")]
+    Send(#[source] CanError),
+    /// Frames could not be received.
+    #[error("motor: CAN receive: {0}")]
+    Recv(#[source] CanError),
+}
+
 /// The profile's `[drive]` for this run: `drive.interpolation_period_ms` (0x60C2, the period
 /// the drive expects RPDOs at and interpolates over) must be the control period of
 /// `run.rate_hz`. Left at its default (2 ms) it is derived (`1000 / rate_hz` ms, as
 /// `polyknee bench can-loopback` does); 0 keeps the drive's RPDO timeout off. Any other value
 /// must match, except with the simulated drive (`services.sim_epos4`), where a longer period
 /// only loosens the RPDO watchdog for loaded test machines (warned). Errors name both keys.
-pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, String> {
+pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, DriveConfigError> {
     let mut cfg = p.drive.clone();
     let period_ns = p.run.period_ns();
     let set = cfg.interpolation_period_ms;
@@ -53,11 +121,11 @@ pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, String> {
     let whole_ms =
         period_ns.is_multiple_of(1_000_000) && (1..=100).contains(&(period_ns / 1_000_000));
     if !whole_ms {
-        return Err(format!(
-            "drive.interpolation_period_ms = {set} ms cannot match run.rate_hz = {} Hz (control period {} µs): the EPOS4's 0x60C2 is set in whole ms here; choose run.rate_hz = 1000, 500, 250, 200 or 100, or set drive.interpolation_period_ms = 0 to turn the drive's RPDO timeout off",
-            p.run.rate_hz,
-            period_ns / 1000
-        ));
+        return Err(DriveConfigError::NotWholeMs {
+            set,
+            rate_hz: p.run.rate_hz,
+            period_us: period_ns / 1000,
+        });
     }
     let want = (period_ns / 1_000_000) as u8;
     let default = DriveHostConfig::default().interpolation_period_ms;
@@ -80,10 +148,11 @@ pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, String> {
         );
         return Ok(cfg);
     }
-    Err(format!(
-        "drive.interpolation_period_ms = {set} ms does not match run.rate_hz = {} Hz (control period {want} ms): set drive.interpolation_period_ms = {want}, leave it out (derived), or 0 to turn the drive's RPDO timeout off",
-        p.run.rate_hz
-    ))
+    Err(DriveConfigError::Mismatch {
+        set,
+        rate_hz: p.run.rate_hz,
+        want,
+    })
 }
 
 /// The EPOS4 over CANopen.
@@ -110,8 +179,8 @@ impl<T: CanLink> Epos4<T> {
         bus: T,
         period_ns: u64,
         timeout: Duration,
-    ) -> Result<Self, String> {
-        let host = DriveHost::new(cfg).map_err(|e| format!("drive: {e}"))?;
+    ) -> Result<Self, Epos4Error> {
+        let host = DriveHost::new(cfg)?;
         let mut me = Self {
             host,
             bus,
@@ -124,9 +193,7 @@ impl<T: CanLink> Epos4<T> {
         };
         let t0 = Instant::now();
         let now = me.now(now_ns());
-        me.host
-            .start(now)
-            .map_err(|e| format!("cannot start the drive host: {e}"))?;
+        me.host.start(now).map_err(Epos4Error::Start)?;
         let mut next_cycle = now;
         loop {
             let now = me.now(now_ns());
@@ -140,25 +207,24 @@ impl<T: CanLink> Epos4<T> {
                     next_cycle = now + period_ns;
                 }
                 HostPhase::Faulted => {
-                    return Err(format!(
-                        "EPOS4 node {} start-up failed: {}",
-                        me.node_id,
-                        me.fault_text()
-                    ));
+                    return Err(Epos4Error::StartupFault {
+                        node_id: me.node_id,
+                        faults: me.fault_text(),
+                    });
                 }
                 _ => {}
             }
             if t0.elapsed() > timeout {
-                return Err(format!(
-                    "EPOS4 node {} did not reach Operation Enabled within {timeout:?} (host phase {:?}{}); check the CAN wiring, bit rate and node id, or that plant-sim simulates the drive (`services.sim_epos4`)",
-                    me.node_id,
-                    me.host.status().phase,
-                    if me.faults.is_empty() {
+                return Err(Epos4Error::NotEnabled {
+                    node_id: me.node_id,
+                    timeout,
+                    phase: me.host.status().phase,
+                    faults: if me.faults.is_empty() {
                         String::new()
                     } else {
                         format!(", {}", me.fault_text())
-                    }
-                ));
+                    },
+                });
             }
             me.bus.wait(Duration::from_micros(500));
         }
@@ -187,11 +253,9 @@ impl<T: CanLink> Epos4<T> {
         self.last_now_ns
     }
 
-    fn flush(&mut self) -> Result<(), String> {
+    fn flush(&mut self) -> Result<(), Epos4Error> {
         while let Some(f) = self.host.poll_transmit() {
-            self.bus
-                .send(&f)
-                .map_err(|e| format!("motor: CAN send: {e}"))?;
+            self.bus.send(&f).map_err(Epos4Error::Send)?;
         }
         Ok(())
     }
@@ -204,12 +268,8 @@ impl<T: CanLink> Epos4<T> {
     }
 
     /// Feeds every received frame and the timers to the host, sends what it wants to send.
-    fn pump(&mut self, now: u64) -> Result<(), String> {
-        while let Some(f) = self
-            .bus
-            .recv()
-            .map_err(|e| format!("motor: CAN receive: {e}"))?
-        {
+    fn pump(&mut self, now: u64) -> Result<(), Epos4Error> {
+        while let Some(f) = self.bus.recv().map_err(Epos4Error::Recv)? {
             self.handle(now, &f);
         }
         self.host.handle_timeout(now);
@@ -362,12 +422,12 @@ mod tests {
         assert_eq!(ms(&profile(250, 4, false)), Ok(4));
         assert_eq!(ms(&profile(1000, 0, false)), Ok(0)); // RPDO timeout off
         assert_eq!(ms(&profile(500, 50, true)), Ok(50)); // simulated drive: looser watchdog
-        let err = ms(&profile(500, 5, false)).unwrap_err();
+        let err = ms(&profile(500, 5, false)).unwrap_err().to_string();
         assert_eq!(
             err,
             "drive.interpolation_period_ms = 5 ms does not match run.rate_hz = 500 Hz (control period 2 ms): set drive.interpolation_period_ms = 2, leave it out (derived), or 0 to turn the drive's RPDO timeout off"
         );
-        let err = ms(&profile(2000, 2, false)).unwrap_err();
+        let err = ms(&profile(2000, 2, false)).unwrap_err().to_string();
         assert!(
             err.contains("run.rate_hz = 2000 Hz") && err.contains("drive.interpolation_period_ms"),
             "{err}"

@@ -39,14 +39,15 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
                 let bus =
                     polyknee_common::canopen::cannelloni::UdpCannelloni::open(&p.can.cannelloni)
                         .map_err(|e| ServiceError::Model(format!("motor: cannelloni link: {e}")))?;
-                let drive_cfg = crate::epos4::drive_config(p).map_err(ServiceError::Model)?;
+                let drive_cfg = crate::epos4::drive_config(p)
+                    .map_err(|e| ServiceError::Model(e.to_string()))?;
                 let drive = crate::epos4::Epos4::connect(
                     &drive_cfg,
                     bus,
                     p.run.period_ns(),
                     Duration::from_secs(10),
                 )
-                .map_err(ServiceError::Model)?;
+                .map_err(|e| ServiceError::Model(e.to_string()))?;
                 tracing::info!(
                     "motor: EPOS4 node {} enabled (CSV) over cannelloni",
                     p.drive.node_id
@@ -56,14 +57,15 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             CanTransportKind::Socketcan => {
                 let bus = crate::socketcan::SocketCanTransport::open(&p.can.interface)
                     .map_err(|e| ServiceError::Model(e.to_string()))?;
-                let drive_cfg = crate::epos4::drive_config(p).map_err(ServiceError::Model)?;
+                let drive_cfg = crate::epos4::drive_config(p)
+                    .map_err(|e| ServiceError::Model(e.to_string()))?;
                 let drive = crate::epos4::Epos4::connect(
                     &drive_cfg,
                     bus,
                     p.run.period_ns(),
                     Duration::from_secs(10),
                 )
-                .map_err(ServiceError::Model)?;
+                .map_err(|e| ServiceError::Model(e.to_string()))?;
                 run_with(ctx, ports, drive)
             }
         },

@@ -5,6 +5,21 @@ use polyknee_common::kinematics::{FourBar, knee_deg_from_rod_mm, rod_mm_from_kne
 use polyknee_common::msg::{Header, PlantState};
 use polyknee_common::profile::Profile;
 use polyknee_common::trajectory::Trajectory;
+use polyknee_common::validate::ConfigError;
+
+/// A profile the plant cannot be built from (the section named first).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlantSimError {
+    /// `[kinematics]` is invalid.
+    #[error("kinematics: {0}")]
+    Kinematics(#[from] polyknee_common::kinematics::KinematicsError),
+    /// `[planner]` is invalid (the start angle comes from it).
+    #[error("planner: {0}")]
+    Planner(#[source] ConfigError),
+    /// `[hydraulics]` is invalid.
+    #[error("hydraulics: {0}")]
+    Hydraulics(#[source] ConfigError),
+}
 
 /// EHA + leg + linkage: what the simulated encoder sees.
 #[derive(Debug, Clone)]
@@ -21,19 +36,19 @@ pub struct PlantSimCore {
 impl PlantSimCore {
     /// The plant of the profile, at rest at the reference's start angle (no initial error,
     /// as in the paper's experiment), kept inside the soft limits of the range of motion.
-    pub fn new(profile: &Profile) -> Result<Self, String> {
+    pub fn new(profile: &Profile) -> Result<Self, PlantSimError> {
         Self::resumed(profile, None)
     }
 
     /// Like [`PlantSimCore::new`], but at rest at `rod_mm` when given (a restarted plant-sim
     /// resumes the leg where its predecessor left it: the world does not jump back to the
     /// start). A non-finite `rod_mm` is ignored; the angle is kept inside the soft limits.
-    pub fn resumed(profile: &Profile, rod_mm: Option<f64>) -> Result<Self, String> {
-        let fourbar = FourBar::new(&profile.kinematics).map_err(|e| format!("kinematics: {e}"))?;
+    pub fn resumed(profile: &Profile, rod_mm: Option<f64>) -> Result<Self, PlantSimError> {
+        let fourbar = FourBar::new(&profile.kinematics)?;
         let start_knee = match rod_mm.filter(|r| r.is_finite()) {
             Some(r) => knee_deg_from_rod_mm(r),
             None => Trajectory::new(&profile.planner)
-                .map_err(|e| format!("planner: {e}"))?
+                .map_err(PlantSimError::Planner)?
                 .start_knee_deg(),
         }
         .clamp(
@@ -41,7 +56,7 @@ impl PlantSimCore {
             profile.safety.soft_max_knee_deg,
         );
         let plant = EhaPlant::new(&profile.hydraulics, rod_mm_from_knee_deg(start_knee))
-            .map_err(|e| format!("hydraulics: {e}"))?;
+            .map_err(PlantSimError::Hydraulics)?;
         let last_encoder_deg = fourbar.encoder_deg_from_knee_deg(start_knee).unwrap_or(0.0);
         Ok(Self {
             plant,

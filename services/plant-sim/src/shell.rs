@@ -31,7 +31,8 @@ impl Devices {
         let mut d = Devices::default();
         if p.services.sim_epos4 {
             d.drive = Some(
-                SimDrive::spawn(&p.sim_drive, &p.can.cannelloni).map_err(ServiceError::Model)?,
+                SimDrive::spawn(&p.sim_drive, &p.can.cannelloni)
+                    .map_err(|e| ServiceError::Model(e.to_string()))?,
             );
             tracing::info!(
                 "plant-sim: simulated EPOS4 node {} on {}",
@@ -89,8 +90,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         },
         Err(_) => None,
     };
-    let mut core =
-        PlantSimCore::resumed(&ctx.profile, resume_rod_mm).map_err(ServiceError::Model)?;
+    let mut core = PlantSimCore::resumed(&ctx.profile, resume_rod_mm)
+        .map_err(|e| ServiceError::Model(e.to_string()))?;
     let motor = ctx
         .domain
         .subscriber(&ctx.node, &topics::MOTOR_STATE, topics::CONTROL_BUFFER)?;

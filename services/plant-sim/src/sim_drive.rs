@@ -10,9 +10,28 @@ use std::time::Duration;
 
 use polyknee_common::canopen::cannelloni::{CannelloniConfig, UdpCannelloni};
 use polyknee_common::canopen::device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
-use polyknee_common::canopen::{CanTransport, Cia402State};
+use polyknee_common::canopen::{CanError, CanTransport, Cia402State};
 use polyknee_common::clock::now_ns;
 use polyknee_common::msg::sim_drive;
+
+/// Why the simulated drive did not start.
+#[derive(Debug, thiserror::Error)]
+pub enum SimDriveError {
+    /// Its end of the cannelloni link cannot be opened.
+    #[error("simulated EPOS4: cannelloni link {addr}: {source}")]
+    Link {
+        /// The address it binds.
+        addr: String,
+        /// Why.
+        source: CanError,
+    },
+    /// `[sim_drive]` is invalid.
+    #[error("sim_drive: {0}")]
+    Config(#[from] polyknee_common::validate::ConfigError),
+    /// Its serving thread did not start.
+    #[error("simulated EPOS4: cannot start its thread: {0}")]
+    Thread(#[source] std::io::Error),
+}
 
 /// The simulated drive and its serving thread; stops and joins on drop.
 pub struct SimDrive {
@@ -28,14 +47,19 @@ fn lock(d: &Mutex<DriveDevice>) -> MutexGuard<'_, DriveDevice> {
 
 impl SimDrive {
     /// Powers the drive on and serves it on `link` (the motor service's link, reversed).
-    pub fn spawn(cfg: &DriveDeviceConfig, motor_side: &CannelloniConfig) -> Result<Self, String> {
+    pub fn spawn(
+        cfg: &DriveDeviceConfig,
+        motor_side: &CannelloniConfig,
+    ) -> Result<Self, SimDriveError> {
         let link = CannelloniConfig {
             bind_addr: motor_side.peer_addr.clone(),
             peer_addr: motor_side.bind_addr.clone(),
         };
-        let mut bus = UdpCannelloni::open(&link)
-            .map_err(|e| format!("simulated EPOS4: cannelloni link {}: {e}", link.bind_addr))?;
-        let mut dev = DriveDevice::new(cfg).map_err(|e| format!("sim_drive: {e}"))?;
+        let mut bus = UdpCannelloni::open(&link).map_err(|source| SimDriveError::Link {
+            addr: link.bind_addr.clone(),
+            source,
+        })?;
+        let mut dev = DriveDevice::new(cfg)?;
         dev.power_on(now_ns());
         let device = Arc::new(Mutex::new(dev));
         let virtual_ns = Arc::new(AtomicU64::new(0));
@@ -77,7 +101,7 @@ impl SimDrive {
                     }
                 }
             })
-            .map_err(|e| format!("simulated EPOS4: cannot start its thread: {e}"))?;
+            .map_err(SimDriveError::Thread)?;
         Ok(Self {
             device,
             virtual_ns,

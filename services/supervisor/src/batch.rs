@@ -19,19 +19,36 @@ use polyknee_plant_sim::core::PlantSimCore;
 
 use crate::record::Row;
 
+/// A profile one of the five cores cannot be built from.
+#[derive(Debug, thiserror::Error)]
+pub enum BatchError {
+    /// The plant (kinematics, planner start angle, hydraulics).
+    #[error(transparent)]
+    Plant(#[from] polyknee_plant_sim::core::PlantSimError),
+    /// The encoder core.
+    #[error("encoder: {0}")]
+    Encoder(#[from] polyknee_encoder::core::EncoderCoreError),
+    /// The planner core.
+    #[error("planner: {0}")]
+    Planner(#[source] polyknee_common::validate::ConfigError),
+    /// The controller core.
+    #[error("controller: {0}")]
+    Controller(#[source] polyknee_common::validate::ConfigError),
+}
+
 /// Runs `profile` for `profile.run.duration_s` in one process; one row per control period.
-pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, String> {
+pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, BatchError> {
     let period_s = profile.run.period_s();
     let end_tick = profile.run.end_tick();
     let mut plant = PlantSimCore::new(profile)?;
-    let mut enc_core = EncoderCore::new(profile).map_err(|e| format!("encoder: {e}"))?;
+    let mut enc_core = EncoderCore::new(profile)?;
     let mut sim_enc = SimEncoder::new(
         profile.encoder.counts_per_turn as u32,
         profile.encoder.noise_counts,
         profile.run.seed,
     );
-    let planner = PlannerCore::new(profile).map_err(|e| format!("planner: {e}"))?;
-    let mut ctl = ControllerCore::new(profile).map_err(|e| format!("controller: {e}"))?;
+    let planner = PlannerCore::new(profile).map_err(BatchError::Planner)?;
+    let mut ctl = ControllerCore::new(profile).map_err(BatchError::Controller)?;
     let mut motor = MotorCore::new(
         SimMotor::new(&profile.motor, profile.hydraulics.step_us * 1e-6),
         &profile.safety,

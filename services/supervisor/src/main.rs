@@ -181,7 +181,8 @@ fn cmd_run(args: &RunArgs) -> Result<(), String> {
             &profile.name,
             mode,
             profile.recorder.max_total_mib,
-        )?;
+        )
+        .map_err(|e| e.to_string())?;
         for r in removed {
             tracing::info!(
                 "removed old run {} (recorder.max_total_mib = {})",
@@ -279,7 +280,7 @@ fn plot_rows(
 fn cmd_batch(args: &RunArgs) -> Result<(), String> {
     let profile = load(args)?;
     let t0 = std::time::Instant::now();
-    let rows = polyknee_supervisor::batch::run_batch(&profile)?;
+    let rows = polyknee_supervisor::batch::run_batch(&profile).map_err(|e| e.to_string())?;
     let facts = RunFacts {
         mode: "batch".into(),
         wall_s: t0.elapsed().as_secs_f64(),

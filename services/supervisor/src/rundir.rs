@@ -8,6 +8,54 @@ use std::path::{Path, PathBuf};
 /// Marker file that makes a directory a run directory (only those are ever pruned).
 pub const MARKER: &str = "polyknee-run";
 
+/// A file-system step of creating or pruning run directories that failed (path and OS error).
+#[derive(Debug, thiserror::Error)]
+pub enum RunDirError {
+    /// The base directory cannot be created.
+    #[error(
+        "cannot create the run directory base `{}`: {source}; set recorder.dir to a writable place or pass --no-record",
+        path.display()
+    )]
+    Base {
+        /// The base directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The new run directory cannot be created.
+    #[error("cannot create run directory `{}`: {source}", path.display())]
+    Create {
+        /// The run directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Its marker file cannot be written.
+    #[error("cannot write `{}`: {source}", path.display())]
+    Marker {
+        /// The marker file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The base directory cannot be listed.
+    #[error("cannot list run directories in `{}`: {source}", path.display())]
+    List {
+        /// The base directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// An old run directory cannot be removed.
+    #[error("cannot remove old run `{}`: {source}", path.display())]
+    Remove {
+        /// The old run directory.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
 /// Creates a fresh run directory under `base` named after the current UTC time, `profile` and
 /// `mode`, after pruning older run directories so that at most `max_total_mib` MiB remain.
 /// Returns the new directory and the directories removed.
@@ -16,12 +64,10 @@ pub fn create(
     profile: &str,
     mode: &str,
     max_total_mib: u64,
-) -> Result<(PathBuf, Vec<PathBuf>), String> {
-    std::fs::create_dir_all(base).map_err(|e| {
-        format!(
-            "cannot create the run directory base `{}`: {e}; set recorder.dir to a writable place or pass --no-record",
-            base.display()
-        )
+) -> Result<(PathBuf, Vec<PathBuf>), RunDirError> {
+    std::fs::create_dir_all(base).map_err(|source| RunDirError::Base {
+        path: base.to_path_buf(),
+        source,
     })?;
     let removed = prune(base, max_total_mib.saturating_mul(1 << 20))?;
     let stamp = timestamp();
@@ -43,10 +89,17 @@ pub fn create(
         n += 1;
         dir = base.join(format!("{name}-{n}"));
     }
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| format!("cannot create run directory `{}`: {e}", dir.display()))?;
-    std::fs::write(dir.join(MARKER), format!("{profile} {mode}\n"))
-        .map_err(|e| format!("cannot write `{}`: {e}", dir.join(MARKER).display()))?;
+    std::fs::create_dir_all(&dir).map_err(|source| RunDirError::Create {
+        path: dir.clone(),
+        source,
+    })?;
+    let marker = dir.join(MARKER);
+    std::fs::write(&marker, format!("{profile} {mode}\n")).map_err(|source| {
+        RunDirError::Marker {
+            path: marker.clone(),
+            source,
+        }
+    })?;
     Ok((dir, removed))
 }
 
@@ -60,9 +113,11 @@ pub fn timestamp() -> String {
 
 /// Removes the oldest run directories under `base` (those with a [`MARKER`] file, oldest by
 /// name = timestamp) until the rest use at most `max_bytes` together; returns what it removed.
-pub fn prune(base: &Path, max_bytes: u64) -> Result<Vec<PathBuf>, String> {
-    let entries = std::fs::read_dir(base)
-        .map_err(|e| format!("cannot list run directories in `{}`: {e}", base.display()))?;
+pub fn prune(base: &Path, max_bytes: u64) -> Result<Vec<PathBuf>, RunDirError> {
+    let entries = std::fs::read_dir(base).map_err(|source| RunDirError::List {
+        path: base.to_path_buf(),
+        source,
+    })?;
     let mut runs: Vec<(PathBuf, u64)> = entries
         .filter_map(Result::ok)
         .map(|e| e.path())
@@ -79,8 +134,10 @@ pub fn prune(base: &Path, max_bytes: u64) -> Result<Vec<PathBuf>, String> {
         if total <= max_bytes {
             break;
         }
-        std::fs::remove_dir_all(&p)
-            .map_err(|e| format!("cannot remove old run `{}`: {e}", p.display()))?;
+        std::fs::remove_dir_all(&p).map_err(|source| RunDirError::Remove {
+            path: p.clone(),
+            source,
+        })?;
         total = total.saturating_sub(size);
         removed.push(p);
     }
@@ -148,7 +205,9 @@ mod tests {
         let base = tempfile::tempdir().expect("tempdir");
         let file = base.path().join("a-file");
         std::fs::write(&file, "x").expect("file");
-        let err = create(&file.join("runs"), "sim", "lockstep", 100).unwrap_err();
+        let err = create(&file.join("runs"), "sim", "lockstep", 100)
+            .unwrap_err()
+            .to_string();
         assert!(
             err.contains("recorder.dir") && err.contains("--no-record"),
             "{err}"

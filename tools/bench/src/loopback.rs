@@ -63,8 +63,8 @@ pub fn can_loopback(rate_hz: u64, seconds: f64) -> Result<Latency, BenchError> {
         bind_addr: format!("127.0.0.1:{}", ports[0]),
         peer_addr: format!("127.0.0.1:{}", ports[1]),
     };
-    let _drive =
-        SimDrive::spawn(&DriveDeviceConfig::default(), &host_side).map_err(BenchError::Drive)?;
+    let _drive = SimDrive::spawn(&DriveDeviceConfig::default(), &host_side)
+        .map_err(|e| BenchError::Drive(e.to_string()))?;
     // let its power-on boot-up pass before the host listens (the host resets it anyway)
     std::thread::sleep(Duration::from_millis(100));
     let bus = UdpCannelloni::open(&host_side).map_err(|e| BenchError::Drive(e.to_string()))?;
@@ -73,8 +73,8 @@ pub fn can_loopback(rate_hz: u64, seconds: f64) -> Result<Latency, BenchError> {
         interpolation_period_ms: (period_ns / 1_000_000).clamp(1, 255) as u8,
         ..DriveHostConfig::default()
     };
-    let mut host =
-        Epos4::connect(&cfg, bus, period_ns, Duration::from_secs(5)).map_err(BenchError::Drive)?;
+    let mut host = Epos4::connect(&cfg, bus, period_ns, Duration::from_secs(5))
+        .map_err(|e| BenchError::Drive(e.to_string()))?;
     host.set_lockstep(true); // wait for the TPDO of each SYNC
     let n = (seconds * rate_hz as f64) as usize;
     let mut lat = Vec::with_capacity(n);

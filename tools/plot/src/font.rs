@@ -3,7 +3,7 @@
 //! `POLYKNEE_FONT`, then the usual places of DejaVu Sans, Liberation Sans and Noto Sans.
 
 use std::path::PathBuf;
-use std::sync::OnceLock;
+use std::sync::{Arc, OnceLock};
 
 use plotters::style::FontStyle;
 
@@ -29,34 +29,64 @@ const CANDIDATES: &[&str] = &[
     "/System/Library/Fonts/Supplemental/Arial.ttf",
 ];
 
+/// Why no font could be registered (each message names the fix).
+#[derive(Debug, Clone, thiserror::Error)]
+pub enum FontError {
+    /// [`FONT_ENV`] names something that is not a file.
+    #[error(
+        "{FONT_ENV}={} is not a file; point it at a .ttf (e.g. {}) or unset it",
+        path.display(),
+        CANDIDATES[0]
+    )]
+    EnvNotAFile {
+        /// The value of [`FONT_ENV`].
+        path: PathBuf,
+    },
+    /// None of the usual places holds a font.
+    #[error(
+        "no TrueType font found (tried {tried}); install one (`apt-get install fonts-dejavu-core`) or set {FONT_ENV}=/path/to/font.ttf"
+    )]
+    NotFound {
+        /// The places tried, comma-separated.
+        tried: String,
+    },
+    /// The font file cannot be read.
+    #[error("cannot read font {}: {source}; set {FONT_ENV} to a readable .ttf", path.display())]
+    Read {
+        /// The font file.
+        path: PathBuf,
+        /// Why (shared: the first outcome is kept for the process).
+        source: Arc<std::io::Error>,
+    },
+    /// The file is not a font plotters can load.
+    #[error("{} is not a TrueType/OpenType font; set {FONT_ENV} to a .ttf file", path.display())]
+    NotAFont {
+        /// The file.
+        path: PathBuf,
+    },
+}
+
 /// The font file: `env` (the value of [`FONT_ENV`]) when given, else the first of `candidates`
-/// that exists; the error is the message of [`PlotError::Font`].
-fn find_font(env: Option<PathBuf>, candidates: &[&str]) -> Result<PathBuf, String> {
+/// that exists.
+fn find_font(env: Option<PathBuf>, candidates: &[&str]) -> Result<PathBuf, FontError> {
     if let Some(p) = env {
         return if p.is_file() {
             Ok(p)
         } else {
-            Err(format!(
-                "{FONT_ENV}={} is not a file; point it at a .ttf (e.g. {}) or unset it",
-                p.display(),
-                CANDIDATES[0]
-            ))
+            Err(FontError::EnvNotAFile { path: p })
         };
     }
     candidates
         .iter()
         .map(PathBuf::from)
         .find(|p| p.is_file())
-        .ok_or_else(|| {
-            format!(
-                "no TrueType font found (tried {}); install one (`apt-get install fonts-dejavu-core`) or set {FONT_ENV}=/path/to/font.ttf",
-                candidates.join(", ")
-            )
+        .ok_or_else(|| FontError::NotFound {
+            tried: candidates.join(", "),
         })
 }
 
-/// The outcome of the first registration: the font file, or the message of [`PlotError::Font`].
-static REGISTERED: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+/// The outcome of the first registration: the font file, or why there is none.
+static REGISTERED: OnceLock<Result<PathBuf, FontError>> = OnceLock::new();
 
 /// Finds and registers the font once per process; later calls return the first outcome.
 pub(crate) fn ensure_font() -> Result<(), PlotError> {
@@ -66,25 +96,19 @@ pub(crate) fn ensure_font() -> Result<(), PlotError> {
                 .filter(|v| !v.is_empty())
                 .map(PathBuf::from);
             let path = find_font(env, CANDIDATES)?;
-            let bytes = std::fs::read(&path).map_err(|e| {
-                format!(
-                    "cannot read font {}: {e}; set {FONT_ENV} to a readable .ttf",
-                    path.display()
-                )
+            let bytes = std::fs::read(&path).map_err(|e| FontError::Read {
+                path: path.clone(),
+                source: Arc::new(e),
             })?;
             // plotters keeps `&'static` font data: the file is read once and kept for the process
             let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            plotters::style::register_font(FAMILY, FontStyle::Normal, bytes).map_err(|_| {
-                format!(
-                    "{} is not a TrueType/OpenType font; set {FONT_ENV} to a .ttf file",
-                    path.display()
-                )
-            })?;
+            plotters::style::register_font(FAMILY, FontStyle::Normal, bytes)
+                .map_err(|_| FontError::NotAFont { path: path.clone() })?;
             Ok(path)
         })
         .as_ref()
         .map(|_| ())
-        .map_err(|m| PlotError::Font(m.clone()))
+        .map_err(|e| PlotError::Font(e.clone()))
 }
 
 #[cfg(test)]

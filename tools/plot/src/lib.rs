@@ -47,7 +47,7 @@ const HEADER_PX: u32 = 80;
 pub enum PlotError {
     /// No usable font file (message names the fix).
     #[error("plot: {0}")]
-    Font(String),
+    Font(#[from] font::FontError),
     /// Nothing to draw (no rows, no finite time stamps, no finite sweep point).
     #[error("plot: nothing to draw: {0}")]
     NoData(String),
