@@ -3,33 +3,132 @@
 use std::time::Duration;
 
 use polyknee_common::clock::now_ns;
+use polyknee_common::inject::FaultInjector;
 use polyknee_common::ipc;
-use polyknee_common::msg::{ServiceId, controller_state, service_state};
+use polyknee_common::msg::{
+    ControllerStatus, EncoderSample, MotorCommand, MotorState, ReferenceSample, ServiceId,
+    controller_state, service_state,
+};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::topics;
 
 use crate::core::ControllerCore;
 use crate::pairing::Decision;
 
+/// The controller's subscribers.
+struct Inputs {
+    encoder: ipc::Sub<EncoderSample>,
+    reference: ipc::Sub<ReferenceSample>,
+    /// The motor's actual speed, for the frozen-encoder check (no deadline of its own).
+    motor: ipc::Sub<MotorState>,
+}
+
+impl Inputs {
+    fn open(ctx: &ServiceContext) -> Result<Self, ServiceError> {
+        let (d, n, buf) = (&ctx.domain, &ctx.node, topics::CONTROL_BUFFER);
+        Ok(Self {
+            encoder: d.subscriber(n, &topics::ENCODER, buf)?,
+            reference: d.subscriber(n, &topics::REFERENCE, buf)?,
+            motor: d.subscriber(n, &topics::MOTOR_STATE, buf)?,
+        })
+    }
+
+    /// Feeds the core what arrived.
+    fn take(&self, core: &mut ControllerCore) -> Result<(), ServiceError> {
+        self.encoder
+            .drain(|s| core.inputs.on_encoder(s, now_ns()))?;
+        // after the encoder: in lockstep, motor state k-1 is out before encoder sample k
+        self.motor.drain(|m| core.on_motor_state(&m))?;
+        self.reference
+            .drain(|r| core.inputs.on_reference(r, now_ns()))?;
+        Ok(())
+    }
+}
+
+/// The controller's publishers.
+struct Outputs {
+    command: ipc::Pub<MotorCommand>,
+    status: ipc::Pub<ControllerStatus>,
+}
+
+impl Outputs {
+    fn open(ctx: &ServiceContext) -> Result<Self, ServiceError> {
+        Ok(Self {
+            command: ctx.domain.publisher(&ctx.node, &topics::MOTOR_COMMAND)?,
+            status: ctx
+                .domain
+                .publisher(&ctx.node, &topics::CONTROLLER_STATUS)?,
+        })
+    }
+
+    /// Does what the pairing decides now: a step on a pair of one tick (with the injected
+    /// faults), a hold on a missed deadline, or nothing.
+    fn act(
+        &mut self,
+        ctx: &mut ServiceContext,
+        core: &mut ControllerCore,
+        faults: &mut FaultInjector,
+    ) -> Result<(), ServiceError> {
+        match core.inputs.poll(now_ns()) {
+            Some(Decision::Step(enc, r)) => {
+                let tick = enc.header.tick;
+                let (mut cmd, st) = core.step(&enc, &r);
+                if let Some(e) = faults.command(tick, &mut cmd) {
+                    tracing::warn!("controller: injected fault: {e}");
+                }
+                // status first: once the motor answers tick k, everything of tick k is out
+                // (the recorder relies on that order)
+                self.status.publish(st)?;
+                self.command.publish(cmd)?;
+                ctx.counters.published += 1;
+            }
+            Some(Decision::Hold(tick)) => {
+                // encoder (or planner) silent for a deadline: hold, once per deadline
+                let (cmd, st) = core.stale_hold(tick, controller_state::HOLD_STALE);
+                self.command.publish(cmd)?;
+                self.status.publish(st)?;
+            }
+            None => {}
+        }
+        Ok(())
+    }
+
+    /// Leaves the actuator in hold and says so.
+    fn leave_holding(&mut self, ctx: &mut ServiceContext, core: &mut ControllerCore) {
+        let last_done = core.inputs.last_done();
+        let (cmd, _) = core.hold(last_done.map_or(0, |t| t + 1), controller_state::HOLD_STALE);
+        let _ = self.command.publish(cmd);
+        ctx.send_health(last_done.unwrap_or(0), service_state::STOPPING);
+    }
+}
+
+/// The counters and the heartbeat; returns the last tick done.
+fn report(ctx: &mut ServiceContext, core: &ControllerCore) -> Option<u64> {
+    let last_done = core.inputs.last_done();
+    ctx.counters.inputs = core.inputs.health();
+    ctx.counters.deadline_misses = core.inputs.deadline_misses();
+    ctx.counters.faults = core.faults();
+    ctx.heartbeat(last_done.unwrap_or(0), service_state::RUNNING);
+    last_done
+}
+
+/// The injected faults (`--inject controller:nan@T`), announced: the motor guard must catch
+/// them.
+fn armed_faults(profile: &polyknee_common::profile::Profile) -> FaultInjector {
+    let faults = FaultInjector::for_service(profile, ServiceId::Controller);
+    for a in faults.armed() {
+        tracing::warn!("controller: injected fault armed: {a}");
+    }
+    faults
+}
+
 /// Runs the controller until STOP or a signal.
 pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let mut ctx = ServiceContext::open(ServiceId::Controller, args)?;
     let mut core = ControllerCore::new(&ctx.profile)
         .map_err(|e| ServiceError::Model(format!("controller: {e}")))?;
-    let encoder = ctx
-        .domain
-        .subscriber(&ctx.node, &topics::ENCODER, topics::CONTROL_BUFFER)?;
-    let reference = ctx
-        .domain
-        .subscriber(&ctx.node, &topics::REFERENCE, topics::CONTROL_BUFFER)?;
-    // the motor's actual speed, for the frozen-encoder check (no deadline of its own)
-    let motor = ctx
-        .domain
-        .subscriber(&ctx.node, &topics::MOTOR_STATE, topics::CONTROL_BUFFER)?;
-    let mut command = ctx.domain.publisher(&ctx.node, &topics::MOTOR_COMMAND)?;
-    let mut status = ctx
-        .domain
-        .publisher(&ctx.node, &topics::CONTROLLER_STATUS)?;
+    let inputs = Inputs::open(&ctx)?;
+    let mut outputs = Outputs::open(&ctx)?;
     let Some(start) = ctx.wait_for_start()? else {
         return Ok(());
     };
@@ -40,18 +139,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         ws.attach_notification(l)
             .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))
     };
-    let _g1 = attach(encoder.listener())?;
-    let _g2 = attach(reference.listener())?;
+    let _g1 = attach(inputs.encoder.listener())?;
+    let _g2 = attach(inputs.reference.listener())?;
     let _g3 = attach(run.listener())?;
-    let period = Duration::from_nanos(ctx.profile.run.period_ns());
-    let deadline = topics::ENCODER.deadline(period);
-    // injected faults (`--inject controller:nan@T`): the motor guard must catch them
-    let mut faults =
-        polyknee_common::inject::FaultInjector::for_service(&ctx.profile, ServiceId::Controller);
-    for a in faults.armed() {
-        tracing::warn!("controller: injected fault armed: {a}");
-    }
     let period_ns = ctx.profile.run.period_ns();
+    let deadline = topics::ENCODER.deadline(Duration::from_nanos(period_ns));
+    let mut faults = armed_faults(&ctx.profile);
     let mut waiter = polyknee_common::rt::Waiter::new(
         ctx.profile
             .rt
@@ -60,39 +153,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     );
     start_inputs(&mut core, &start, period_ns);
     loop {
-        encoder.consume_events();
-        reference.consume_events();
+        inputs.encoder.consume_events();
+        inputs.reference.consume_events();
         run.consume_events();
-        encoder.drain(|s| core.inputs.on_encoder(s, now_ns()))?;
-        // after the encoder: in lockstep, motor state k-1 is out before encoder sample k
-        motor.drain(|m| core.on_motor_state(&m))?;
-        reference.drain(|r| core.inputs.on_reference(r, now_ns()))?;
-        match core.inputs.poll(now_ns()) {
-            Some(Decision::Step(enc, r)) => {
-                let tick = enc.header.tick;
-                let (mut cmd, st) = core.step(&enc, &r);
-                if let Some(e) = faults.command(tick, &mut cmd) {
-                    tracing::warn!("controller: injected fault: {e}");
-                }
-                // status first: once the motor answers tick k, everything of tick k is out
-                // (the recorder relies on that order)
-                status.publish(st)?;
-                command.publish(cmd)?;
-                ctx.counters.published += 1;
-            }
-            Some(Decision::Hold(tick)) => {
-                // encoder (or planner) silent for a deadline: hold, once per deadline
-                let (cmd, st) = core.stale_hold(tick, controller_state::HOLD_STALE);
-                command.publish(cmd)?;
-                status.publish(st)?;
-            }
-            None => {}
-        }
-        let last_done = core.inputs.last_done();
-        ctx.counters.inputs = core.inputs.health();
-        ctx.counters.deadline_misses = core.inputs.deadline_misses();
-        ctx.counters.faults = core.faults();
-        ctx.heartbeat(last_done.unwrap_or(0), service_state::RUNNING);
+        inputs.take(&mut core)?;
+        outputs.act(&mut ctx, &mut core, &mut faults)?;
+        let last_done = report(&mut ctx, &core);
         if ctx.should_stop() {
             break;
         }
@@ -104,7 +170,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             waiter.wait(
                 Some(expected),
                 deadline,
-                || encoder.has_samples() || reference.has_samples(),
+                || inputs.encoder.has_samples() || inputs.reference.has_samples(),
                 |t| ipc::wait(&ws, t),
             )?
         };
@@ -112,11 +178,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             break;
         }
     }
-    // leave the actuator in hold
-    let last_done = core.inputs.last_done();
-    let (cmd, _) = core.hold(last_done.map_or(0, |t| t + 1), controller_state::HOLD_STALE);
-    let _ = command.publish(cmd);
-    ctx.send_health(last_done.unwrap_or(0), service_state::STOPPING);
+    outputs.leave_holding(&mut ctx, &mut core);
     Ok(())
 }
 

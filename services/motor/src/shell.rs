@@ -5,7 +5,9 @@ use std::time::Duration;
 
 use polyknee_common::clock::now_ns;
 use polyknee_common::ipc;
-use polyknee_common::msg::{MotorCommand, ServiceId, service_state};
+use polyknee_common::msg::{
+    EncoderSample, MotorCommand, MotorState, RunControl, ServiceId, service_state,
+};
 use polyknee_common::profile::{CanTransportKind, MotorBackend as Backend};
 use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
@@ -84,16 +86,12 @@ fn run_with<B: MotorBackend>(
     backend: B,
 ) -> Result<(), ServiceError> {
     let mut core = MotorCore::new(backend, &ctx.profile.safety);
-    let (commands, mut state, encoder) = ports;
-    let mut knee: Option<(u64, f64)> = None;
-    let period_ns = ctx.profile.run.period_ns();
-    let period_s = ctx.profile.run.period_s();
+    let (commands, state, encoder) = ports;
     let Some(start) = wait_for_start_idling(&mut ctx, &mut core)? else {
         core.shutdown_backend();
         return Ok(());
     };
-    let lockstep = start.lockstep == 1;
-    core.set_lockstep(lockstep);
+    core.set_lockstep(start.lockstep == 1);
     let run = ctx.run_control();
     let ws = ipc::waitset()?;
     let _g1 = ws
@@ -102,11 +100,7 @@ fn run_with<B: MotorBackend>(
     let _g2 = ws
         .attach_notification(run.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
-    // lockstep time: the wall time of the start plus tick × period (monotonic for the drive)
-    let t0_ns = now_ns();
-    let mut last_tick: Option<u64> = None;
-    let mut pending = Vec::new();
-    let (mut watch, mut enc_clock) = input_clocks(&ctx, &start);
+    let mut m = MotorRun::new(&ctx, core, state, start);
     let mut waiter = polyknee_common::rt::Waiter::new(
         ctx.profile
             .rt
@@ -116,62 +110,23 @@ fn run_with<B: MotorBackend>(
     loop {
         commands.consume_events();
         run.consume_events();
-        commands.drain(|c| pending.push((c, now_ns())))?;
-        encoder.drain_timed(&mut enc_clock, |e| {
-            if e.status == polyknee_common::msg::encoder_status::OK {
-                knee = Some((e.header.tick, e.knee_deg));
-            }
-        })?;
-        core.guard
-            .set_armed(ctx.poll_run().is_some_and(|r| r.armed == 1));
-        if lockstep {
-            for (c, at) in pending.drain(..) {
-                watch.on_command(c, at);
-                if last_tick.is_some_and(|t| c.header.tick <= t) {
-                    continue;
-                }
-                last_tick = Some(c.header.tick);
-                let now = t0_ns + c.header.tick * period_ns;
-                // in lockstep the knee angle of the command's own tick
-                let k = knee.filter(|(t, _)| *t <= c.header.tick).map(|(_, k)| k);
-                let s = core.period(c.header.tick, now, Some(&c), k, period_s);
-                state.publish(s)?;
-                ctx.counters.published += 1;
-            }
+        m.take_inputs(&mut ctx, &commands, &encoder)?;
+        if m.lockstep {
+            m.lockstep_periods(&mut ctx)?;
         } else {
-            for (c, at) in pending.drain(..) {
-                watch.on_command(c, at);
-                last_tick = Some(c.header.tick);
-            }
-            // the watchdog: the latest command while fresh, else a hold
-            let now = now_ns();
-            let p = watch.period(now);
-            let s = core.period(
-                p.tick,
-                now,
-                p.command.as_ref(),
-                knee.map(|(_, k)| k),
-                p.dt_s,
-            );
-            state.publish(s)?;
-            ctx.counters.published += 1;
-            enc_clock.check(now_ns());
+            m.rt_period(&mut ctx)?;
         }
-        ctx.counters.inputs = [watch.clock().health(), enc_clock.health()];
-        ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
-        ctx.counters.faults = core.guard.rejected + core.guard.rom_holds;
-        ctx.heartbeat(last_tick.unwrap_or(0), service_state::RUNNING);
+        m.report(&mut ctx);
         if ctx.should_stop() {
             break;
         }
-        let go_on = if lockstep {
+        let go_on = if m.lockstep {
             ipc::wait(&ws, Duration::from_millis(100))?
         } else {
             // the next command follows the next encoder tick (rt.motor.wait)
-            let expected = start.start_ns + (last_tick.map_or(0, |t| t) + 1) * period_ns;
             waiter.wait(
-                Some(expected),
-                Duration::from_nanos(period_ns),
+                Some(m.next_expected_ns()),
+                Duration::from_nanos(m.period_ns),
                 || commands.has_samples(),
                 |t| ipc::wait(&ws, t),
             )?
@@ -180,10 +135,139 @@ fn run_with<B: MotorBackend>(
             break;
         }
     }
-    // leave the drive holding, then safe
-    let now = lockstep.then(|| t0_ns + last_tick.map_or(0, |t| t + 1) * period_ns);
-    leave_holding(&mut ctx, &mut core, &mut state, last_tick, now);
+    m.stop(&mut ctx);
     Ok(())
+}
+
+/// One run of the motor service after START: the core, its latest inputs and their clocks.
+struct MotorRun<B: MotorBackend> {
+    core: MotorCore<B>,
+    state: ipc::Pub<MotorState>,
+    start: RunControl,
+    lockstep: bool,
+    period_ns: u64,
+    period_s: f64,
+    /// Lockstep time: the wall time of the start plus tick × period (monotonic for the drive).
+    t0_ns: u64,
+    /// The freshest valid knee angle: (tick, deg).
+    knee: Option<(u64, f64)>,
+    last_tick: Option<u64>,
+    /// Commands taken this pass, with the time they were taken, ns.
+    pending: Vec<(MotorCommand, u64)>,
+    watch: CommandWatch,
+    enc_clock: InputClock,
+}
+
+impl<B: MotorBackend> MotorRun<B> {
+    fn new(
+        ctx: &ServiceContext,
+        core: MotorCore<B>,
+        state: ipc::Pub<MotorState>,
+        start: RunControl,
+    ) -> Self {
+        let t0_ns = now_ns();
+        let (watch, enc_clock) = input_clocks(ctx, &start);
+        Self {
+            core,
+            state,
+            lockstep: start.lockstep == 1,
+            start,
+            period_ns: ctx.profile.run.period_ns(),
+            period_s: ctx.profile.run.period_s(),
+            t0_ns,
+            knee: None,
+            last_tick: None,
+            pending: Vec::new(),
+            watch,
+            enc_clock,
+        }
+    }
+
+    /// Takes the waiting commands and encoder samples, and the arming state of the run.
+    fn take_inputs(
+        &mut self,
+        ctx: &mut ServiceContext,
+        commands: &ipc::Sub<MotorCommand>,
+        encoder: &ipc::Sub<EncoderSample>,
+    ) -> Result<(), ServiceError> {
+        commands.drain(|c| self.pending.push((c, now_ns())))?;
+        let knee = &mut self.knee;
+        encoder.drain_timed(&mut self.enc_clock, |e| {
+            if e.status == polyknee_common::msg::encoder_status::OK {
+                *knee = Some((e.header.tick, e.knee_deg));
+            }
+        })?;
+        self.core
+            .guard
+            .set_armed(ctx.poll_run().is_some_and(|r| r.armed == 1));
+        Ok(())
+    }
+
+    /// Lockstep: one period per new command, at its tick's time, with the knee angle of its
+    /// own tick.
+    fn lockstep_periods(&mut self, ctx: &mut ServiceContext) -> Result<(), ServiceError> {
+        for (c, at) in self.pending.drain(..) {
+            self.watch.on_command(c, at);
+            if self.last_tick.is_some_and(|t| c.header.tick <= t) {
+                continue;
+            }
+            self.last_tick = Some(c.header.tick);
+            let now = self.t0_ns + c.header.tick * self.period_ns;
+            let k = self
+                .knee
+                .filter(|(t, _)| *t <= c.header.tick)
+                .map(|(_, k)| k);
+            let s = self
+                .core
+                .period(c.header.tick, now, Some(&c), k, self.period_s);
+            self.state.publish(s)?;
+            ctx.counters.published += 1;
+        }
+        Ok(())
+    }
+
+    /// Real time: one period now, on the watchdog's choice (the latest command while fresh,
+    /// else a hold).
+    fn rt_period(&mut self, ctx: &mut ServiceContext) -> Result<(), ServiceError> {
+        for (c, at) in self.pending.drain(..) {
+            self.watch.on_command(c, at);
+            self.last_tick = Some(c.header.tick);
+        }
+        let now = now_ns();
+        let p = self.watch.period(now);
+        let s = self.core.period(
+            p.tick,
+            now,
+            p.command.as_ref(),
+            self.knee.map(|(_, k)| k),
+            p.dt_s,
+        );
+        self.state.publish(s)?;
+        ctx.counters.published += 1;
+        self.enc_clock.check(now_ns());
+        Ok(())
+    }
+
+    /// The counters and the heartbeat.
+    fn report(&self, ctx: &mut ServiceContext) {
+        ctx.counters.inputs = [self.watch.clock().health(), self.enc_clock.health()];
+        ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
+        ctx.counters.faults = self.core.guard.rejected + self.core.guard.rom_holds;
+        ctx.heartbeat(self.last_tick.unwrap_or(0), service_state::RUNNING);
+    }
+
+    /// When the next command is expected in real time: a period after the last tick's.
+    fn next_expected_ns(&self) -> u64 {
+        self.start.start_ns + (self.last_tick.map_or(0, |t| t) + 1) * self.period_ns
+    }
+
+    /// Leaves the drive holding, then safe.
+    fn stop(mut self, ctx: &mut ServiceContext) {
+        let now = self
+            .lockstep
+            .then(|| self.t0_ns + self.last_tick.map_or(0, |t| t + 1) * self.period_ns);
+        leave_holding(ctx, &mut self.core, &mut self.state, self.last_tick, now);
+    }
 }
 
 /// The last period: a hold at `now_ns` (lockstep time, or the clock's now), then the drive
