@@ -73,17 +73,18 @@ pub(crate) fn label_decimals(span: f64) -> usize {
     (1.0 - span.log10().floor()).clamp(0.0, 4.0) as usize
 }
 
-/// Draws `panel` on `area` over `t0..t1` s; `x_desc` labels the time axis (bottom panel only).
-pub(crate) fn draw_panel<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
+/// The (t, y) points of one line.
+type Points = Vec<(f64, f64)>;
+
+/// The lines of `panel` over `t0..t1` s reduced to `columns` (min/max per column), whether any
+/// has a point, and the padded y range (lines and reference lines; 0..1 when empty).
+fn panel_points(
     panel: &Panel,
     t: &[f64],
     (t0, t1): (f64, f64),
-    x_desc: Option<&str>,
-) -> Result<(), DrawError> {
-    let (w, _) = area.dim_in_pixel();
-    let columns = (w.saturating_sub(Y_LABEL_PX + 2 * MARGIN_PX) as usize).max(50);
-    let pts: Vec<Vec<(f64, f64)>> = panel
+    columns: usize,
+) -> (Vec<Points>, bool, (f64, f64)) {
+    let pts: Vec<Points> = panel
         .lines
         .iter()
         .map(|l| min_max(t, l.y, t0, t1, columns))
@@ -95,7 +96,21 @@ pub(crate) fn draw_panel<DB: DrawingBackend>(
     } else {
         None
     };
-    let (ylo, yhi) = pad(range.unwrap_or((0.0, 1.0)));
+    let y = pad(range.unwrap_or((0.0, 1.0)));
+    (pts, has_data, y)
+}
+
+/// Draws `panel` on `area` over `t0..t1` s; `x_desc` labels the time axis (bottom panel only).
+pub(crate) fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    panel: &Panel,
+    t: &[f64],
+    (t0, t1): (f64, f64),
+    x_desc: Option<&str>,
+) -> Result<(), DrawError> {
+    let (w, _) = area.dim_in_pixel();
+    let columns = (w.saturating_sub(Y_LABEL_PX + 2 * MARGIN_PX) as usize).max(50);
+    let (pts, has_data, (ylo, yhi)) = panel_points(panel, t, (t0, t1), columns);
     let mut chart = ChartBuilder::on(area)
         .margin(MARGIN_PX)
         .margin_right(3 * MARGIN_PX)

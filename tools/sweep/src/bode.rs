@@ -106,13 +106,8 @@ fn interp_log(pts: &[(f64, f64)], x: f64) -> Option<f64> {
     })
 }
 
-fn draw<DB: DrawingBackend>(
-    area: &DrawingArea<DB, Shift>,
-    p: &BodePanel,
-    (x0, x1): (f64, f64),
-    marker_label: Option<&str>,
-) -> Result<(), DrawError> {
-    let de = |e: DrawingAreaErrorKind<DB::ErrorType>| DrawError(e.to_string());
+/// The y range of `p`: its points and level line, at least -1..1, padded by 8 % each side.
+fn y_range(p: &BodePanel) -> (f64, f64) {
     let ys = p.pts.iter().map(|q| q.1).chain(p.level.map(|l| l.0));
     let (lo, hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| {
         (lo.min(y), hi.max(y))
@@ -123,7 +118,17 @@ fn draw<DB: DrawingBackend>(
         (-1.0, 1.0)
     };
     let span = hi - lo;
-    let (ylo, yhi) = (lo - 0.08 * span, hi + 0.08 * span);
+    (lo - 0.08 * span, hi + 0.08 * span)
+}
+
+fn draw<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    p: &BodePanel,
+    (x0, x1): (f64, f64),
+    marker_label: Option<&str>,
+) -> Result<(), DrawError> {
+    let de = |e: DrawingAreaErrorKind<DB::ErrorType>| DrawError(e.to_string());
+    let (ylo, yhi) = y_range(p);
     let mut chart = ChartBuilder::on(area)
         .margin(10)
         .margin_right(30)
