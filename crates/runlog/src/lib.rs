@@ -1,8 +1,11 @@
 //! # polyknee-runlog
 //!
 //! What a run leaves behind, shared by `polyknee run`, `polyknee batch` and the tools (plot,
-//! sweep): one [`Row`] per control period, its CSV ([`write_csv`]) and the run [`Summary`]
-//! (error figures, misses, restarts). The supervisor re-exports it as `polyknee_supervisor::record`.
+//! sweep): one [`Row`] per control period, its CSV ([`write_csv`], or [`CsvWriter`] row by row)
+//! and the run [`Summary`] (error figures, misses, restarts). A run of any length keeps neither
+//! its rows nor its CSV in memory: [`SummaryStats`] takes the rows as they come and gives the
+//! same figures, bit for bit, as [`Summary::new`] over all of them. The supervisor re-exports it
+//! as `polyknee_supervisor::record`.
 #![warn(missing_docs)]
 
 use std::io::Write;
@@ -82,11 +85,34 @@ impl Row {
 
 /// Writes rows as CSV with a header naming every column with its unit.
 pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
-    let mut f = std::io::BufWriter::new(std::fs::File::create(path)?);
-    writeln!(f, "{HEADER}")?;
+    let mut w = CsvWriter::create(path)?;
     for r in rows {
+        w.push(r)?;
+    }
+    w.finish()
+}
+
+/// A CSV file written one row at a time as a run produces them (what [`write_csv`] writes,
+/// without holding the rows): the header at [`CsvWriter::create`], buffered rows, flushed by
+/// [`CsvWriter::finish`] (and when dropped).
+#[derive(Debug)]
+pub struct CsvWriter {
+    out: std::io::BufWriter<std::fs::File>,
+    rows: usize,
+}
+
+impl CsvWriter {
+    /// Creates (truncates) `path` and writes the header.
+    pub fn create(path: &Path) -> std::io::Result<Self> {
+        let mut out = std::io::BufWriter::new(std::fs::File::create(path)?);
+        writeln!(out, "{HEADER}")?;
+        Ok(Self { out, rows: 0 })
+    }
+
+    /// Appends one row.
+    pub fn push(&mut self, r: &Row) -> std::io::Result<()> {
         writeln!(
-            f,
+            self.out,
             "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{},{}",
             r.t_s,
             r.ref_knee_deg,
@@ -104,8 +130,19 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.saturated,
             r.flags
         )?;
+        self.rows += 1;
+        Ok(())
     }
-    f.flush()
+
+    /// Rows written so far.
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Flushes what is buffered.
+    pub fn finish(mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
 }
 
 /// The summary of a run (`--summary FILE` writes it as JSON).
@@ -331,12 +368,23 @@ pub struct RunFacts {
 }
 
 impl Summary {
-    /// Summarises `rows` of a run of `profile`.
+    /// Summarises `rows` of a run of `profile` (the rows fed to a [`SummaryStats`] in order).
     pub fn new(profile: &polyknee_common::profile::Profile, rows: &[Row], facts: RunFacts) -> Self {
-        let from = profile.run.settle_s;
-        let (max, rms, tmax, trms) = error_stats(rows, from);
-        let duration_s = rows.last().map_or(0.0, |r| r.t_s);
-        let sat = rows.iter().filter(|r| r.saturated != 0).count();
+        let mut stats = SummaryStats::new(profile.run.settle_s);
+        for r in rows {
+            stats.push(r);
+        }
+        Self::from_stats(profile, &stats, facts)
+    }
+
+    /// The summary of a run of `profile` whose rows were fed to `stats` as they came.
+    pub fn from_stats(
+        profile: &polyknee_common::profile::Profile,
+        stats: &SummaryStats,
+        facts: RunFacts,
+    ) -> Self {
+        let (max, rms, tmax, trms) = stats.error_stats();
+        let duration_s = stats.duration_s();
         Self {
             profile: profile.name.clone(),
             controller: match profile.controller.kind {
@@ -348,29 +396,21 @@ impl Summary {
             mode: facts.mode,
             rate_hz: profile.run.rate_hz,
             duration_s,
-            samples: rows.len(),
-            error_window_start_s: from,
+            samples: stats.samples,
+            error_window_start_s: stats.from_s,
             max_abs_error_deg: max,
             rms_error_deg: rms,
             max_abs_true_error_deg: tmax,
             rms_true_error_deg: trms,
-            saturated_fraction: if rows.is_empty() {
-                0.0
-            } else {
-                sat as f64 / rows.len() as f64
-            },
+            saturated_fraction: stats.saturated_fraction(),
             deadline_misses: facts.deadline_misses_by_service.values().sum(),
             deadline_misses_by_service: facts.deadline_misses_by_service,
             rejected_commands: facts.rejected_commands,
             faults_by_service: facts.faults_by_service,
             restarts_by_service: facts.restarts_by_service,
-            reference_clamped_periods: rows.iter().filter(|r| r.flags & 1 != 0).count(),
-            frozen_encoder_periods: rows.iter().filter(|r| r.flags & 2 != 0).count(),
-            max_true_knee_deg: rows
-                .iter()
-                .map(|r| r.true_knee_deg)
-                .filter(|k| k.is_finite())
-                .fold(f64::NAN, f64::max),
+            reference_clamped_periods: stats.reference_clamped,
+            frozen_encoder_periods: stats.frozen_encoder,
+            max_true_knee_deg: stats.max_true_knee_deg,
             inputs: facts.inputs,
             shutdown_hold_confirmed: facts.shutdown_hold_confirmed,
             wall_s: facts.wall_s,
@@ -379,6 +419,110 @@ impl Summary {
             } else {
                 0.0
             },
+        }
+    }
+}
+
+/// Max and RMS of the finite values fed to it, in the order fed (NaN when there is none).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct MaxRms {
+    n: usize,
+    max: f64,
+    sq: f64,
+}
+
+impl MaxRms {
+    fn push(&mut self, e: f64) {
+        if e.is_finite() {
+            self.n += 1;
+            self.max = self.max.max(e.abs());
+            self.sq += e * e;
+        }
+    }
+
+    fn get(&self) -> (f64, f64) {
+        if self.n == 0 {
+            (f64::NAN, f64::NAN)
+        } else {
+            (self.max, (self.sq / self.n as f64).sqrt())
+        }
+    }
+}
+
+/// The figures of a [`Summary`] that come from the rows, kept as the rows arrive (constant
+/// memory, whatever the run's length): [`SummaryStats::push`] each row in order, then
+/// [`Summary::from_stats`]. The same operations in the same order as over a slice of the rows,
+/// so the figures are bit for bit those of [`Summary::new`] and [`error_stats`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct SummaryStats {
+    /// Start of the error window, s.
+    from_s: f64,
+    error: MaxRms,
+    true_error: MaxRms,
+    samples: usize,
+    last_t_s: Option<f64>,
+    saturated: usize,
+    reference_clamped: usize,
+    frozen_encoder: usize,
+    max_true_knee_deg: f64,
+}
+
+impl SummaryStats {
+    /// No rows yet; the error figures cover t ≥ `from_s` (s, the profile's `run.settle_s`).
+    pub fn new(from_s: f64) -> Self {
+        Self {
+            from_s,
+            error: MaxRms::default(),
+            true_error: MaxRms::default(),
+            samples: 0,
+            last_t_s: None,
+            saturated: 0,
+            reference_clamped: 0,
+            frozen_encoder: 0,
+            max_true_knee_deg: f64::NAN,
+        }
+    }
+
+    /// Takes the next row of the run.
+    pub fn push(&mut self, r: &Row) {
+        if r.t_s >= self.from_s - 1e-9 {
+            self.error.push(r.error_deg);
+            self.true_error.push(r.true_knee_deg - r.ref_knee_deg);
+        }
+        self.samples += 1;
+        self.last_t_s = Some(r.t_s);
+        self.saturated += usize::from(r.saturated != 0);
+        self.reference_clamped += usize::from(r.flags & 1 != 0);
+        self.frozen_encoder += usize::from(r.flags & 2 != 0);
+        if r.true_knee_deg.is_finite() {
+            self.max_true_knee_deg = self.max_true_knee_deg.max(r.true_knee_deg);
+        }
+    }
+
+    /// Rows taken.
+    pub fn samples(&self) -> usize {
+        self.samples
+    }
+
+    /// Time of the last row, s (0 before the first).
+    pub fn duration_s(&self) -> f64 {
+        self.last_t_s.unwrap_or(0.0)
+    }
+
+    /// (max |e|, RMS e) of the measured and of the true error over the window, degrees, as
+    /// [`error_stats`] gives them.
+    pub fn error_stats(&self) -> (f64, f64, f64, f64) {
+        let (max, rms) = self.error.get();
+        let (tmax, trms) = self.true_error.get();
+        (max, rms, tmax, trms)
+    }
+
+    /// Fraction of the rows with a saturated command (0 without rows).
+    pub fn saturated_fraction(&self) -> f64 {
+        if self.samples == 0 {
+            0.0
+        } else {
+            self.saturated as f64 / self.samples as f64
         }
     }
 }
@@ -411,5 +555,155 @@ mod tests {
         assert!((trms - (0.025f64).sqrt()).abs() < 1e-12, "{trms}");
         let (max, rms, _, _) = error_stats(&[row(10.0, f64::NAN, f64::NAN)], 10.0);
         assert!(max.is_nan() && rms.is_nan());
+    }
+
+    /// The summary as it was computed before [`SummaryStats`]: over the whole slice at once
+    /// (the batch reference the streaming summary must equal).
+    fn batch_summary(
+        profile: &polyknee_common::profile::Profile,
+        rows: &[Row],
+        facts: RunFacts,
+    ) -> Summary {
+        let from = profile.run.settle_s;
+        let (max, rms, tmax, trms) = error_stats(rows, from);
+        let duration_s = rows.last().map_or(0.0, |r| r.t_s);
+        let sat = rows.iter().filter(|r| r.saturated != 0).count();
+        let mut s = Summary::from_stats(profile, &SummaryStats::new(from), facts);
+        s.duration_s = duration_s;
+        s.samples = rows.len();
+        s.max_abs_error_deg = max;
+        s.rms_error_deg = rms;
+        s.max_abs_true_error_deg = tmax;
+        s.rms_true_error_deg = trms;
+        s.saturated_fraction = if rows.is_empty() {
+            0.0
+        } else {
+            sat as f64 / rows.len() as f64
+        };
+        s.reference_clamped_periods = rows.iter().filter(|r| r.flags & 1 != 0).count();
+        s.frozen_encoder_periods = rows.iter().filter(|r| r.flags & 2 != 0).count();
+        s.max_true_knee_deg = rows
+            .iter()
+            .map(|r| r.true_knee_deg)
+            .filter(|k| k.is_finite())
+            .fold(f64::NAN, f64::max);
+        s.sim_speed = if s.wall_s > 0.0 {
+            duration_s / s.wall_s
+        } else {
+            0.0
+        };
+        s
+    }
+
+    /// Rows like a run's: a tracking error of a few tenths of a degree, NaN readings, periods
+    /// without plant-sim, saturations and flags, from a seeded xorshift.
+    fn run_like_rows(n: usize, seed: u64) -> Vec<Row> {
+        let mut x = seed;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        (0..n)
+            .map(|k| {
+                let t_s = k as f64 * 0.002;
+                let r = next();
+                let ref_knee_deg = 40.0 + 30.0 * (t_s * 6.0).sin();
+                let error_deg = if r < 0.01 {
+                    f64::NAN
+                } else {
+                    (next() - 0.5) * 0.6
+                };
+                Row {
+                    t_s,
+                    ref_knee_deg,
+                    knee_deg: ref_knee_deg + error_deg,
+                    true_knee_deg: if r > 0.995 {
+                        f64::NAN
+                    } else {
+                        ref_knee_deg + (next() - 0.5) * 0.4
+                    },
+                    error_deg,
+                    saturated: u32::from(next() < 0.05),
+                    flags: u32::from(next() < 0.02) | (u32::from(next() < 0.01) << 1),
+                    ..Row::default()
+                }
+            })
+            .collect()
+    }
+
+    /// The f64 figures of `s` as bits, and the rest as text.
+    fn exact(s: &Summary) -> (Vec<u64>, String) {
+        let f = [
+            s.duration_s,
+            s.max_abs_error_deg,
+            s.rms_error_deg,
+            s.max_abs_true_error_deg,
+            s.rms_true_error_deg,
+            s.saturated_fraction,
+            s.max_true_knee_deg,
+            s.sim_speed,
+        ];
+        (f.iter().map(|v| v.to_bits()).collect(), format!("{s:?}"))
+    }
+
+    #[test]
+    fn the_streaming_summary_equals_the_batch_summary_bit_for_bit() {
+        let profile = polyknee_common::profile::Profile::default();
+        let facts = RunFacts {
+            mode: "lockstep".into(),
+            wall_s: 3.25,
+            ..RunFacts::default()
+        };
+        // an empty run, one shorter than the settling window, one around its start, a long one
+        for (n, seed) in [(0, 1), (2000, 7), (5001, 11), (150_001, 3)] {
+            let rows = run_like_rows(n, seed);
+            let mut stats = SummaryStats::new(profile.run.settle_s);
+            for r in &rows {
+                stats.push(r);
+            }
+            let streamed = Summary::from_stats(&profile, &stats, facts.clone());
+            let batch = batch_summary(&profile, &rows, facts.clone());
+            assert_eq!(exact(&streamed), exact(&batch), "{n} rows");
+            assert_eq!(
+                exact(&Summary::new(&profile, &rows, facts.clone())),
+                exact(&batch)
+            );
+            assert_eq!(
+                stats.error_stats().0.to_bits(),
+                error_stats(&rows, 10.0).0.to_bits()
+            );
+        }
+        let rows = run_like_rows(150_001, 3);
+        let s = Summary::new(&profile, &rows, facts);
+        assert!(s.max_abs_error_deg > 0.2 && s.rms_error_deg > 0.1, "{s:?}");
+        assert!(
+            s.reference_clamped_periods > 0 && s.frozen_encoder_periods > 0,
+            "{s:?}"
+        );
+    }
+
+    #[test]
+    fn the_streaming_csv_writes_what_write_csv_wrote() {
+        let rows = run_like_rows(300, 5);
+        let dir = std::env::temp_dir().join(format!("polyknee-runlog-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let (a, b) = (dir.join("a.csv"), dir.join("b.csv"));
+        write_csv(&a, &rows).expect("write_csv");
+        let mut w = CsvWriter::create(&b).expect("create");
+        for r in &rows {
+            w.push(r).expect("push");
+        }
+        assert_eq!(w.rows(), 300);
+        w.finish().expect("finish");
+        let (ta, tb) = (
+            std::fs::read_to_string(&a).expect("a"),
+            std::fs::read_to_string(&b).expect("b"),
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+        assert_eq!(ta, tb);
+        assert_eq!(ta.lines().count(), 301);
+        assert!(ta.starts_with("t_s,ref_knee_deg,"), "{}", &ta[..40]);
     }
 }
