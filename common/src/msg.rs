@@ -560,6 +560,30 @@ macro_rules! impl_has_header {
             fn header_mut(&mut self) -> &mut Header { &mut self.header }
             fn header(&self) -> &Header { &self.header }
         }
+/// `polyknee/stop`: a request to end the running graph's run (`polyknee stop`): the supervisor
+/// stops it as on SIGTERM (STOP, the motor holds and disables, the summary is written).
+#[repr(C)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    serde::Serialize,
+    serde::Deserialize,
+    schemars::JsonSchema,
+)]
+#[type_name("polyknee::StopRequest/v1")]
+pub struct StopRequest {
+    /// Header.
+    pub header: Header,
+    /// Process id of the requester (0: unknown), for the event log.
+    pub pid: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
     )*};
 }
 impl_has_header!(
@@ -586,6 +610,7 @@ pub mod event_level {
 }
 
 /// Longest event text carried by an [`EventLog`], bytes (longer texts are cut at a char
+    StopRequest,
 /// boundary).
 pub const EVENT_TEXT_BYTES: usize = 240;
 

@@ -319,7 +319,9 @@ pub struct RunConfig {
     pub domain: String,
     /// Control rate, Hz (500 as in the paper, 1000 selectable).
     pub rate_hz: u64,
-    /// Run length, s.
+    /// Run length, s; `"forever"` in the profile (here: `f64::INFINITY`) runs until SIGTERM,
+    /// SIGINT or `polyknee stop`.
+    #[serde(with = "duration_or_forever")]
     pub duration_s: f64,
     /// Deterministic lockstep instead of real time.
     pub lockstep: bool,
@@ -366,7 +368,7 @@ impl RunConfig {
     pub fn period_s(&self) -> f64 {
         self.period_ns() as f64 * 1e-9
     }
-    /// Last tick of the run.
+    /// Last tick of the run (`u64::MAX` for a run until stopped).
     pub fn end_tick(&self) -> u64 {
         (self.duration_s / self.period_s()).round() as u64
     }
@@ -378,9 +380,31 @@ impl RunConfig {
                 "rate_hz",
                 format!("{} Hz", self.rate_hz),
                 "a rate that divides 1 s into whole nanoseconds (e.g. 500 or 1000 Hz)",
+        if self.forever() {
+            return u64::MAX;
+        }
             ));
         }
-        check_range(p, "duration_s", self.duration_s, 0.01, 86_400.0, "s")?;
+    /// The run lasts until it is stopped (`duration_s = "forever"`).
+    pub fn forever(&self) -> bool {
+        self.duration_s == f64::INFINITY
+    }
+    /// The run length for people: `12.5 s`, or `until stopped`.
+    pub fn duration_label(&self) -> String {
+        if self.forever() {
+            "until stopped".into()
+        } else {
+            format!("{} s", self.duration_s)
+        }
+    }
+        if !self.forever() {
+            check_range(p, "duration_s", self.duration_s, 0.01, 86_400.0, "s").map_err(|e| {
+                ConfigError {
+                    allowed: format!("{} (or {FOREVER:?}: until stopped)", e.allowed),
+                    ..e
+                }
+            })?;
+        }
         check_range(p, "settle_s", self.settle_s, 0.0, 86_400.0, "s")?;
         crate::ipc::Domain::new(&self.domain).map_err(|_| {
             crate::validate::relation_error(
@@ -404,6 +428,70 @@ pub enum EncoderBackend {
     /// The AMT203-V over SPI (`encoder.link`: the real spidev or the virtual link to plant-sim).
     Amt203,
 }
+/// The word `run.duration_s` takes for a run until stopped (SIGTERM, SIGINT, `polyknee stop`).
+pub const FOREVER: &str = "forever";
+
+/// Keys that take a number or a word (check_keys lets the string through to serde, which
+/// names what is allowed).
+const NUMBER_OR_WORD_KEYS: [&str; 1] = ["run.duration_s"];
+
+/// `run.duration_s`: seconds (a number), or [`FOREVER`] ↔ `f64::INFINITY`.
+mod duration_or_forever {
+    use serde::de::{self, Unexpected, Visitor};
+    use serde::{Deserializer, Serializer};
+
+    use super::FOREVER;
+
+    const EXPECTED: &str =
+        "a number of seconds (0.01..=86400), or \"forever\" to run until stopped";
+
+    pub fn serialize<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+        if *v == f64::INFINITY {
+            s.serialize_str(FOREVER)
+        } else {
+            s.serialize_f64(*v)
+        }
+    }
+
+    struct Seconds;
+
+    impl Visitor<'_> for Seconds {
+        type Value = f64;
+
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str(EXPECTED)
+        }
+
+        fn visit_f64<E: de::Error>(self, v: f64) -> Result<f64, E> {
+            // an infinite number is not a way to say "forever" (NaN goes on to the range check)
+            if v.is_infinite() {
+                return Err(E::invalid_value(Unexpected::Float(v), &EXPECTED));
+            }
+            Ok(v)
+        }
+
+        fn visit_i64<E: de::Error>(self, v: i64) -> Result<f64, E> {
+            Ok(v as f64)
+        }
+
+        fn visit_u64<E: de::Error>(self, v: u64) -> Result<f64, E> {
+            Ok(v as f64)
+        }
+
+        fn visit_str<E: de::Error>(self, v: &str) -> Result<f64, E> {
+            if v == FOREVER {
+                Ok(f64::INFINITY)
+            } else {
+                Err(E::invalid_value(Unexpected::Str(v), &EXPECTED))
+            }
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        d.deserialize_any(Seconds)
+    }
+}
+
 
 /// Motor backends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -1073,6 +1161,11 @@ fn check_keys(
             key: path.to_string(),
             value: other.to_string(),
             expected: match s {
+        (toml::Value::String(_), toml::Value::Float(_))
+            if NUMBER_OR_WORD_KEYS.contains(&path) =>
+        {
+            Ok(())
+        }
                 toml::Value::String(d) => format!("a string such as {d:?}"),
                 _ => format!("{} such as {s}", type_name(s)),
             },
@@ -1173,6 +1266,69 @@ mod tests {
         for f in ["sim", "sim-wire", "hil-motor", "hardware"] {
             let path = format!("{}/../profiles/{f}.toml", env!("CARGO_MANIFEST_DIR"));
             let p = Profile::load(Some(std::path::Path::new(&path)), &[])
+    #[test]
+    fn forever_runs_until_stopped_from_the_file_and_from_set() {
+        let p = Profile::from_toml_str("[run]\nduration_s = \"forever\"\n", "x.toml", &[])
+            .expect("forever");
+        assert!(p.run.forever() && p.run.duration_s == f64::INFINITY);
+        assert_eq!(p.run.end_tick(), u64::MAX);
+        assert_eq!(p.run.duration_label(), "until stopped");
+        // the resolved profile the services load says "forever" again
+        let text = p.to_toml();
+        assert!(text.contains("duration_s = \"forever\""), "{text}");
+        assert_eq!(Profile::from_toml_str(&text, "resolved", &[]), Ok(p));
+        // `--forever` arrives as `--set run.duration_s=forever`; a number still works after it
+        for set in ["run.duration_s=forever", "run.duration_s=\"forever\""] {
+            let p = Profile::from_toml_str("", "x.toml", &[set.into()]).expect(set);
+            assert!(p.run.forever(), "{set}");
+        }
+        let p = Profile::from_toml_str(
+            "[run]\nduration_s = \"forever\"\n",
+            "x.toml",
+            &["run.duration_s=2.5".into()],
+        )
+        .expect("a number over forever");
+        assert_eq!((p.run.duration_s, p.run.forever()), (2.5, false));
+        assert_eq!(p.run.end_tick(), 1250);
+        let p = Profile::from_toml_str("[run]\nduration_s = 60\n", "x.toml", &[]).expect("int");
+        assert_eq!(p.run.duration_s, 60.0);
+    }
+
+    #[test]
+    fn a_duration_word_other_than_forever_names_the_key_and_the_fix() {
+        let e = Profile::from_toml_str("[run]\nduration_s = \"long\"\n", "x.toml", &[])
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "x.toml:2: `run.duration_s` = \"long\" is not allowed; expected a number of seconds (0.01..=86400), or \"forever\" to run until stopped"
+        );
+        let e = Profile::from_toml_str("", "x.toml", &["run.duration_s=always".into()])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("--set run.duration_s=always: `run.duration_s` = \"always\" is not allowed; expected a number of seconds")
+                && e.contains("\"forever\""),
+            "{e}"
+        );
+        // an infinite number is not "forever"; out of range names the word too
+        let e = Profile::from_toml_str("[run]\nduration_s = inf\n", "x.toml", &[])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`run.duration_s` = inf is not allowed") && e.contains("\"forever\""), "{e}");
+        let e = Profile::from_toml_str("[run]\nduration_s = 90000\n", "x.toml", &[])
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "x.toml:2: `run.duration_s`: 90000 s is outside 0.01..=86400 s (or \"forever\": until stopped); pick a value in that range"
+        );
+        // a word in another number's place is still the wrong type
+        let e = Profile::from_toml_str("[run]\nsettle_s = \"forever\"\n", "x.toml", &[])
+            .unwrap_err();
+        assert!(matches!(e, ProfileError::WrongType { .. }), "{e:?}");
+    }
+
                 .unwrap_or_else(|e| panic!("{f}: {e}"));
             assert_eq!(p.name, f);
         }
