@@ -66,7 +66,16 @@
 //!   stiff spring + damper that only pushes.
 //!
 //! # Step
-//! RK4, fixed step `step_us` = 20 µs, over (x, ẋ, p1, p2) and the two pilot spool openings.
+//! Two fixed-step integrators over (x, ẋ, p1, p2) and the two pilot spool openings, chosen by
+//! `hydraulics.integrator` ([`Integrator`]):
+//! - `"rosenbrock"` (default): the linearly implicit trapezoidal rule with the analytic
+//!   Jacobian, `implicit_step_us` = 100 µs (20 steps per 2 ms period), A-stable, so the valve
+//!   stiffness below does not bound it; accuracy against RK4 at 5 µs is tested in
+//!   `tests_integrator.rs` (docs/MODELS.md "Integrator").
+//! - `"rk4"`: the reference, classical RK4 at `step_us` = 20 µs, with the stability numbers
+//!   below.
+//!
+//! RK4 at `step_us` = 20 µs:
 //! With the default dead volumes (5 cm³ per side) the hydraulic natural frequency
 //! `ω_h = √(β(A1²/V1 + A2²/V2)/m)` ([`HydraulicsConfig::hydraulic_natural_frequency_hz`]) is
 //! 401 Hz at mid-stroke, 758 Hz at x = 0 and 595 Hz at x = 150 mm; with the end-stop spring
@@ -82,8 +91,10 @@ pub mod valves;
 #[cfg(test)]
 mod tests;
 #[cfg(test)]
+mod tests_integrator;
+#[cfg(test)]
 mod tests_plant;
 
-pub use config::HydraulicsConfig;
+pub use config::{HydraulicsConfig, Integrator};
 pub use motor::{MotorConfig, MotorModel};
 pub use plant::{EhaPlant, PlantSnapshot};

@@ -12,6 +12,57 @@ const MAX_VALVE_STIFFNESS: f64 = 2.0;
 /// Upper bound on `ω·h` for the stiffest mechanical mode (end stop + oil column), so that the
 /// 20 µs default keeps the phase error of RK4 negligible.
 const MAX_OMEGA_H: f64 = 0.5;
+/// Upper bound on `ω·h` for the oil-column mode with the `rosenbrock` step (A-stable: an
+/// accuracy bound; its frequency error is ≈ (ω·h)²/12, 8 % at 1).
+const MAX_IMPLICIT_OMEGA_H: f64 = 1.0;
+
+/// The fixed-step integrator of the plant (`hydraulics.integrator`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(try_from = "String", into = "String")]
+pub enum Integrator {
+    /// Classical RK4 at `step_us` (20 µs): the reference (`"rk4"`).
+    Rk4,
+    /// Linearly implicit trapezoidal rule (one-stage Rosenbrock, γ = ½) with the analytic
+    /// Jacobian, at `implicit_step_us` (100 µs): A-stable, no numerical damping of the
+    /// hydraulic mode (`"rosenbrock"`; docs/MODELS.md "Integrator").
+    #[default]
+    Rosenbrock,
+}
+
+impl Integrator {
+    /// The profile words, in the order of the variants.
+    pub const NAMES: [&'static str; 2] = ["rk4", "rosenbrock"];
+
+    /// The profile word of this integrator.
+    pub fn name(self) -> &'static str {
+        match self {
+            Integrator::Rk4 => Self::NAMES[0],
+            Integrator::Rosenbrock => Self::NAMES[1],
+        }
+    }
+}
+
+impl TryFrom<String> for Integrator {
+    type Error = String;
+
+    fn try_from(word: String) -> Result<Self, Self::Error> {
+        match word.as_str() {
+            "rk4" => Ok(Integrator::Rk4),
+            "rosenbrock" => Ok(Integrator::Rosenbrock),
+            other => Err(format!(
+                "`hydraulics.integrator`: \"{other}\" is not an integrator; use \"rk4\" (the \
+                 reference, RK4 at step_us) or \"rosenbrock\" (linearly implicit, at \
+                 implicit_step_us)"
+            )),
+        }
+    }
+}
+
+impl From<Integrator> for String {
+    fn from(i: Integrator) -> Self {
+        i.name().to_string()
+    }
+}
 
 /// Hydraulic circuit, cylinder and leg parameters (section `hydraulics`). Defaults are the
 /// paper's values (Tables 2–3) where it gives them; the others are documented choices.
@@ -88,8 +139,14 @@ pub struct HydraulicsConfig {
     pub end_stop_stiffness_n_per_mm: f64,
     /// Damping ratio of the end-stop spring with the moving mass (0.7).
     pub end_stop_damping_ratio: f64,
-    /// Integration step, µs (20 µs, see the module doc).
+    /// The integrator of the plant (`"rosenbrock"`, or the reference `"rk4"`).
+    pub integrator: Integrator,
+    /// RK4's integration step, µs (20 µs, see the module doc); also the substep of the
+    /// simulated motor.
     pub step_us: f64,
+    /// The `rosenbrock` integrator's step, µs (100 µs: ω·h = 0.25 at the 401 Hz mid-stroke
+    /// hydraulic mode, a 0.5 % frequency error; at most half the pilot time constant).
+    pub implicit_step_us: f64,
     /// Rod position to start from, mm (139.05 mm: knee at 10°, §5). For callers that build the
     /// plant from a profile; [`super::EhaPlant::new`] takes the start position explicitly.
     pub initial_rod_mm: f64,
@@ -131,7 +188,9 @@ impl Default for HydraulicsConfig {
             friction_smoothing_mm_s: 1.0,
             end_stop_stiffness_n_per_mm: 100_000.0,
             end_stop_damping_ratio: 0.7,
+            integrator: Integrator::default(),
             step_us: 20.0,
+            implicit_step_us: 100.0,
             initial_rod_mm: 139.05,
             motor_speed_clamp_rpm: 10_000.0,
         }
@@ -194,7 +253,7 @@ impl HydraulicsConfig {
         let p = prefix;
         let g = "mm³/s/bar";
         #[rustfmt::skip]
-        let ranges: [(&str, f64, f64, f64, &str); 32] = [
+        let ranges: [(&str, f64, f64, f64, &str); 33] = [
             ("bore_mm", self.bore_mm, 2.0, 500.0, "mm"),
             ("rod_diameter_mm", self.rod_diameter_mm, 0.5, 400.0, "mm"),
             ("stroke_mm", self.stroke_mm, 1.0, 2000.0, "mm"),
@@ -226,6 +285,7 @@ impl HydraulicsConfig {
             ("end_stop_stiffness_n_per_mm", self.end_stop_stiffness_n_per_mm, 10.0, 1e7, "N/mm"),
             ("end_stop_damping_ratio", self.end_stop_damping_ratio, 0.0, 2.0, ""),
             ("step_us", self.step_us, 0.1, 1000.0, "µs"),
+            ("implicit_step_us", self.implicit_step_us, 0.1, 1000.0, "µs"),
             ("motor_speed_clamp_rpm", self.motor_speed_clamp_rpm, 1.0, 1e5, "rpm"),
         ];
         for (name, value, min, max, unit) in ranges {
@@ -256,7 +316,39 @@ impl HydraulicsConfig {
                 "above reservoir_bar + pilot_crack_bar + pilot_band_bar",
             ));
         }
-        self.validate_step(p)
+        match self.integrator {
+            Integrator::Rk4 => self.validate_step(p),
+            Integrator::Rosenbrock => self.validate_implicit_step(p),
+        }
+    }
+
+    /// The `rosenbrock` step: A-stable, so only accuracy bounds (the hydraulic mode at either
+    /// end of the stroke resolved with ω·h ≤ 1, the pilot lag with h ≤ τ/2); errors name
+    /// `implicit_step_us`.
+    fn validate_implicit_step(&self, p: &str) -> Result<(), ConfigError> {
+        let h = us_to_s(self.implicit_step_us);
+        let step = |what: &str| {
+            relation_error(
+                p,
+                "implicit_step_us",
+                format!("{} µs", self.implicit_step_us),
+                what,
+            )
+        };
+        let k_hyd = self
+            .hydraulic_stiffness_n_per_m(0.0)
+            .max(self.hydraulic_stiffness_n_per_m(self.stroke_mm));
+        let omega = ((k_hyd + self.spring_n_per_m) / self.mass_kg).sqrt();
+        if omega * h > MAX_IMPLICIT_OMEGA_H {
+            return Err(step(
+                "small enough that ω·step ≤ 1 for the oil-column mode at the stroke ends; \
+                 reduce implicit_step_us",
+            ));
+        }
+        if h > 0.5 * ms_to_s(self.pilot_time_constant_ms) {
+            return Err(step("at most half of pilot_time_constant_ms"));
+        }
+        Ok(())
     }
 
     /// The fixed-step stability numbers (see the module doc); all errors name `step_us`.

@@ -1,6 +1,9 @@
-//! [`EhaPlant`]: the EHA and leg integrated with fixed-step RK4 (SI inside).
+//! [`EhaPlant`]: the EHA and leg integrated with a fixed step (SI inside): the linearly
+//! implicit `rosenbrock` step of [`implicit`] or the reference RK4.
 
-use super::config::HydraulicsConfig;
+mod implicit;
+
+use super::config::{HydraulicsConfig, Integrator};
 use super::units::{
     ATMOSPHERE_PA, bar_to_pa, cc_to_m3, m_to_mm, m3_to_mm3, mm_to_m, mm2_to_m2, mm3_s_bar_to_si,
     mm3_to_m3, ms_to_s, n_per_mm_to_n_per_m, pa_to_bar, rpm_to_rev_s, us_to_s,
@@ -135,7 +138,10 @@ impl Params {
             v_coulomb: mm_to_m(c.friction_smoothing_mm_s),
             k_stop,
             c_stop: 2.0 * c.end_stop_damping_ratio * (k_stop * c.mass_kg).sqrt(),
-            h: us_to_s(c.step_us),
+            h: match c.integrator {
+                Integrator::Rk4 => us_to_s(c.step_us),
+                Integrator::Rosenbrock => us_to_s(c.implicit_step_us),
+            },
             rpm_clamp: c.motor_speed_clamp_rpm,
         }
     }
@@ -229,7 +235,8 @@ impl EhaPlant {
         self.p.f_load = if force_n.is_finite() { force_n } else { 0.0 };
     }
 
-    /// Advances by `dt_s` seconds in RK4 steps of at most `step_us`, with the motor speed
+    /// Advances by `dt_s` seconds in steps of the configured integrator (RK4 steps of at most
+    /// `step_us`, or `rosenbrock` steps of at most `implicit_step_us`), with the motor speed
     /// interpolated linearly from `motor_rpm_start` to `motor_rpm_end` over the interval.
     /// A non-finite motor speed counts as 0 rpm; speeds are clamped to
     /// `±motor_speed_clamp_rpm`. `dt_s` non-finite or ≤ 0 does nothing; more than 10 s is
@@ -250,10 +257,20 @@ impl EhaPlant {
         let n = ((dt / self.p.h) - 1e-9).ceil().max(1.0) as u64;
         let h = dt / n as f64;
         let rpm_at = |t: f64| r0 + (r1 - r0) * (t / dt);
-        for i in 0..n {
-            let t0 = i as f64 * h;
-            let (ra, rb, rc) = (rpm_at(t0), rpm_at(t0 + 0.5 * h), rpm_at(t0 + h));
-            self.st = self.rk4(&self.st, h, ra, rb, rc);
+        match self.cfg.integrator {
+            Integrator::Rk4 => {
+                for i in 0..n {
+                    let t0 = i as f64 * h;
+                    let (ra, rb, rc) = (rpm_at(t0), rpm_at(t0 + 0.5 * h), rpm_at(t0 + h));
+                    self.st = self.rk4(&self.st, h, ra, rb, rc);
+                }
+            }
+            Integrator::Rosenbrock => {
+                for i in 0..n {
+                    let r_mid = rpm_at((i as f64 + 0.5) * h);
+                    self.st = self.rosenbrock_step(&self.st, h, r_mid);
+                }
+            }
         }
         self.last_rpm = r1;
     }

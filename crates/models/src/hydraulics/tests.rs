@@ -74,19 +74,34 @@ fn validation_names_the_field() {
     bad(|c| c.relief_bar = 5.0, "hydraulics.relief_bar");
     bad(|c| c.mass_kg = 0.0, "hydraulics.mass_kg");
     bad(|c| c.initial_rod_mm = 151.0, "hydraulics.initial_rod_mm");
-    // stability of the fixed step: too coarse for the valves, the end stop, the pilot spool
-    bad(|c| c.step_us = 100.0, "hydraulics.step_us");
+    // RK4's stability of the fixed step: too coarse for the valves, the end stop, the pilot
+    // spool (checked for the `rk4` integrator only; `rosenbrock` is A-stable)
+    let bad_rk4 = |f: fn(&mut HydraulicsConfig)| {
+        let mut c = cfg();
+        f(&mut c);
+        assert_eq!(c.validate("hydraulics"), Ok(()), "rosenbrock takes it");
+        c.integrator = Integrator::Rk4;
+        assert_eq!(
+            c.validate("hydraulics").unwrap_err().key,
+            "hydraulics.step_us"
+        );
+    };
+    bad_rk4(|c| c.step_us = 100.0);
+    bad_rk4(|c| c.relief_conductance_mm3_s_bar = 50_000.0);
+    bad_rk4(|c| c.end_stop_stiffness_n_per_mm = 1e7);
+    bad_rk4(|c| c.coulomb_friction_n = 1000.0);
+    // rosenbrock: the hydraulic mode must be resolved, the pilot lag too
     bad(
-        |c| c.relief_conductance_mm3_s_bar = 50_000.0,
-        "hydraulics.step_us",
+        |c| c.implicit_step_us = 800.0,
+        "hydraulics.implicit_step_us",
     );
     bad(
-        |c| c.end_stop_stiffness_n_per_mm = 1e7,
-        "hydraulics.step_us",
+        |c| c.pilot_time_constant_ms = 0.15,
+        "hydraulics.implicit_step_us",
     );
-    bad(|c| c.coulomb_friction_n = 1000.0, "hydraulics.step_us");
     // a finer step makes the stiff settings acceptable again
     let mut c = cfg();
+    c.integrator = Integrator::Rk4;
     c.relief_conductance_mm3_s_bar = 50_000.0;
     c.step_us = 5.0;
     assert_eq!(c.validate("hydraulics"), Ok(()));

@@ -316,8 +316,12 @@ fn step_20_us_and_10_us_agree_to_1e_4_mm() {
     // reversals every ~0.6 s with a 6 Hz ripple: both pilot checks open and close
     let tau = 2.0 * std::f64::consts::PI;
     let profile = |t: f64| 4500.0 * (tau * 0.8 * t).sin() + 800.0 * (tau * 6.0 * t).sin();
-    let mut coarse = plant_with(0.0, 75.0, |_| {});
-    let mut fine = plant_with(0.0, 75.0, |c| c.step_us = 10.0);
+    // (RK4's convergence; `rosenbrock` against RK4 is in tests_integrator.rs)
+    let mut coarse = plant_with(0.0, 75.0, |c| c.integrator = Integrator::Rk4);
+    let mut fine = plant_with(0.0, 75.0, |c| {
+        c.integrator = Integrator::Rk4;
+        c.step_us = 10.0;
+    });
     let a = run(&mut coarse, 1.0, profile);
     let b = run(&mut fine, 1.0, profile);
     let worst = a
