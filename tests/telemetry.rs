@@ -69,8 +69,9 @@ fn a_lockstep_run_is_recorded_completely_and_plots() {
         let ch = rec
             .channel(topic)
             .unwrap_or_else(|| panic!("no channel {topic}"));
-        assert_eq!(ch.message_encoding, "json", "{topic}");
-        assert_eq!(ch.schema_encoding, "jsonschema", "{topic}");
+        // CDR with ros2msg schemas since issue 11 (Foxglove decodes both without ROS)
+        assert_eq!(ch.message_encoding, "cdr", "{topic}");
+        assert_eq!(ch.schema_encoding, "ros2msg", "{topic}");
         assert!(!ch.schema_name.is_empty(), "{topic}: no schema");
         // one sample per tick 0..=end on every stage of the chain (plant-sim publishes its
         // initial state once more before the start)

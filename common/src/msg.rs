@@ -400,6 +400,8 @@ pub enum ServiceId {
     PlantSim = 5,
     /// polyknee-recorder
     Recorder = 6,
+    /// polyknee-bridge (Foxglove and Zenoh; outside the armed graph, see [`ServiceId::arms`])
+    Bridge = 7,
 }
 
 impl ServiceId {
@@ -412,6 +414,9 @@ impl ServiceId {
         ServiceId::Planner,
         ServiceId::Controller,
     ];
+    /// Services a profile may add to the graph besides [`ServiceId::ALL`], in start order
+    /// (after them).
+    pub const OPTIONAL: [ServiceId; 1] = [ServiceId::Bridge];
     /// The service's short name (`encoder`, `plant-sim`, ...).
     pub fn name(self) -> &'static str {
         match self {
@@ -421,11 +426,20 @@ impl ServiceId {
             ServiceId::Planner => "planner",
             ServiceId::PlantSim => "plant-sim",
             ServiceId::Recorder => "recorder",
+            ServiceId::Bridge => "bridge",
         }
     }
     /// Decodes a wire value.
     pub fn from_u32(v: u32) -> Option<Self> {
-        Self::ALL.into_iter().find(|s| *s as u32 == v)
+        Self::ALL
+            .into_iter()
+            .chain(Self::OPTIONAL)
+            .find(|s| *s as u32 == v)
+    }
+    /// The graph is armed only while this service is up: false for the bridge, whose death or
+    /// restart never disarms the graph (a viewer's link is not part of the control chain).
+    pub fn arms(self) -> bool {
+        self != ServiceId::Bridge
     }
 }
 
@@ -546,20 +560,6 @@ pub struct ArmRequest {
     pub reserved: u32,
 }
 
-/// Access to the [`Header`] every payload starts with.
-pub trait HasHeader {
-    /// The header, mutable (the publisher fills sequence and stamp).
-    fn header_mut(&mut self) -> &mut Header;
-    /// The header.
-    fn header(&self) -> &Header;
-}
-
-macro_rules! impl_has_header {
-    ($($t:ty),*) => {$(
-        impl HasHeader for $t {
-            fn header_mut(&mut self) -> &mut Header { &mut self.header }
-            fn header(&self) -> &Header { &self.header }
-        }
 /// `polyknee/stop`: a request to end the running graph's run (`polyknee stop`): the supervisor
 /// stops it as on SIGTERM (STOP, the motor holds and disables, the summary is written).
 #[repr(C)]
@@ -584,6 +584,20 @@ pub struct StopRequest {
     pub reserved: u32,
 }
 
+/// Access to the [`Header`] every payload starts with.
+pub trait HasHeader {
+    /// The header, mutable (the publisher fills sequence and stamp).
+    fn header_mut(&mut self) -> &mut Header;
+    /// The header.
+    fn header(&self) -> &Header;
+}
+
+macro_rules! impl_has_header {
+    ($($t:ty),*) => {$(
+        impl HasHeader for $t {
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+            fn header(&self) -> &Header { &self.header }
+        }
     )*};
 }
 impl_has_header!(
@@ -596,6 +610,7 @@ impl_has_header!(
     Health,
     RunControl,
     ArmRequest,
+    StopRequest,
     EventLog
 );
 
@@ -610,7 +625,6 @@ pub mod event_level {
 }
 
 /// Longest event text carried by an [`EventLog`], bytes (longer texts are cut at a char
-    StopRequest,
 /// boundary).
 pub const EVENT_TEXT_BYTES: usize = 240;
 

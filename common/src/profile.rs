@@ -15,6 +15,9 @@ use crate::kinematics::{FourBar, LinkageConfig};
 use crate::trajectory::PlannerConfig;
 use crate::validate::{ConfigError, check_range, check_range_u64};
 
+mod bridge;
+pub use bridge::BridgeConfig;
+
 /// The default profile (`profiles/sim.toml`): the paper's experiment in full simulation.
 pub const DEFAULT_PROFILE_TOML: &str = include_str!("../../profiles/sim.toml");
 
@@ -60,6 +63,8 @@ pub struct Profile {
     pub recorder: RecorderConfig,
     /// Real-time options of each service process (`[rt.encoder]`, `[rt.controller]`, …).
     pub rt: crate::rt::RtProfile,
+    /// The live view and the Zenoh link (polyknee-bridge); off by default.
+    pub bridge: BridgeConfig,
 }
 
 /// `[recorder]`: where and how `polyknee run` records (polyknee-recorder, MCAP).
@@ -71,12 +76,25 @@ pub struct RecorderConfig {
     /// Directory of the run directories `<dir>/<timestamp>/`, relative to the working
     /// directory.
     pub dir: String,
-    /// Bounded disk use: before a run, the oldest run directories under `dir` are removed
-    /// until they use at most this many MiB together.
+    /// Bounded disk use, MiB: before a run, and whenever a recording splits, the oldest run
+    /// directories under `dir` and then the recording's oldest split files are removed until
+    /// everything uses at most this much.
     pub max_total_mib: u64,
-    /// Uncompressed chunk size of the MCAP file, KiB: a killed recorder loses at most the chunk
-    /// being written.
+    /// Uncompressed chunk size of the MCAP files, KiB: a killed recorder loses at most the
+    /// chunk being written (at most `chunk_s` of data).
     pub chunk_kib: u64,
+    /// A chunk open this long is closed and flushed, s: a killed recorder loses at most this
+    /// much of the run.
+    pub chunk_s: f64,
+    /// A recording file closes at the first chunk past this size, MiB, and the next one
+    /// starts (`run-0001.mcap` …); 0: no split by size.
+    pub split_mib: u64,
+    /// A recording file closes before the first message this long after its first one, s
+    /// (log time); 0: no split by time.
+    pub split_s: f64,
+    /// Write chunk and message indexes (Foxglove seeks in a file instead of loading it whole,
+    /// at 16 bytes more per message: about +48 KB/s at 500 Hz).
+    pub index: bool,
     /// Write a PNG plot (`polyknee plot`) at the end of the run.
     pub plot: bool,
 }
@@ -87,7 +105,11 @@ impl Default for RecorderConfig {
             enabled: true,
             dir: "runs".into(),
             max_total_mib: 2048,
-            chunk_kib: 256,
+            chunk_kib: 4096,
+            chunk_s: 10.0,
+            split_mib: 32,
+            split_s: 0.0,
+            index: false,
             plot: true,
         }
     }
@@ -104,7 +126,34 @@ impl RecorderConfig {
             ));
         }
         check_range_u64(p, "max_total_mib", self.max_total_mib, 1, 1 << 30, "MiB")?;
-        check_range_u64(p, "chunk_kib", self.chunk_kib, 4, 65_536, "KiB")
+        check_range_u64(p, "chunk_kib", self.chunk_kib, 4, 65_536, "KiB")?;
+        check_range(p, "chunk_s", self.chunk_s, 0.1, 3600.0, "s")?;
+        check_range_u64(p, "split_mib", self.split_mib, 0, 1 << 20, "MiB")?;
+        if self.split_mib > self.max_total_mib {
+            return Err(crate::validate::relation_error(
+                p,
+                "split_mib",
+                self.split_mib.to_string(),
+                &format!(
+                    "at most recorder.max_total_mib ({}): one file must fit the budget",
+                    self.max_total_mib
+                ),
+            ));
+        }
+        if self.split_s != 0.0 && !(1.0..=31_536_000.0).contains(&self.split_s) {
+            return Err(crate::validate::relation_error(
+                p,
+                "split_s",
+                format!("{} s", self.split_s),
+                "0 (no split by time) or 1..=31536000 s",
+            ));
+        }
+        Ok(())
+    }
+
+    /// [`Self::split_s`] in ns (0: no split by time).
+    pub fn split_ns(&self) -> u64 {
+        (self.split_s * 1e9) as u64
     }
 }
 
@@ -137,6 +186,9 @@ pub struct SupervisorConfig {
     pub plant_sim: RestartPolicy,
     /// Policy of polyknee-recorder.
     pub recorder: RestartPolicy,
+    /// Policy of polyknee-bridge (its death never disarms the graph; given up, the run goes on
+    /// without it).
+    pub bridge: RestartPolicy,
     /// At most this many restarts of one service within `window_s`; then the run stops.
     pub max_restarts: u64,
     /// Window of `max_restarts`, s.
@@ -154,6 +206,7 @@ impl Default for SupervisorConfig {
             planner: RestartPolicy::OnFailure,
             plant_sim: RestartPolicy::OnFailure,
             recorder: RestartPolicy::OnFailure,
+            bridge: RestartPolicy::OnFailure,
             max_restarts: 3,
             window_s: 60.0,
             backoff_ms: 50,
@@ -172,6 +225,7 @@ impl SupervisorConfig {
             Planner => self.planner,
             PlantSim => self.plant_sim,
             Recorder => self.recorder,
+            Bridge => self.bridge,
         }
     }
 
@@ -370,21 +424,11 @@ impl RunConfig {
     }
     /// Last tick of the run (`u64::MAX` for a run until stopped).
     pub fn end_tick(&self) -> u64 {
-        (self.duration_s / self.period_s()).round() as u64
-    }
-    fn validate(&self, p: &str) -> Result<(), ConfigError> {
-        check_range_u64(p, "rate_hz", self.rate_hz, 100, 2000, "Hz")?;
-        if 1_000_000_000 % self.rate_hz != 0 {
-            return Err(crate::validate::relation_error(
-                p,
-                "rate_hz",
-                format!("{} Hz", self.rate_hz),
-                "a rate that divides 1 s into whole nanoseconds (e.g. 500 or 1000 Hz)",
         if self.forever() {
             return u64::MAX;
         }
-            ));
-        }
+        (self.duration_s / self.period_s()).round() as u64
+    }
     /// The run lasts until it is stopped (`duration_s = "forever"`).
     pub fn forever(&self) -> bool {
         self.duration_s == f64::INFINITY
@@ -397,6 +441,16 @@ impl RunConfig {
             format!("{} s", self.duration_s)
         }
     }
+    fn validate(&self, p: &str) -> Result<(), ConfigError> {
+        check_range_u64(p, "rate_hz", self.rate_hz, 100, 2000, "Hz")?;
+        if 1_000_000_000 % self.rate_hz != 0 {
+            return Err(crate::validate::relation_error(
+                p,
+                "rate_hz",
+                format!("{} Hz", self.rate_hz),
+                "a rate that divides 1 s into whole nanoseconds (e.g. 500 or 1000 Hz)",
+            ));
+        }
         if !self.forever() {
             check_range(p, "duration_s", self.duration_s, 0.01, 86_400.0, "s").map_err(|e| {
                 ConfigError {
@@ -418,16 +472,6 @@ impl RunConfig {
     }
 }
 
-/// Encoder backends.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "kebab-case")]
-pub enum EncoderBackend {
-    /// Quantises the simulated plant's linkage angle (model level).
-    #[default]
-    Sim,
-    /// The AMT203-V over SPI (`encoder.link`: the real spidev or the virtual link to plant-sim).
-    Amt203,
-}
 /// The word `run.duration_s` takes for a run until stopped (SIGTERM, SIGINT, `polyknee stop`).
 pub const FOREVER: &str = "forever";
 
@@ -492,6 +536,16 @@ mod duration_or_forever {
     }
 }
 
+/// Encoder backends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum EncoderBackend {
+    /// Quantises the simulated plant's linkage angle (model level).
+    #[default]
+    Sim,
+    /// The AMT203-V over SPI (`encoder.link`: the real spidev or the virtual link to plant-sim).
+    Amt203,
+}
 
 /// Motor backends.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -502,6 +556,18 @@ pub enum MotorBackend {
     Sim,
     /// A Maxon EPOS4 over CANopen (CiA 402, cyclic synchronous velocity) on `[can]`.
     Epos4,
+}
+
+/// Where the planner's reference comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum PlannerBackend {
+    /// polyknee-planner, on this machine, from `[planner]`.
+    #[default]
+    Local,
+    /// A planner on another host over Zenoh: the planner slot runs `polyknee-bridge --role
+    /// planner`, which forwards `polyknee/<domain>/reference` (see `[bridge]` `planner_*`).
+    Zenoh,
 }
 
 /// SPI links of the AMT203 backend.
@@ -586,6 +652,8 @@ pub struct ServicesConfig {
     pub encoder: EncoderBackend,
     /// Motor backend.
     pub motor: MotorBackend,
+    /// Planner: `local` (polyknee-planner) or `zenoh` (a planner on another host).
+    pub planner: PlannerBackend,
     /// Run the plant simulation process.
     pub plant_sim: bool,
     /// plant-sim simulates the EPOS4 node on the `[can]` link (for the `epos4` motor backend).
@@ -599,6 +667,7 @@ impl Default for ServicesConfig {
         Self {
             encoder: EncoderBackend::Sim,
             motor: MotorBackend::Sim,
+            planner: PlannerBackend::Local,
             plant_sim: true,
             sim_epos4: false,
             sim_amt203: false,
@@ -867,6 +936,7 @@ impl Profile {
         self.supervisor.validate("supervisor")?;
         self.recorder.validate("recorder")?;
         self.rt.validate("rt")?;
+        self.bridge.validate("bridge")?;
         if self.run.lockstep && !self.services.plant_sim {
             return Err(crate::validate::relation_error(
                 "run",
@@ -1150,6 +1220,11 @@ fn check_keys(
             }
             Ok(())
         }
+        (toml::Value::String(_), toml::Value::Float(_))
+            if NUMBER_OR_WORD_KEYS.contains(&path) =>
+        {
+            Ok(())
+        }
         (toml::Value::Integer(_), toml::Value::Float(_))
         | (toml::Value::Float(_), toml::Value::Float(_))
         | (toml::Value::Integer(_), toml::Value::Integer(_))
@@ -1161,11 +1236,6 @@ fn check_keys(
             key: path.to_string(),
             value: other.to_string(),
             expected: match s {
-        (toml::Value::String(_), toml::Value::Float(_))
-            if NUMBER_OR_WORD_KEYS.contains(&path) =>
-        {
-            Ok(())
-        }
                 toml::Value::String(d) => format!("a string such as {d:?}"),
                 _ => format!("{} such as {s}", type_name(s)),
             },
@@ -1256,17 +1326,6 @@ mod tests {
     }
 
     #[test]
-    fn nan_is_rejected() {
-        let e = Profile::from_toml_str("[run]\nduration_s = nan\n", "x", &[]).unwrap_err();
-        assert!(e.to_string().contains("`run.duration_s`"), "{e}");
-    }
-
-    #[test]
-    fn every_shipped_profile_loads() {
-        for f in ["sim", "sim-wire", "hil-motor", "hardware"] {
-            let path = format!("{}/../profiles/{f}.toml", env!("CARGO_MANIFEST_DIR"));
-            let p = Profile::load(Some(std::path::Path::new(&path)), &[])
-    #[test]
     fn forever_runs_until_stopped_from_the_file_and_from_set() {
         let p = Profile::from_toml_str("[run]\nduration_s = \"forever\"\n", "x.toml", &[])
             .expect("forever");
@@ -1329,6 +1388,17 @@ mod tests {
         assert!(matches!(e, ProfileError::WrongType { .. }), "{e:?}");
     }
 
+    #[test]
+    fn nan_is_rejected() {
+        let e = Profile::from_toml_str("[run]\nduration_s = nan\n", "x", &[]).unwrap_err();
+        assert!(e.to_string().contains("`run.duration_s`"), "{e}");
+    }
+
+    #[test]
+    fn every_shipped_profile_loads() {
+        for f in ["sim", "sim-wire", "hil-motor", "hardware"] {
+            let path = format!("{}/../profiles/{f}.toml", env!("CARGO_MANIFEST_DIR"));
+            let p = Profile::load(Some(std::path::Path::new(&path)), &[])
                 .unwrap_or_else(|e| panic!("{f}: {e}"));
             assert_eq!(p.name, f);
         }
@@ -1354,8 +1424,9 @@ mod tests {
     /// takes; from `--set` it names the argument.
     #[test]
     fn unknown_enum_names_key_value_allowed_and_source() {
-        let cases: [(&str, &str, &[&str]); 9] = [
+        let cases: [(&str, &str, &[&str]); 10] = [
             ("controller", "kind", &["smc", "pid", "open-loop"]),
+            ("services", "planner", &["local", "zenoh"]),
             ("planner", "kind", &["sine", "gait", "chirp", "step"]),
             ("services", "encoder", &["sim", "amt203"]),
             ("services", "motor", &["sim", "epos4"]),

@@ -167,9 +167,22 @@ impl RtProfile {
             Planner => &self.planner,
             PlantSim => &self.plant_sim,
             Recorder => &self.recorder,
+            // the bridge runs at the lowest priority (`bridge.nice`), never real time
+            Bridge => &NORMAL,
         }
     }
 }
+
+/// The normal scheduler, no affinity, no locked memory (what the bridge gets).
+static NORMAL: RtConfig = RtConfig {
+    cpus: Vec::new(),
+    fifo_priority: 0,
+    mlockall: false,
+    timer_slack_ns: 0,
+    wait: WaitKind::Block,
+    lead_us: 30,
+    poll_us: 500,
+};
 
 fn errno() -> i32 {
     std::io::Error::last_os_error().raw_os_error().unwrap_or(0)

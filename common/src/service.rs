@@ -213,15 +213,32 @@ impl ServiceContext {
     }
 }
 
-/// Sets up `tracing` for a service binary: `RUST_LOG` or `info`, iceoryx2's own log at warn.
+/// Sets up `tracing` for a service binary: `RUST_LOG` or `info`, iceoryx2's own log at warn;
+/// to stderr, with colour codes only where [`log_colours`] says so (a log file or the journal
+/// gets plain text).
 pub fn init_tracing() {
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,iceoryx2_bb_loggers=warn"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(log_colours())
         .with_target(false)
         .try_init();
+}
+
+/// Whether this process's log (stderr) gets ANSI colour codes: only when stderr is a terminal
+/// and `NO_COLOR` is unset or empty (<https://no-color.org>).
+pub fn log_colours() -> bool {
+    use std::io::IsTerminal;
+    colours(
+        std::io::stderr().is_terminal(),
+        std::env::var_os("NO_COLOR").as_deref(),
+    )
+}
+
+fn colours(terminal: bool, no_color: Option<&std::ffi::OsStr>) -> bool {
+    terminal && no_color.is_none_or(|v| v.is_empty())
 }
 
 #[derive(clap::Parser)]
@@ -288,4 +305,18 @@ pub fn find_binary(name: &str) -> Option<PathBuf> {
         dirs.extend(up);
     }
     dirs.iter().map(|d| d.join(name)).find(|p| p.is_file())
+}
+
+#[cfg(test)]
+mod tests {
+    use std::ffi::OsStr;
+
+    #[test]
+    fn colour_codes_only_on_a_terminal_without_no_color() {
+        assert!(super::colours(true, None));
+        assert!(super::colours(true, Some(OsStr::new(""))));
+        assert!(!super::colours(true, Some(OsStr::new("1"))));
+        assert!(!super::colours(false, None));
+        assert!(!super::colours(false, Some(OsStr::new(""))));
+    }
 }

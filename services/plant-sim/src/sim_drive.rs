@@ -111,8 +111,15 @@ impl SimDrive {
     }
 
     /// From now on the drive's clock is `now_ns` (simulated time); never decreases.
+    /// The first call switches the drive from wall time to simulated time: its RPDO and
+    /// heartbeat watches restart at `now_ns` ([`DriveDevice::rebase_clock`]), so the time the
+    /// graph took to start (wall) is not taken for a silent host (EMCY 0x8250) on a busy machine.
     pub fn set_virtual_time(&self, now_ns: u64) {
-        self.virtual_ns.fetch_max(now_ns.max(1), Ordering::AcqRel);
+        let now_ns = now_ns.max(1);
+        let mut dev = lock(&self.device);
+        if self.virtual_ns.fetch_max(now_ns, Ordering::AcqRel) == 0 {
+            dev.rebase_clock(now_ns);
+        }
     }
 
     /// The drive's clock now, ns.

@@ -44,8 +44,8 @@ pub enum RecorderError {
         /// The file.
         path: PathBuf,
     },
-    /// A message of a complete chunk is not valid JSON.
-    #[error("{}: message on `{topic}` at log time {log_time_ns} ns is not valid JSON: {detail}; the file was not written by polyknee-recorder or is damaged", path.display())]
+    /// A message of a complete chunk does not decode.
+    #[error("{}: message on `{topic}` at log time {log_time_ns} ns is not valid {encoding}: {detail}; the file was not written by polyknee-recorder or is damaged", path.display())]
     BadMessage {
         /// The file.
         path: PathBuf,
@@ -53,7 +53,9 @@ pub enum RecorderError {
         topic: String,
         /// The message's log time, ns.
         log_time_ns: u64,
-        /// serde_json's message.
+        /// The channel's message encoding (`cdr`, `json`).
+        encoding: String,
+        /// The decoder's message.
         detail: String,
     },
 }

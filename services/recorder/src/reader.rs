@@ -1,4 +1,12 @@
-//! [`read_recording`]: a whole recording into memory, complete or cut anywhere.
+//! Reading recordings back, complete or cut anywhere, JSON (before issue 11) or CDR.
+//!
+//! - [`visit_recording`]: every message of a file as raw bytes, in file order, with its
+//!   channel; [`decode`] turns one into its typed sample (bit for bit from CDR).
+//! - [`read_recording`]: a whole file into memory, each message as a JSON value (CDR messages
+//!   are decoded and converted, so callers see one shape for both encodings; a non-finite
+//!   `f64` becomes `null` as in the JSON recordings).
+//! - [`read_recordings`]: several files of one recording (its split files, [`crate::split`])
+//!   as one.
 //!
 //! Built on the mcap crate's sans-IO `LinearReader`, which reads records front to back and
 //! never needs the summary or the footer. Chunks are taken whole (`emit_chunks`) and decoded
@@ -13,19 +21,26 @@ use std::path::{Path, PathBuf};
 
 use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use polyknee_common::msg::{
+    ControllerStatus, EncoderSample, Health, MotorCommand, MotorState, PlantState,
+    ReferenceSample, RunControl,
+};
+use serde::de::DeserializeOwned;
 
 use crate::RecorderError;
+use crate::schema::{self, InputTiming, ReceiveAges, Recorded};
 
 /// One channel of a recording.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ChannelInfo {
     /// MCAP topic (`polyknee/encoder`, `/timing/planner/polyknee/encoder`, `/events` …).
     pub topic: String,
-    /// Schema name (`polyknee.EncoderSample`, `foxglove.Log` …); empty without a schema.
+    /// Schema name (`polyknee/msg/EncoderSample`, `polyknee.EncoderSample` before CDR,
+    /// `foxglove.Log` …); empty without a schema.
     pub schema_name: String,
-    /// Schema encoding (`jsonschema`).
+    /// Schema encoding (`ros2msg`; `jsonschema` in recordings before CDR and on `/events`).
     pub schema_encoding: String,
-    /// Message encoding (`json`).
+    /// Message encoding (`cdr`; `json` in recordings before CDR and on `/events`).
     pub message_encoding: String,
     /// Messages read on this channel.
     pub message_count: u64,
@@ -51,7 +66,7 @@ pub struct Message {
     pub topic: String,
     /// Log time: the sample's `header.stamp_ns`, CLOCK_MONOTONIC ns.
     pub log_time_ns: u64,
-    /// The message (`Null` for a channel whose encoding is not `json`).
+    /// The message as JSON ([`to_json`]; `Null` for a schema this build does not know).
     pub data: serde_json::Value,
 }
 
@@ -81,15 +96,95 @@ impl Recording {
     }
 }
 
-struct State {
+/// One message as stored, with its channel.
+#[derive(Debug, Clone, Copy)]
+pub struct RawMessage<'a> {
+    /// The file it is in.
+    pub path: &'a Path,
+    /// Its channel (`message_count` not yet final).
+    pub channel: &'a ChannelInfo,
+    /// Log time: the sample's `header.stamp_ns`, CLOCK_MONOTONIC ns.
+    pub log_time_ns: u64,
+    /// The message's bytes, in the channel's message encoding.
+    pub data: &'a [u8],
+    /// The metadata records read so far, merged (the recorder writes the `polyknee` record
+    /// before the first message of every file).
+    pub metadata: &'a BTreeMap<String, String>,
+}
+
+impl RawMessage<'_> {
+    fn bad(&self, detail: impl std::fmt::Display) -> RecorderError {
+        RecorderError::BadMessage {
+            path: self.path.to_path_buf(),
+            topic: self.channel.topic.clone(),
+            log_time_ns: self.log_time_ns,
+            encoding: self.channel.message_encoding.clone(),
+            detail: detail.to_string(),
+        }
+    }
+}
+
+/// The message as a `T`: from CDR bit for bit, from JSON as serde_json reads it (a `null`
+/// written for a non-finite `f64` does not decode). An error for another encoding or bytes
+/// that are not a `T`.
+pub fn decode<T: DeserializeOwned>(m: &RawMessage<'_>) -> Result<T, RecorderError> {
+    match m.channel.message_encoding.as_str() {
+        schema::CDR => schema::decode_cdr(m.data).map_err(|e| m.bad(e)),
+        schema::JSON => serde_json::from_slice(m.data).map_err(|e| m.bad(e)),
+        other => Err(m.bad(format!("unknown message encoding `{other}`"))),
+    }
+}
+
+fn cdr_json<T: DeserializeOwned + serde::Serialize>(
+    m: &RawMessage<'_>,
+) -> Result<serde_json::Value, RecorderError> {
+    let v: T = decode(m)?;
+    serde_json::to_value(v).map_err(|e| m.bad(e))
+}
+
+/// The message as a JSON value: JSON parsed, CDR of a known schema decoded and converted;
+/// `Null` for a schema or encoding this build does not know.
+pub fn to_json(m: &RawMessage<'_>) -> Result<serde_json::Value, RecorderError> {
+    match m.channel.message_encoding.as_str() {
+        schema::JSON => serde_json::from_slice(m.data).map_err(|e| m.bad(e)),
+        schema::CDR => match m.channel.schema_name.as_str() {
+            EncoderSample::ROS2_NAME => cdr_json::<EncoderSample>(m),
+            ReferenceSample::ROS2_NAME => cdr_json::<ReferenceSample>(m),
+            MotorCommand::ROS2_NAME => cdr_json::<MotorCommand>(m),
+            MotorState::ROS2_NAME => cdr_json::<MotorState>(m),
+            PlantState::ROS2_NAME => cdr_json::<PlantState>(m),
+            ControllerStatus::ROS2_NAME => cdr_json::<ControllerStatus>(m),
+            Health::ROS2_NAME => cdr_json::<Health>(m),
+            RunControl::ROS2_NAME => cdr_json::<RunControl>(m),
+            schema::INPUT_TIMING_SCHEMA_NAME => cdr_json::<InputTiming>(m),
+            schema::RECEIVE_AGES_SCHEMA_NAME => cdr_json::<ReceiveAges>(m),
+            _ => Ok(serde_json::Value::Null),
+        },
+        _ => Ok(serde_json::Value::Null),
+    }
+}
+
+/// What a visit found besides the messages.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Outline {
+    /// Channels in the order of their ids, with the messages visited on each.
+    pub channels: Vec<ChannelInfo>,
+    /// True when the file has no complete footer: cut (killed recorder) or damaged.
+    pub truncated: bool,
+    /// Entries of every metadata record, merged (a later record wins).
+    pub metadata: BTreeMap<String, String>,
+}
+
+struct State<'f, F> {
     path: PathBuf,
     schemas: HashMap<u16, (String, String)>,
     channels: BTreeMap<u16, ChannelInfo>,
-    rec: Recording,
+    metadata: BTreeMap<String, String>,
     saw_footer: bool,
+    visit: &'f mut F,
 }
 
-impl State {
+impl<F: FnMut(RawMessage<'_>) -> Result<(), RecorderError>> State<'_, F> {
     /// Takes one record outside a chunk (a chunk's records one by one).
     fn apply(&mut self, record: Record<'_>) -> Result<(), Stop> {
         match record {
@@ -111,65 +206,44 @@ impl State {
                 });
             }
             Record::Message { header, data } => {
-                let Some(ch) = self.channels.get(&header.channel_id) else {
+                let Some(ch) = self.channels.get_mut(&header.channel_id) else {
                     return Err(Stop::Damaged(format!(
                         "message on unknown channel {}",
                         header.channel_id
                     )));
                 };
-                let value = if ch.message_encoding == crate::schema::MESSAGE_ENCODING {
-                    serde_json::from_slice(&data).map_err(|e| {
-                        Stop::Fatal(RecorderError::BadMessage {
-                            path: self.path.clone(),
-                            topic: ch.topic.clone(),
-                            log_time_ns: header.log_time,
-                            detail: e.to_string(),
-                        })
-                    })?
-                } else {
-                    serde_json::Value::Null
-                };
-                self.rec.messages.push(Message {
-                    topic: ch.topic.clone(),
+                ch.message_count += 1;
+                let m = RawMessage {
+                    path: &self.path,
+                    channel: ch,
                     log_time_ns: header.log_time,
-                    data: value,
-                });
+                    data: &data,
+                    metadata: &self.metadata,
+                };
+                (self.visit)(m).map_err(Stop::Fatal)?;
             }
             Record::Chunk { header, data } => {
-                // all or nothing: a chunk that fails half way adds no message
-                let before = self.rec.messages.len();
-                let result = mcap::read::ChunkReader::new(header, &data)
-                    .map_err(|e| Stop::Damaged(e.to_string()))
-                    .and_then(|records| {
-                        for r in records {
-                            self.apply(r.map_err(|e| Stop::Damaged(e.to_string()))?)?;
-                        }
-                        Ok(())
-                    });
-                if result.is_err() {
-                    self.rec.messages.truncate(before);
+                // all or nothing: a chunk that fails half way gives no message
+                let records = mcap::read::ChunkReader::new(header, &data)
+                    .and_then(|r| r.collect::<Result<Vec<_>, _>>())
+                    .map_err(|e| Stop::Damaged(e.to_string()))?;
+                for r in records {
+                    self.apply(r)?;
                 }
-                result?;
             }
-            Record::Metadata(m) => self.rec.metadata.extend(m.metadata),
+            Record::Metadata(m) => self.metadata.extend(m.metadata),
             Record::Footer(_) => self.saw_footer = true,
             _ => {}
         }
         Ok(())
     }
 
-    fn finish(mut self, truncated: bool) -> Recording {
-        let mut counts: HashMap<&str, u64> = HashMap::new();
-        for m in &self.rec.messages {
-            *counts.entry(m.topic.as_str()).or_default() += 1;
+    fn finish(self, truncated: bool) -> Outline {
+        Outline {
+            channels: self.channels.into_values().collect(),
+            truncated: truncated || !self.saw_footer,
+            metadata: self.metadata,
         }
-        let mut channels: Vec<ChannelInfo> = self.channels.into_values().collect();
-        for c in &mut channels {
-            c.message_count = counts.get(c.topic.as_str()).copied().unwrap_or(0);
-        }
-        self.rec.channels = channels;
-        self.rec.truncated = truncated || !self.saw_footer;
-        self.rec
     }
 }
 
@@ -181,10 +255,14 @@ enum Stop {
     Fatal(RecorderError),
 }
 
-/// Reads the recording at `path`: every message of every complete chunk. A cut or damaged
-/// file gives what precedes the damage with `truncated = true`; an empty file or one that is
-/// not MCAP gives an error naming the file.
-pub fn read_recording(path: impl AsRef<Path>) -> Result<Recording, RecorderError> {
+/// Calls `visit` with every message of every complete chunk of the recording at `path`, in
+/// file order. A cut or damaged file gives what precedes the damage with `truncated = true`;
+/// an empty file or one that is not MCAP gives an error naming the file; an error of `visit`
+/// stops the visit and is returned.
+pub fn visit_recording(
+    path: impl AsRef<Path>,
+    mut visit: impl FnMut(RawMessage<'_>) -> Result<(), RecorderError>,
+) -> Result<Outline, RecorderError> {
     let path = path.as_ref();
     let open_err = |source| RecorderError::Open {
         path: path.to_path_buf(),
@@ -211,8 +289,9 @@ pub fn read_recording(path: impl AsRef<Path>) -> Result<Recording, RecorderError
         path: path.to_path_buf(),
         schemas: HashMap::new(),
         channels: BTreeMap::new(),
-        rec: Recording::default(),
+        metadata: BTreeMap::new(),
         saw_footer: false,
+        visit: &mut visit,
     };
     if magic.len() < mcap::MAGIC.len() {
         return Ok(state.finish(true));
@@ -252,4 +331,45 @@ pub fn read_recording(path: impl AsRef<Path>) -> Result<Recording, RecorderError
         }
     }
     Ok(state.finish(truncated))
+}
+
+/// Reads the recording at `path` into memory: every message of every complete chunk, as
+/// JSON values ([`to_json`]). A cut or damaged file gives what precedes the damage with
+/// `truncated = true`; an empty file or one that is not MCAP gives an error naming the file.
+pub fn read_recording(path: impl AsRef<Path>) -> Result<Recording, RecorderError> {
+    let mut messages = Vec::new();
+    let outline = visit_recording(path, |m| {
+        messages.push(Message {
+            topic: m.channel.topic.clone(),
+            log_time_ns: m.log_time_ns,
+            data: to_json(&m)?,
+        });
+        Ok(())
+    })?;
+    Ok(Recording {
+        channels: outline.channels,
+        messages,
+        truncated: outline.truncated,
+        metadata: outline.metadata,
+    })
+}
+
+/// Reads the files of one recording (its split files, in order) as one: channels by topic
+/// (the first file's description, the counts summed), messages concatenated, metadata
+/// merged (a later file wins), truncated when any file is.
+pub fn read_recordings(paths: &[PathBuf]) -> Result<Recording, RecorderError> {
+    let mut all = Recording::default();
+    for p in paths {
+        let r = read_recording(p)?;
+        for c in r.channels {
+            match all.channels.iter_mut().find(|a| a.topic == c.topic) {
+                Some(a) => a.message_count += c.message_count,
+                None => all.channels.push(c),
+            }
+        }
+        all.messages.extend(r.messages);
+        all.metadata.extend(r.metadata);
+        all.truncated |= r.truncated;
+    }
+    Ok(all)
 }

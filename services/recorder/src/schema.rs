@@ -1,17 +1,32 @@
-//! What goes into the MCAP file: one channel per topic, its name, its JSON Schema.
+//! What goes into the MCAP file: one channel per topic, its name, its schema, its encoding.
 //!
-//! Every channel uses message encoding `json` and schema encoding `jsonschema`:
-//! - data topics: the iceoryx2 topic name (`polyknee/encoder` …), schema `polyknee.<Type>` from
-//!   schemars (see [`Recorded`]); the channel's metadata `type_name` is the message's versioned
-//!   iceoryx2 type name (`polyknee::EncoderSample/v1`), so a reader can tell an older version;
+//! # Encoding: CDR with `ros2msg` schemas
+//!
+//! Every channel but `/events` uses message encoding `cdr` (OMG CDR, little endian, with the
+//! 4-byte encapsulation header, as ROS 2 writes it) and schema encoding `ros2msg`: Foxglove
+//! decodes these without ROS, and the schema text is generated from the type's serde
+//! description ([`crate::ros2msg`]), so it cannot drift from the bytes. CDR was chosen over
+//! protobuf because it writes the `#[repr(C)]` payloads field by field at their natural
+//! alignment, bit for bit (every `f64` exactly, NaN payloads included), through the serde
+//! derives the messages already have (the `cdr` crate), with no second description of each
+//! message to keep in step (a `.proto` file or a hand-built descriptor) and no per-field
+//! tags; protobuf's only size advantage, leaving out zero fields, is worth nothing after
+//! zstd, which compresses runs of zero bytes to almost nothing (see docs/TELEMETRY.md for the
+//! measured figures).
+//!
+//! - data topics: the iceoryx2 topic name (`polyknee/encoder` …), schema
+//!   `polyknee/msg/<Type>` ([`Recorded::ROS2_NAME`]); the channel's metadata `type_name` is the
+//!   message's versioned iceoryx2 type name (`polyknee::EncoderSample/v1`), so a reader can tell
+//!   an older version;
 //! - `/timing/<service>/<topic>`: the timing a service reports for one of its inputs in its
 //!   heartbeat ([`InputTiming`]);
-//! - `/timing/recorder/<topic>`: the recorder's own receive age of every sample ([`ReceiveAge`]);
-//! - `/events`: the supervisor's event log as `foxglove.Log` ([`LogEntry`]), for Foxglove's Log
-//!   panel.
+//! - `/timing/recorder/<topic>`: the recorder's receive ages of one interval of log time
+//!   ([`ReceiveAges`], one message per [`crate::writer::TIMING_INTERVAL_NS`]);
+//! - `/events`: the supervisor's event log as `foxglove.Log` in JSON ([`LogEntry`]), for
+//!   Foxglove's Log panel (a few messages per run).
 //!
-//! Schemas are generated with every subschema inlined (no `$ref`): Foxglove's JSON Schema parser
-//! reads nested `properties` but does not follow `$ref` into `$defs`.
+//! Recordings made before CDR (issue 11) carry JSON messages with JSON Schemas named
+//! `polyknee.<Type>` ([`Recorded::SCHEMA_NAME`]); [`crate::reader`] reads both.
 
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, EventLog, HasHeader, Health, MotorCommand, MotorState,
@@ -19,21 +34,27 @@ use polyknee_common::msg::{
 };
 use polyknee_common::timing::InputHealth;
 use polyknee_common::topics;
-use schemars::JsonSchema;
-use serde::Serialize;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
 
-/// Message encoding of every channel.
-pub const MESSAGE_ENCODING: &str = "json";
-/// Schema encoding of every channel.
-pub const SCHEMA_ENCODING: &str = "jsonschema";
+use crate::ros2msg;
+
+/// Message encoding of the data and timing channels.
+pub const CDR: &str = "cdr";
+/// Schema encoding of the data and timing channels.
+pub const ROS2MSG: &str = "ros2msg";
+/// Message encoding of `/events` (and of every channel in recordings made before CDR).
+pub const JSON: &str = "json";
+/// Schema encoding of `/events` (and of every channel in recordings made before CDR).
+pub const JSONSCHEMA: &str = "jsonschema";
 /// Topic of the event log channel.
 pub const EVENTS_TOPIC: &str = "/events";
 /// Schema name of the event log channel.
 pub const LOG_SCHEMA_NAME: &str = "foxglove.Log";
 /// Schema name of the `/timing/<service>/<topic>` channels.
-pub const INPUT_TIMING_SCHEMA_NAME: &str = "polyknee.InputTiming";
+pub const INPUT_TIMING_SCHEMA_NAME: &str = "polyknee/msg/InputTiming";
 /// Schema name of the `/timing/recorder/<topic>` channels.
-pub const RECEIVE_AGE_SCHEMA_NAME: &str = "polyknee.ReceiveAge";
+pub const RECEIVE_AGES_SCHEMA_NAME: &str = "polyknee/msg/ReceiveAges";
 /// Name of the MCAP metadata record with the run's profile, mode, rate and clock offset.
 pub const METADATA_NAME: &str = "polyknee";
 /// Key of a data channel's metadata entry with the message's versioned type name
@@ -41,21 +62,28 @@ pub const METADATA_NAME: &str = "polyknee";
 pub const TYPE_NAME_KEY: &str = "type_name";
 
 /// A sample type recorded on the channel named after its iceoryx2 topic.
-pub trait Recorded: Serialize + JsonSchema + HasHeader {
+pub trait Recorded: Serialize + DeserializeOwned + Default + HasHeader {
     /// MCAP topic: the iceoryx2 topic name.
     const TOPIC: &'static str;
-    /// Schema name: `polyknee.<Type>`.
+    /// Schema name in recordings made before CDR: `polyknee.<Type>` (JSON Schema).
     const SCHEMA_NAME: &'static str;
+    /// Schema name of the CDR channel: `polyknee/msg/<Type>` (`ros2msg`).
+    const ROS2_NAME: &'static str;
     /// The versioned iceoryx2 type name (`polyknee::EncoderSample/v1`), recorded as the
     /// channel's [`TYPE_NAME_KEY`] metadata.
     fn type_name() -> &'static str;
+    /// Whether `schema_name` names this type: its CDR or its older JSON schema name.
+    fn names_schema(schema_name: &str) -> bool {
+        schema_name == Self::ROS2_NAME || schema_name == Self::SCHEMA_NAME
+    }
 }
 
 macro_rules! recorded {
-    ($($t:ty => $topic:expr, $name:literal;)*) => {$(
+    ($($t:ident => $topic:expr;)*) => {$(
         impl Recorded for $t {
             const TOPIC: &'static str = $topic.name;
-            const SCHEMA_NAME: &'static str = $name;
+            const SCHEMA_NAME: &'static str = concat!("polyknee.", stringify!($t));
+            const ROS2_NAME: &'static str = concat!("polyknee/msg/", stringify!($t));
             fn type_name() -> &'static str {
                 // SAFETY: reading the name has no precondition (`unsafe` is on implementing
                 // it: the name must identify the layout, which msg.rs's `type_name` does)
@@ -66,24 +94,34 @@ macro_rules! recorded {
 }
 
 recorded! {
-    EncoderSample => topics::ENCODER, "polyknee.EncoderSample";
-    ReferenceSample => topics::REFERENCE, "polyknee.ReferenceSample";
-    MotorCommand => topics::MOTOR_COMMAND, "polyknee.MotorCommand";
-    MotorState => topics::MOTOR_STATE, "polyknee.MotorState";
-    PlantState => topics::PLANT_STATE, "polyknee.PlantState";
-    ControllerStatus => topics::CONTROLLER_STATUS, "polyknee.ControllerStatus";
-    Health => topics::HEALTH, "polyknee.Health";
-    RunControl => topics::RUN_CONTROL, "polyknee.RunControl";
+    EncoderSample => topics::ENCODER;
+    ReferenceSample => topics::REFERENCE;
+    MotorCommand => topics::MOTOR_COMMAND;
+    MotorState => topics::MOTOR_STATE;
+    PlantState => topics::PLANT_STATE;
+    ControllerStatus => topics::CONTROLLER_STATUS;
+    Health => topics::HEALTH;
+    RunControl => topics::RUN_CONTROL;
 }
 
-/// JSON Schema of `T` (draft 2020-12, subschemas inlined), as bytes for the schema record.
-pub fn json_schema<T: JsonSchema>() -> Vec<u8> {
-    let schema = schemars::generate::SchemaSettings::draft2020_12()
-        .with(|s| s.inline_subschemas = true)
-        .into_generator()
-        .into_root_schema_for::<T>();
-    // a schemars Schema is a JSON value: serializing it cannot fail
-    serde_json::to_vec(&schema).unwrap_or_default()
+/// The `ros2msg` schema of `T` (name `polyknee/msg/<Type>` and definition text).
+pub fn ros2_schema<T: Serialize + Default>() -> ros2msg::Schema {
+    // every recorded type is a fixed-size struct of numbers: the walk cannot fail (a test
+    // checks each one)
+    ros2msg::definition(&T::default()).unwrap_or_else(|e| ros2msg::Schema {
+        name: String::new(),
+        text: format!("# {e}\n"),
+    })
+}
+
+/// `value` as CDR (little endian, with the encapsulation header), appended to `out`.
+pub fn encode_cdr<T: Serialize>(value: &T, out: &mut Vec<u8>) -> Result<(), cdr::Error> {
+    cdr::serialize_into::<_, _, _, cdr::CdrLe>(out, value, cdr::Infinite)
+}
+
+/// A CDR message (either byte order, with the encapsulation header) back into `T`.
+pub fn decode_cdr<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, cdr::Error> {
+    cdr::deserialize_from::<_, T, _>(bytes, cdr::Infinite)
 }
 
 /// Topic of the timing channel of `service`'s input `topic`: `/timing/<service>/<topic>`.
@@ -92,7 +130,7 @@ pub fn timing_topic(service: &str, topic: &str) -> String {
 }
 
 /// One heartbeat's timing of one subscribed topic of one service (from [`InputHealth`]).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct InputTiming {
     /// Samples taken so far.
     pub samples: u64,
@@ -104,14 +142,9 @@ pub struct InputTiming {
     pub age_last_us: u32,
     /// Largest such age so far, µs.
     pub age_max_us: u32,
-    /// Smallest deadline slack so far (deadline − gap between two samples), µs; left out until
-    /// two samples arrived.
-    #[serde(skip_serializing_if = "no_slack_yet")]
+    /// Smallest deadline slack so far (deadline − gap between two samples), µs;
+    /// `i32::MAX` until two samples arrived (as in the heartbeat).
     pub slack_min_us: i32,
-}
-
-fn no_slack_yet(v: &i32) -> bool {
-    *v == i32::MAX
 }
 
 impl From<&InputHealth> for InputTiming {
@@ -127,14 +160,26 @@ impl From<&InputHealth> for InputTiming {
     }
 }
 
-/// The recorder's receive age of one sample: receive time − `header.stamp_ns` (in real time
-/// it includes the recorder's up to 5 ms between drains).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
-pub struct ReceiveAge {
-    /// The sample's `header.tick`.
-    pub tick: u64,
-    /// Publish stamp → taken by the recorder, µs.
-    pub age_us: f64,
+/// The recorder's receive ages of one topic over one interval of log time: receive time −
+/// `header.stamp_ns` of each sample (in real time it includes the recorder's up to 5 ms
+/// between drains). Written once per interval instead of once per sample.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ReceiveAges {
+    /// `header.tick` of the interval's first sample.
+    pub first_tick: u64,
+    /// `header.tick` of its last sample.
+    pub last_tick: u64,
+    /// Samples in the interval.
+    pub samples: u32,
+    /// Ticks skipped between two consecutive samples of the interval (and since the
+    /// previous interval's last): samples the recorder never received.
+    pub missing_ticks: u32,
+    /// Smallest receive age, µs.
+    pub age_min_us: f64,
+    /// Mean receive age, µs.
+    pub age_mean_us: f64,
+    /// Largest receive age, µs.
+    pub age_max_us: f64,
 }
 
 /// A time as `foxglove.Log` carries it.
@@ -215,29 +260,55 @@ pub fn log_schema() -> Vec<u8> {
 mod tests {
     use super::*;
 
-    fn no_refs(v: &serde_json::Value) -> bool {
-        match v {
-            serde_json::Value::Object(m) => !m.contains_key("$ref") && m.values().all(no_refs),
-            serde_json::Value::Array(a) => a.iter().all(no_refs),
-            _ => true,
-        }
+    fn names<T: Recorded>() {
+        let s = ros2_schema::<T>();
+        assert_eq!(s.name, T::ROS2_NAME, "{}", s.text);
+        assert!(T::names_schema(T::SCHEMA_NAME) && T::names_schema(T::ROS2_NAME));
+        assert!(s.text.starts_with("polyknee/msg/Header header\n"), "{}", s.text);
+        let mut bytes = Vec::new();
+        assert!(encode_cdr(&T::default(), &mut bytes).is_ok());
+        assert_eq!(&bytes[..4], &[0, 1, 0, 0], "CDR little endian encapsulation");
     }
 
     #[test]
-    fn schemas_are_inlined_objects_with_the_header() {
-        let s: serde_json::Value =
-            serde_json::from_slice(&json_schema::<Health>()).unwrap_or_default();
-        assert_eq!(s["type"], "object");
-        assert!(no_refs(&s), "Foxglove cannot follow $ref: {s}");
-        assert_eq!(s["properties"]["header"]["type"], "object");
-        assert_eq!(
-            s["properties"]["header"]["properties"]["stamp_ns"]["type"],
-            "integer"
-        );
-        assert_eq!(s["properties"]["inputs"]["items"]["type"], "object");
+    fn every_recorded_type_has_a_ros2_schema_named_after_it() {
+        names::<EncoderSample>();
+        names::<ReferenceSample>();
+        names::<MotorCommand>();
+        names::<MotorState>();
+        names::<PlantState>();
+        names::<ControllerStatus>();
+        names::<Health>();
+        names::<RunControl>();
+        assert_eq!(ros2_schema::<InputTiming>().name, INPUT_TIMING_SCHEMA_NAME);
+        assert_eq!(ros2_schema::<ReceiveAges>().name, RECEIVE_AGES_SCHEMA_NAME);
+        assert_eq!(EncoderSample::SCHEMA_NAME, "polyknee.EncoderSample");
         let log: serde_json::Value = serde_json::from_slice(&log_schema()).unwrap_or_default();
         assert_eq!(log["properties"]["level"]["oneOf"][4]["title"], "ERROR");
         assert_eq!(log["properties"]["level"]["oneOf"][4]["const"], 4);
+    }
+
+    #[test]
+    fn cdr_is_bit_exact_nan_included_and_laid_out_as_foxglove_reads_it() {
+        let mut s = MotorState {
+            speed_rpm: f64::from_bits(0x7ff8_0000_dead_beef),
+            applied_rpm: 0.1 + 0.2,
+            rejected_commands: u64::MAX,
+            ..Default::default()
+        };
+        s.header.stamp_ns = 12_345_678_901_234;
+        let mut bytes = Vec::new();
+        assert!(encode_cdr(&s, &mut bytes).is_ok());
+        // header (3 × u64) right after the 4-byte encapsulation header, then the fields in
+        // order at their natural alignment
+        assert_eq!(bytes.len(), 4 + 24 + 3 * 8 + 2 * 4 + 2 * 8);
+        assert_eq!(&bytes[20..28], &12_345_678_901_234u64.to_le_bytes());
+        let back: MotorState = decode_cdr(&bytes).unwrap_or_default();
+        assert_eq!(back.speed_rpm.to_bits(), s.speed_rpm.to_bits());
+        assert_eq!(
+            (back.applied_rpm, back.rejected_commands, back.header),
+            (s.applied_rpm, s.rejected_commands, s.header)
+        );
     }
 
     #[test]
@@ -254,8 +325,7 @@ mod tests {
             slack_min_us: i32::MAX,
             ..InputHealth::default()
         });
-        let v = serde_json::to_value(t).unwrap_or_default();
-        assert!(v.get("slack_min_us").is_none());
+        assert_eq!(t.slack_min_us, i32::MAX);
         assert_eq!(
             timing_topic("planner", "polyknee/encoder"),
             "/timing/planner/polyknee/encoder"

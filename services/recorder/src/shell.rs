@@ -1,4 +1,5 @@
-//! Wiring: every topic of the domain → [`McapRecorder`] → `--out PATH.mcap`.
+//! Wiring: every topic of the domain → [`SplitRecorder`] → `--out PATH.mcap` (then
+//! `PATH-0001.mcap` … when the recording splits).
 //!
 //! Records from the moment its ports are open (also while waiting for START), then waits on
 //! all topics at once. Each pass drains motor state → motor command → controller status →
@@ -9,9 +10,10 @@
 //! 5 ms (queues hold 2048 samples, 4 s at 500 Hz): waking for every notification cost twice the
 //! CPU, and the recorder's receive ages (`/timing/recorder/<topic>`) include that wait. Leaves
 //! on STOP or SIGINT/SIGTERM after a final drain, and finishes the file; a chunk left open for
-//! 1 s is flushed, so a kill loses at most ~1 s or one chunk.
+//! `recorder.chunk_s` is flushed, so a kill loses at most `chunk_s` or one chunk
+//! (`recorder.chunk_kib` uncompressed), whichever is less.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use iceoryx2::prelude::ZeroCopySend;
@@ -27,7 +29,7 @@ use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 
 use crate::schema::Recorded;
-use crate::{McapRecorder, ProfileInfo, RecorderError};
+use crate::{ProfileInfo, RecorderError, SplitPolicy, SplitRecorder, WriterOptions};
 
 /// Arguments of `polyknee-recorder`.
 #[derive(Debug, Clone, clap::Parser)]
@@ -49,8 +51,6 @@ pub struct RecorderArgs {
 const ACK_STEP_TICKS: u64 = 128;
 /// Real time: shortest time between two drains, ns (samples queue meanwhile).
 const COALESCE_NS: u64 = 5_000_000;
-/// A chunk left open this long is closed and flushed (slow topics only), ns.
-const MAX_CHUNK_AGE_NS: u64 = 1_000_000_000;
 
 fn model(e: RecorderError) -> ServiceError {
     ServiceError::Model(e.to_string())
@@ -121,7 +121,7 @@ impl Taps {
     }
 
     /// Writes everything queued, in the order of the module documentation.
-    fn drain(&self, rec: &mut McapRecorder, p: &mut Progress) -> Result<(), ServiceError> {
+    fn drain(&self, rec: &mut SplitRecorder, p: &mut Progress) -> Result<(), ServiceError> {
         let mut motor_tick = p.motor_tick;
         let clock = &mut p.motor_clock;
         data(&self.motor_state, rec, |s, now| {
@@ -164,7 +164,7 @@ impl Taps {
 /// Drains one data topic: each sample and its receive age; `seen(sample, receive_ns)` after.
 fn data<T>(
     sub: &Sub<T>,
-    rec: &mut McapRecorder,
+    rec: &mut SplitRecorder,
     mut seen: impl FnMut(&T, u64),
 ) -> Result<(), ServiceError>
 where
@@ -177,11 +177,40 @@ where
             let h = *s.header();
             result = rec
                 .write(&s)
-                .and_then(|_| rec.write_receive_age(T::TOPIC, h.tick, h.stamp_ns, now));
+                .and_then(|_| rec.note_receive_age(T::TOPIC, h.tick, h.stamp_ns, now));
             seen(&s, now);
         }
     })?;
     result.map_err(model)
+}
+
+/// The recording at `out` as the profile's `[recorder]` section says.
+fn create(out: &Path, p: &Profile, info: &ProfileInfo) -> Result<SplitRecorder, ServiceError> {
+    let r = &p.recorder;
+    let options = WriterOptions {
+        chunk_kib: r.chunk_kib,
+        index: r.index,
+    };
+    let policy = SplitPolicy {
+        split_bytes: r.split_mib.saturating_mul(1 << 20),
+        split_ns: r.split_ns(),
+        max_total_bytes: r.max_total_mib.saturating_mul(1 << 20),
+    };
+    SplitRecorder::create(out, &options, info, policy).map_err(model)
+}
+
+/// Logs what the budget removed since the last call.
+fn log_pruned(rec: &mut SplitRecorder, max_total_mib: u64) {
+    let pruned = rec.take_pruned();
+    for p in pruned.removed {
+        tracing::info!(
+            "recorder: removed {} (recorder.max_total_mib = {max_total_mib})",
+            p.display()
+        );
+    }
+    for (p, e) in pruned.failed {
+        tracing::warn!("recorder: cannot remove {}: {e}", p.display());
+    }
 }
 
 /// Runs the recorder until STOP or a signal; the file is finished on every way out but a
@@ -190,8 +219,7 @@ pub fn run(args: &RecorderArgs) -> Result<(), ServiceError> {
     let mut ctx = ServiceContext::open(ServiceId::Recorder, &args.service)?;
     let taps = Taps::open(&ctx)?;
     let info = profile_info(&ctx.profile, ctx.profile.run.lockstep);
-    let mut rec =
-        McapRecorder::create(&args.out, ctx.profile.recorder.chunk_kib, &info).map_err(model)?;
+    let mut rec = create(&args.out, &ctx.profile, &info)?;
     tracing::info!(
         "recorder: recording domain `{}` into {}",
         ctx.domain.prefix,
@@ -216,13 +244,13 @@ pub fn run(args: &RecorderArgs) -> Result<(), ServiceError> {
     taps.drain(&mut rec, &mut p)?;
     ctx.counters.published = rec.total_messages();
     ctx.send_health(p.motor_tick, service_state::STOPPING);
-    let counts = rec.finish().map_err(model)?;
-    let total: u64 = counts.iter().map(|c| c.messages).sum();
+    let (files, last) = (rec.part() + 1, rec.path().to_path_buf());
+    log_pruned(&mut rec, ctx.profile.recorder.max_total_mib);
+    let total = rec.finish().map_err(model)?;
     tracing::info!(
-        "recorder: {} messages on {} channels in {}",
-        total,
-        counts.len(),
-        args.out.display()
+        "recorder: {total} messages in {files} file(s) from {} to {}",
+        args.out.display(),
+        last.display()
     );
     Ok(())
 }
@@ -231,7 +259,7 @@ pub fn run(args: &RecorderArgs) -> Result<(), ServiceError> {
 fn record(
     ctx: &mut ServiceContext,
     taps: &Taps,
-    rec: &mut McapRecorder,
+    rec: &mut SplitRecorder,
     p: &mut Progress,
     lockstep: bool,
 ) -> Result<(), ServiceError> {
@@ -256,6 +284,8 @@ fn record(
         .map_err(|e| ServiceError::Model(format!("recorder: attach to the waitset: {e:?}")))?;
     let mut acked = 0u64;
     let (mut flushes, mut flushed_ns) = (rec.flushes(), now_ns());
+    let max_chunk_age_ns = (ctx.profile.recorder.chunk_s * 1e9) as u64;
+    let max_total_mib = ctx.profile.recorder.max_total_mib;
     loop {
         taps.consume_events();
         ctl.consume_events();
@@ -270,7 +300,8 @@ fn record(
         let now = now_ns();
         if rec.flushes() != flushes {
             (flushes, flushed_ns) = (rec.flushes(), now);
-        } else if rec.open_chunk_bytes() > 0 && now.saturating_sub(flushed_ns) > MAX_CHUNK_AGE_NS {
+            log_pruned(rec, max_total_mib);
+        } else if rec.open_chunk_bytes() > 0 && now.saturating_sub(flushed_ns) > max_chunk_age_ns {
             rec.flush().map_err(model)?;
         }
         if ctx.should_stop() {

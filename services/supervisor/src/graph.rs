@@ -76,7 +76,25 @@ pub fn spawn_with(
     args: &[String],
     env: &[(&str, String)],
 ) -> Result<ServiceProcess, SpawnError> {
-    let exe = service_binary(id)?;
+    let name = format!("polyknee-{}", id.name());
+    spawn_binary(id, &name, profile, domain, log_dir, args, env)
+}
+
+/// [`spawn_with`] running the executable `binary` in service `id`'s slot (its log and pid
+/// file are `id`'s): the planner slot of `[services] planner = "zenoh"` is
+/// `polyknee-bridge --role planner`.
+pub fn spawn_binary(
+    id: ServiceId,
+    binary: &str,
+    profile: &Path,
+    domain: &str,
+    log_dir: &Path,
+    args: &[String],
+    env: &[(&str, String)],
+) -> Result<ServiceProcess, SpawnError> {
+    let exe = find_binary(binary).ok_or_else(|| SpawnError::NotFound {
+        name: binary.to_string(),
+    })?;
     let log = log_dir.join(format!("{}.log", id.name()));
     // appended: a restarted service's log follows its predecessor's
     let file = std::fs::OpenOptions::new()

@@ -15,6 +15,8 @@
 //! - [`replay`]: an MCAP recording back into rows.
 //! - [`regress`]: `polyknee replay`, one service's core fed a recording's inputs, its outputs
 //!   compared tick by tick with the recorded ones.
+//! - [`notify`]: systemd readiness, watchdog and stop notifications of `polyknee run`;
+//!   [`units`]: `polyknee units`, the systemd units of a profile.
 //!
 //! The tools the `polyknee` binary also exposes live in crates of their own under `tools/`, so
 //! this library links no terminal UI and no plotting: `polyknee bench` (crate `polyknee-bench`),
@@ -24,9 +26,11 @@
 
 pub mod batch;
 pub mod graph;
+pub mod notify;
 pub use polyknee_runlog as record;
 pub mod regress;
 pub mod replay;
 pub mod run;
 pub mod rundir;
 pub mod supervise;
+pub mod units;

@@ -6,6 +6,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand};
 use polyknee_common::profile::Profile;
 use polyknee_supervisor::record::{RunFacts, Summary, write_csv};
+use polyknee_supervisor::run::CsvReport;
 
 #[derive(Parser)]
 #[command(
@@ -36,6 +37,13 @@ enum Cmd {
         #[arg(long)]
         domain: Option<String>,
     },
+    /// End the run of a domain as SIGTERM to `polyknee run` does (the motor holds and disables,
+    /// the summary is written); waits until its supervisor has left.
+    Stop {
+        /// Domain (iceoryx2 prefix); default: POLYKNEE_DOMAIN or the default profile's.
+        #[arg(long)]
+        domain: Option<String>,
+    },
     /// Benchmarks that print their figures.
     Bench {
         #[command(subcommand)]
@@ -54,6 +62,9 @@ enum Cmd {
     /// tick by tick, and compare its outputs with the recorded ones (exit 0: nothing differs,
     /// 1: something does, 2: bad input).
     Replay(polyknee_supervisor::regress::ReplayArgs),
+    /// Write the systemd units that run a profile on the board (`polyknee.service` with the
+    /// watchdog, the CAN bring-up, the user): see docs/DEPLOY.md.
+    Units(polyknee_supervisor::units::UnitsArgs),
     /// Remove the shared memory and files a crashed run left in a domain.
     Clean {
         /// Domain (iceoryx2 prefix); default: the default profile's, or POLYKNEE_DOMAIN.
@@ -68,8 +79,11 @@ struct RunArgs {
     #[arg(long)]
     profile: Option<PathBuf>,
     /// Run length, s (overrides run.duration_s).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "forever")]
     duration: Option<f64>,
+    /// Run until SIGTERM, SIGINT or `polyknee stop` (run.duration_s = "forever").
+    #[arg(long)]
+    forever: bool,
     /// Deterministic lockstep instead of real time.
     #[arg(long)]
     lockstep: bool,
@@ -116,6 +130,12 @@ fn load(args: &RunArgs) -> Result<Profile, String> {
     if let Some(d) = args.duration {
         sets.push(format!("run.duration_s={d}"));
     }
+    if args.forever {
+        sets.push(format!(
+            "run.duration_s={:?}",
+            polyknee_common::profile::FOREVER
+        ));
+    }
     if args.lockstep {
         sets.push("run.lockstep=true".into());
     }
@@ -136,11 +156,8 @@ fn load(args: &RunArgs) -> Result<Profile, String> {
     Profile::load(path.as_deref(), &sets).map_err(|e| e.to_string())
 }
 
-fn outputs(
-    args: &RunArgs,
-    rows: &[polyknee_supervisor::record::Row],
-    summary: &Summary,
-) -> Result<(), String> {
+/// Prints the summary table and writes `--summary`.
+fn outputs(args: &RunArgs, summary: &Summary) -> Result<(), String> {
     println!("{}", summary.table());
     if let Some(p) = &args.summary {
         let json = serde_json::to_string_pretty(summary).map_err(|e| e.to_string())?;
@@ -148,11 +165,58 @@ fn outputs(
             .map_err(|e| format!("cannot write `{}`: {e}", p.display()))?;
         println!("summary written to {}", p.display());
     }
-    if let Some(p) = &args.csv {
-        write_csv(p, rows).map_err(|e| format!("cannot write `{}`: {e}", p.display()))?;
-        println!("{} rows written to {}", rows.len(), p.display());
-    }
     Ok(())
+}
+
+/// Reports the `--csv` file a run wrote (an error if a write failed).
+fn csv_written(csv: Option<CsvReport>) -> Result<(), String> {
+    let Some(c) = csv else {
+        return Ok(());
+    };
+    match c.error {
+        Some(e) => Err(format!(
+            "cannot write `{}`: {e} (the first {} rows are in it)",
+            c.path.display(),
+            c.rows
+        )),
+        None => {
+            println!("{} rows written to {}", c.rows, c.path.display());
+            Ok(())
+        }
+    }
+}
+
+/// The run directory of `profile` (recording, plot, summary, event log, profile, the
+/// services' logs), unless the run is not recorded.
+fn run_dir_of(args: &RunArgs, profile: &Profile) -> Result<Option<PathBuf>, String> {
+    if !profile.recorder.enabled || args.no_record {
+        return Ok(None);
+    }
+    let base = args
+        .runs_dir
+        .clone()
+        .or_else(|| std::env::var_os("POLYKNEE_RUNS_DIR").map(PathBuf::from))
+        .unwrap_or_else(|| PathBuf::from(&profile.recorder.dir));
+    let mode = if profile.run.lockstep {
+        "lockstep"
+    } else {
+        "rt"
+    };
+    let (dir, removed) = polyknee_supervisor::rundir::create(
+        &base,
+        &profile.name,
+        mode,
+        profile.recorder.max_total_mib,
+    )
+    .map_err(|e| e.to_string())?;
+    for r in removed {
+        tracing::info!(
+            "removed old run {} (recorder.max_total_mib = {})",
+            r.display(),
+            profile.recorder.max_total_mib
+        );
+    }
+    Ok(Some(dir))
 }
 
 fn cmd_run(args: &RunArgs) -> Result<(), String> {
@@ -164,42 +228,12 @@ fn cmd_run(args: &RunArgs) -> Result<(), String> {
         // SAFETY: single-threaded at this point; no other thread reads the environment.
         unsafe { std::env::set_var(polyknee_common::ipc::DOMAIN_ENV, d) };
     }
-    // the run directory: recording, plot, summary, event log, profile and the services' logs
-    let run_dir = if profile.recorder.enabled && !args.no_record {
-        let base = args
-            .runs_dir
-            .clone()
-            .or_else(|| std::env::var_os("POLYKNEE_RUNS_DIR").map(PathBuf::from))
-            .unwrap_or_else(|| PathBuf::from(&profile.recorder.dir));
-        let mode = if profile.run.lockstep {
-            "lockstep"
-        } else {
-            "rt"
-        };
-        let (dir, removed) = polyknee_supervisor::rundir::create(
-            &base,
-            &profile.name,
-            mode,
-            profile.recorder.max_total_mib,
-        )
-        .map_err(|e| e.to_string())?;
-        for r in removed {
-            tracing::info!(
-                "removed old run {} (recorder.max_total_mib = {})",
-                r.display(),
-                profile.recorder.max_total_mib
-            );
-        }
-        Some(dir)
-    } else {
-        None
-    };
+    let run_dir = run_dir_of(args, &profile)?;
     let work_dir = match (&args.work_dir, &run_dir) {
         (Some(w), _) => w.clone(),
         (None, Some(d)) => d.clone(),
         (None, None) => std::env::temp_dir().join(format!("polyknee-run-{}", std::process::id())),
     };
-    let plot = profile.recorder.plot;
     let opts = polyknee_supervisor::run::RunOptions {
         profile,
         work_dir: work_dir.clone(),
@@ -207,12 +241,14 @@ fn cmd_run(args: &RunArgs) -> Result<(), String> {
         record: run_dir
             .as_ref()
             .map(|d| d.join(polyknee_supervisor::replay::MCAP_NAME)),
+        csv: args.csv.clone(),
+        keep_rows: false,
     };
     let out = polyknee_supervisor::run::run(&opts).map_err(|e| e.to_string())?;
     for e in &out.events {
         tracing::info!("{e}");
     }
-    outputs(args, &out.rows, &out.summary)?;
+    outputs(args, &out.summary)?;
     if let Some(dir) = &run_dir {
         let json = serde_json::to_string_pretty(&out.summary).map_err(|e| e.to_string())?;
         let summary = dir.join("summary.json");
@@ -223,19 +259,51 @@ fn cmd_run(args: &RunArgs) -> Result<(), String> {
             .map_err(|e| format!("cannot write `{}`: {e}", log.display()))?;
         let mcap = dir.join(polyknee_supervisor::replay::MCAP_NAME);
         println!("recording   {}", mcap.display());
-        if plot {
-            let png = dir.join("plot.png");
-            match plot_rows(&opts.profile, &out.rows, &png) {
-                Ok(()) => println!("plot        {}", png.display()),
-                Err(e) => eprintln!("polyknee: no plot: {e}"),
-            }
+        if opts.profile.recorder.plot {
+            end_of_run_plot(&opts, dir);
         }
         println!("run dir     {}", dir.display());
+    } else if opts.profile.recorder.plot && !args.quiet {
+        println!("plot        none (no recording: the plot is drawn from the recording)");
     }
     if args.work_dir.is_none() && run_dir.is_none() {
         let _ = std::fs::remove_dir_all(&work_dir);
     }
-    Ok(())
+    csv_written(out.csv)
+}
+
+/// The end-of-run plot, `plot.png` in the run directory: `polyknee plot` reads the recording
+/// back in a process of its own (the run's memory does not grow with its length; a failed plot
+/// does not fail the run). A run until stopped is not plotted at its end.
+fn end_of_run_plot(opts: &polyknee_supervisor::run::RunOptions, dir: &std::path::Path) {
+    if opts.profile.run.forever() {
+        println!(
+            "plot        none (a run until stopped is not plotted at its end; `polyknee plot {}` draws it)",
+            dir.display()
+        );
+        return;
+    }
+    let png = dir.join("plot.png");
+    let plot = std::env::current_exe().map(std::process::Command::new);
+    let out = plot.and_then(|mut c| {
+        c.arg("plot")
+            .arg(dir)
+            .arg("--out")
+            .arg(&png)
+            .arg("--profile")
+            .arg(opts.work_dir.join(polyknee_supervisor::replay::PROFILE_NAME))
+            .stdin(std::process::Stdio::null())
+            .output()
+    });
+    match out {
+        Ok(o) if o.status.success() => println!("plot        {}", png.display()),
+        Ok(o) => {
+            let err = String::from_utf8_lossy(&o.stderr);
+            let why = err.lines().last().unwrap_or("no message").trim();
+            eprintln!("polyknee: no plot ({}): {why}", o.status);
+        }
+        Err(e) => eprintln!("polyknee: no plot: cannot start `polyknee plot`: {e}"),
+    }
 }
 
 /// Runs `profile` through the multi-process lockstep graph in a private domain (no recording);
@@ -257,28 +325,23 @@ fn lockstep_rows(
         work_dir: work.clone(),
         progress: false,
         record: None,
+        csv: None,
+        // bounded by the sweep's length
+        keep_rows: true,
     };
     let out = polyknee_supervisor::run::run(&opts);
     let _ = std::fs::remove_dir_all(&work);
     out.map(|o| o.rows)
 }
 
-/// The tracking plot of `rows` into `png` (title: profile and controller).
-fn plot_rows(
-    profile: &Profile,
-    rows: &[polyknee_supervisor::record::Row],
-    png: &std::path::Path,
-) -> Result<(), String> {
-    use polyknee_plot::{
-        DEFAULT_HEIGHT_PX, DEFAULT_WIDTH_PX, PlotData, motor_limit_rpm, render_png, titles,
-    };
-    let (title, subtitle) = titles(profile, rows);
-    let data = PlotData::from_rows(title, subtitle, rows, motor_limit_rpm(profile));
-    render_png(&data, png, DEFAULT_WIDTH_PX, DEFAULT_HEIGHT_PX).map_err(|e| e.to_string())
-}
-
 fn cmd_batch(args: &RunArgs) -> Result<(), String> {
     let profile = load(args)?;
+    if profile.run.forever() {
+        return Err(
+            "`polyknee batch` runs a bounded time: give `--duration SECONDS` (or a number for run.duration_s), or use `polyknee run --forever`"
+                .into(),
+        );
+    }
     let t0 = std::time::Instant::now();
     let rows = polyknee_supervisor::batch::run_batch(&profile).map_err(|e| e.to_string())?;
     let facts = RunFacts {
@@ -287,7 +350,19 @@ fn cmd_batch(args: &RunArgs) -> Result<(), String> {
         ..RunFacts::default()
     };
     let summary = Summary::new(&profile, &rows, facts);
-    outputs(args, &rows, &summary)
+    outputs(args, &summary)?;
+    let csv = match &args.csv {
+        Some(p) => {
+            write_csv(p, &rows).map_err(|e| format!("cannot write `{}`: {e}", p.display()))?;
+            Some(CsvReport {
+                path: p.clone(),
+                rows: rows.len(),
+                error: None,
+            })
+        }
+        None => None,
+    };
+    csv_written(csv)
 }
 
 fn domain_name(domain: Option<String>) -> String {
@@ -324,6 +399,55 @@ fn cmd_arm(domain: Option<String>, arm: bool) -> Result<(), String> {
         "domain `{prefix}`: {} requested",
         if arm { "arm" } else { "disarm" }
     );
+    Ok(())
+}
+
+/// The node name of `polyknee run`'s supervisor.
+const SUPERVISOR_NODE: &str = "polyknee-supervisor";
+
+/// `polyknee stop`: a [`polyknee_common::msg::StopRequest`] to the supervisor of the domain,
+/// then waits (up to 30 s) until the supervisor's node has left it.
+fn cmd_stop(domain: Option<String>) -> Result<(), String> {
+    use std::time::{Duration, Instant};
+    let prefix = domain_name(domain);
+    polyknee_common::ipc::init_iceoryx_logging();
+    let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
+    let supervised = |d: &polyknee_common::ipc::Domain| {
+        d.live_nodes().iter().any(|(_, n)| n == SUPERVISOR_NODE)
+    };
+    if !supervised(&d) {
+        let running = polyknee_supervisor::run::alive_nodes(&d)
+            .map_or(String::new(), |a| format!(" (running: {a})"));
+        return Err(format!(
+            "domain `{prefix}` has no `polyknee run`{running}; pass the run's --domain"
+        ));
+    }
+    {
+        let node = d.node("polyknee-stop").map_err(|e| e.to_string())?;
+        let mut p = d
+            .publisher(&node, &polyknee_common::topics::STOP)
+            .map_err(|e| e.to_string())?;
+        // the supervisor's subscriber may connect a moment after our publisher appears
+        for _ in 0..5 {
+            p.publish(polyknee_common::msg::StopRequest {
+                pid: std::process::id(),
+                ..Default::default()
+            })
+            .map_err(|e| e.to_string())?;
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    println!("domain `{prefix}`: stop requested");
+    let t0 = Instant::now();
+    while supervised(&d) {
+        if t0.elapsed() > Duration::from_secs(30) {
+            return Err(format!(
+                "domain `{prefix}`: the supervisor is still running 30 s after the stop request; see its log"
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    println!("domain `{prefix}`: the run has ended");
     Ok(())
 }
 
@@ -379,6 +503,8 @@ fn bench_graph(
         work_dir: work_dir.to_path_buf(),
         progress: false,
         record: None,
+        csv: None,
+        keep_rows: false,
     };
     polyknee_supervisor::run::run(&opts)?;
     Ok(())
@@ -394,6 +520,7 @@ fn main() -> ExitCode {
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
         // its own exit status: 1 when outputs differ, 2 on bad input
         Some(Cmd::Replay(a)) => return polyknee_supervisor::regress::replay_main(&a),
+        Some(Cmd::Units(a)) => polyknee_supervisor::units::units_main(&a).map_err(|e| e.to_string()),
         Some(Cmd::Top(a)) => polyknee_top::run_top(&a).map_err(|e| e.to_string()),
         Some(Cmd::Plot(a)) => cmd_plot(&a),
         Some(Cmd::Sweep(a)) => {
@@ -408,6 +535,7 @@ fn main() -> ExitCode {
         }
         Some(Cmd::Arm { domain }) => cmd_arm(domain, true),
         Some(Cmd::Disarm { domain }) => cmd_arm(domain, false),
+        Some(Cmd::Stop { domain }) => cmd_stop(domain),
         Some(Cmd::Bench { which }) => {
             polyknee_bench::run(&which, &bench_graph).map_err(|e| e.to_string())
         }

@@ -1,5 +1,12 @@
-//! A recording (MCAP from polyknee-recorder) back into one [`Row`] per control period, joined by
-//! tick exactly as the live recorder of `polyknee run` joins them.
+//! A recording (MCAP files from polyknee-recorder, CDR or the JSON of older recordings) back
+//! into one [`Row`] per control period, joined by tick exactly as the live recorder of
+//! `polyknee run` joins them.
+//!
+//! A run directory's recording may be several files (`run.mcap`, `run-0001.mcap` …, and a
+//! restarted recorder's `run.restart1.mcap` …): they are read in recording order
+//! ([`polyknee_recorder::parts_of`]) and their rows concatenated. The files are streamed:
+//! samples are decoded one at a time and joined into rows as they come, so memory holds the
+//! rows, not the messages.
 
 use std::path::{Path, PathBuf};
 
@@ -8,27 +15,35 @@ use polyknee_common::msg::{
 };
 use polyknee_common::profile::Profile;
 use polyknee_common::topics;
+use polyknee_recorder::schema::Recorded;
+use polyknee_recorder::{RawMessage, RecorderError, Recording};
 use serde::de::DeserializeOwned;
 
 use crate::record::Row;
 use crate::run::Recorder;
 
-/// Name of the recording inside a run directory.
+/// Name of the (first file of the) recording inside a run directory.
 pub const MCAP_NAME: &str = "run.mcap";
 /// Name of the resolved profile inside a run directory.
 pub const PROFILE_NAME: &str = "profile.resolved.toml";
 
+/// Ticks the join waits behind the newest encoder tick before it makes their rows: the
+/// recorder writes the samples of one tick within one drain of its topics, a few ticks apart.
+const JOIN_MARGIN_TICKS: u64 = 1024;
+
 /// A recording turned back into rows.
 #[derive(Debug, Clone)]
 pub struct Replay {
-    /// The MCAP file read.
+    /// The (first) MCAP file read.
     pub mcap: PathBuf,
+    /// Every file read, in order.
+    pub files: Vec<PathBuf>,
     /// One row per control period.
     pub rows: Vec<Row>,
     /// The run's profile (from the run directory; the default profile with the recorded
     /// profile name and rate when the MCAP file stands alone).
     pub profile: Profile,
-    /// The file was cut off (the recorder was killed): rows up to the last complete chunk.
+    /// A file was cut off (the recorder was killed): its rows up to its last complete chunk.
     pub truncated: bool,
     /// Samples that did not decode (a recording of another message version), skipped.
     pub undecodable: usize,
@@ -53,7 +68,7 @@ pub enum LoadError {
     NotARecording(#[from] NotARecording),
     /// The MCAP file cannot be read.
     #[error("cannot read recording: {0}")]
-    Read(#[from] polyknee_recorder::RecorderError),
+    Read(#[from] RecorderError),
     /// The run directory's resolved profile is invalid.
     #[error(transparent)]
     Profile(#[from] polyknee_common::profile::ProfileError),
@@ -65,23 +80,60 @@ pub enum LoadError {
     },
 }
 
-/// The MCAP file and profile of `input`: a run directory (with `run.mcap`) or an MCAP file.
-pub fn locate(input: &Path) -> Result<(PathBuf, Option<PathBuf>), NotARecording> {
-    let (mcap, dir) = if input.is_dir() {
-        (input.join(MCAP_NAME), input.to_path_buf())
+/// The files of the recording `input` (a run directory: its `run.mcap` and split files in
+/// order; an MCAP file: that file) and the run's resolved profile, if there is one beside.
+pub fn recording_files(input: &Path) -> Result<(Vec<PathBuf>, Option<PathBuf>), NotARecording> {
+    let (files, dir) = if input.is_dir() {
+        let first = input.join(MCAP_NAME);
+        let files = polyknee_recorder::parts_of(&first);
+        if files.is_empty() {
+            return Err(NotARecording { mcap: first });
+        }
+        (files, input.to_path_buf())
     } else {
+        if !input.is_file() {
+            return Err(NotARecording {
+                mcap: input.to_path_buf(),
+            });
+        }
         let dir = input.parent().map_or_else(PathBuf::new, Path::to_path_buf);
-        (input.to_path_buf(), dir)
+        (vec![input.to_path_buf()], dir)
     };
-    if !mcap.is_file() {
-        return Err(NotARecording { mcap });
-    }
     let profile = dir.join(PROFILE_NAME);
-    Ok((mcap, profile.is_file().then_some(profile)))
+    Ok((files, profile.is_file().then_some(profile)))
 }
 
-fn decode<T: DeserializeOwned>(v: &serde_json::Value, bad: &mut usize) -> Option<T> {
-    match serde_json::from_value(v.clone()) {
+/// The first MCAP file and the profile of `input`: a run directory or an MCAP file.
+pub fn locate(input: &Path) -> Result<(PathBuf, Option<PathBuf>), NotARecording> {
+    let (files, profile) = recording_files(input)?;
+    // recording_files never gives an empty list
+    let first = files.into_iter().next().unwrap_or_default();
+    Ok((first, profile))
+}
+
+/// Every file of the recording `input` in memory, as one ([`polyknee_recorder::read_recordings`]),
+/// with the first file's path and the profile beside it.
+pub fn read_all(input: &Path) -> Result<(Recording, PathBuf, Option<PathBuf>), LoadError> {
+    let (files, profile) = recording_files(input)?;
+    let rec = polyknee_recorder::read_recordings(&files)?;
+    let first = files.into_iter().next().unwrap_or_default();
+    Ok((rec, first, profile))
+}
+
+/// The join of the samples read so far.
+struct Join {
+    join: Option<Recorder>,
+    profile: Profile,
+    from_metadata: bool,
+    last_tick: u64,
+    /// Rows are made up to this tick.
+    joined_to: u64,
+    bad: usize,
+    saw_encoder: bool,
+}
+
+fn take<T: Recorded + DeserializeOwned>(m: &RawMessage<'_>, bad: &mut usize) -> Option<T> {
+    match polyknee_recorder::decode::<T>(m) {
         Ok(t) => Some(t),
         Err(_) => {
             *bad += 1;
@@ -90,66 +142,108 @@ fn decode<T: DeserializeOwned>(v: &serde_json::Value, bad: &mut usize) -> Option
     }
 }
 
-/// Reads the recording at `input` (run directory or MCAP file) into rows.
-pub fn load(input: &Path) -> Result<Replay, LoadError> {
-    let (mcap, profile_path) = locate(input)?;
-    let rec = polyknee_recorder::reader::read_recording(&mcap)?;
-    let mut profile = match &profile_path {
-        Some(p) => Profile::load(Some(p), &[])?,
-        None => Profile::default(),
-    };
-    if profile_path.is_none() {
-        if let Some(name) = rec.metadata.get("profile") {
-            profile.name = name.clone();
+impl Join {
+    /// Takes one message; makes the rows of the ticks well behind the newest.
+    fn message(&mut self, m: &RawMessage<'_>) {
+        let topic = m.channel.topic.as_str();
+        if topic == topics::ENCODER.name {
+            self.saw_encoder = true;
         }
-        if let Some(rate) = rec.metadata.get("rate_hz").and_then(|r| r.parse().ok()) {
-            profile.run.rate_hz = rate;
-        }
-    }
-    if rec.channel(topics::ENCODER.name).is_none() {
-        return Err(LoadError::NoEncoder { mcap });
-    }
-    let mut join = Recorder::new(profile.run.period_s());
-    let mut bad = 0usize;
-    let mut last_tick = 0u64;
-    for m in &rec.messages {
-        let d = &m.data;
-        match m.topic.as_str() {
-            t if t == topics::ENCODER.name => {
-                if let Some(s) = decode::<EncoderSample>(d, &mut bad) {
-                    last_tick = last_tick.max(s.header.tick);
-                    join.enc.insert(s.header.tick, s);
+        let join = self.join.get_or_insert_with(|| {
+            if self.from_metadata {
+                if let Some(name) = m.metadata.get("profile") {
+                    self.profile.name = name.clone();
+                }
+                if let Some(rate) = m.metadata.get("rate_hz").and_then(|r| r.parse().ok()) {
+                    self.profile.run.rate_hz = rate;
                 }
             }
-            t if t == topics::REFERENCE.name => {
-                if let Some(s) = decode::<ReferenceSample>(d, &mut bad) {
+            Recorder::new(self.profile.run.period_s())
+        });
+        let bad = &mut self.bad;
+        match topic {
+            t if t == EncoderSample::TOPIC => {
+                if let Some(s) = take::<EncoderSample>(m, bad) {
+                    let tick = s.header.tick;
+                    join.enc.insert(tick, s);
+                    if tick >= self.joined_to + 2 * JOIN_MARGIN_TICKS {
+                        self.joined_to = tick - JOIN_MARGIN_TICKS;
+                        join.finalize(self.joined_to);
+                    }
+                    self.last_tick = self.last_tick.max(tick);
+                }
+            }
+            t if t == ReferenceSample::TOPIC => {
+                if let Some(s) = take::<ReferenceSample>(m, bad) {
                     join.reference.insert(s.header.tick, s);
                 }
             }
-            t if t == topics::CONTROLLER_STATUS.name => {
-                if let Some(s) = decode::<ControllerStatus>(d, &mut bad) {
+            t if t == ControllerStatus::TOPIC => {
+                if let Some(s) = take::<ControllerStatus>(m, bad) {
                     join.status.insert(s.header.tick, s);
                 }
             }
-            t if t == topics::MOTOR_STATE.name => {
-                if let Some(s) = decode::<MotorState>(d, &mut bad) {
+            t if t == MotorState::TOPIC => {
+                if let Some(s) = take::<MotorState>(m, bad) {
                     join.motor.insert(s.header.tick, s);
                 }
             }
-            t if t == topics::PLANT_STATE.name => {
-                if let Some(s) = decode::<PlantState>(d, &mut bad) {
+            t if t == PlantState::TOPIC => {
+                if let Some(s) = take::<PlantState>(m, bad) {
                     join.plant.insert(s.header.tick, s);
                 }
             }
             _ => {}
         }
     }
-    join.finalize(last_tick);
+}
+
+/// Reads the recording at `input` (run directory or MCAP file) into rows.
+pub fn load(input: &Path) -> Result<Replay, LoadError> {
+    let (files, profile_path) = recording_files(input)?;
+    let profile = match &profile_path {
+        Some(p) => Profile::load(Some(p), &[])?,
+        None => Profile::default(),
+    };
+    let mut j = Join {
+        join: None,
+        profile,
+        from_metadata: profile_path.is_none(),
+        last_tick: 0,
+        joined_to: 0,
+        bad: 0,
+        saw_encoder: false,
+    };
+    let mut truncated = false;
+    let mut has_encoder_channel = false;
+    for f in &files {
+        let outline = polyknee_recorder::visit_recording(f, |m| {
+            j.message(&m);
+            Ok(())
+        })?;
+        truncated |= outline.truncated;
+        has_encoder_channel |= outline
+            .channels
+            .iter()
+            .any(|c| c.topic == topics::ENCODER.name);
+    }
+    let mcap = files.first().cloned().unwrap_or_default();
+    if !has_encoder_channel && !j.saw_encoder {
+        return Err(LoadError::NoEncoder { mcap });
+    }
+    let rows = match j.join.as_mut() {
+        Some(join) => {
+            join.finalize(j.last_tick);
+            std::mem::take(&mut join.rows)
+        }
+        None => Vec::new(),
+    };
     Ok(Replay {
         mcap,
-        rows: std::mem::take(&mut join.rows),
-        profile,
-        truncated: rec.truncated,
-        undecodable: bad,
+        files,
+        rows,
+        profile: j.profile,
+        truncated,
+        undecodable: j.bad,
     })
 }

@@ -2,10 +2,13 @@
 //!
 //! The decisions (ordered start, arming, restarts, lockstep flow control, the stop sequence)
 //! are [`crate::supervise::SupervisorCore`]'s; [`shell`] spawns the processes, reads the clock
-//! and moves the samples.
+//! and moves the samples. The joined rows go to the streaming summary and the `--csv` file as
+//! they come ([`sink`]); they are kept in memory only when [`RunOptions::keep_rows`] asks, so a
+//! run until stopped (`run.duration_s = "forever"`) runs in constant memory.
 
 mod join;
 mod shell;
+mod sink;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -28,17 +31,35 @@ pub struct RunOptions {
     pub profile: Profile,
     /// Where the services' logs and the resolved profile go.
     pub work_dir: PathBuf,
-    /// Print progress to stderr.
+    /// Print a progress line to stderr (only drawn when stderr is a terminal).
     pub progress: bool,
     /// Record the run with polyknee-recorder into this MCAP file (`None`: no recorder).
     pub record: Option<PathBuf>,
+    /// Write the rows to this CSV file as they are joined (`--csv`).
+    pub csv: Option<PathBuf>,
+    /// Keep every row in [`RunOutcome::rows`] (tests, the sweep's cross-check); memory then
+    /// grows with the run's length. `polyknee run` does not.
+    pub keep_rows: bool,
+}
+
+/// What became of the `--csv` file of a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CsvReport {
+    /// The file.
+    pub path: PathBuf,
+    /// Rows written.
+    pub rows: usize,
+    /// The first write error (no rows were written after it).
+    pub error: Option<String>,
 }
 
 /// What a finished run produced.
 #[derive(Debug, Clone)]
 pub struct RunOutcome {
-    /// One row per control period.
+    /// One row per control period, if [`RunOptions::keep_rows`] (else empty).
     pub rows: Vec<Row>,
+    /// The `--csv` file, if one was asked for.
+    pub csv: Option<CsvReport>,
     /// The summary.
     pub summary: Summary,
     /// Supervisor event log (start, ready, stop, forced stops).
@@ -70,6 +91,14 @@ pub enum RunError {
         /// Why.
         source: std::io::Error,
     },
+    /// The `--csv` file cannot be created.
+    #[error("cannot write `{}`: {source}", path.display())]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
     /// The resolved profile cannot be written.
     #[error("cannot write `{}`: {source}", path.display())]
     WriteProfile {
@@ -92,8 +121,9 @@ pub enum RunError {
     },
 }
 
-/// Runs the graph of `opts.profile`; returns rows and summary. Nothing is left running and the
-/// domain's shared memory is removed, also on error and on Ctrl-C.
+/// Runs the graph of `opts.profile`; returns the summary (and the rows, if kept). Nothing is
+/// left running and the domain's shared memory is removed, also on error, on Ctrl-C, SIGTERM
+/// and `polyknee stop`.
 pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let profile = &opts.profile;
     polyknee_common::signals::install();
@@ -148,8 +178,9 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
             domain.prefix
         ));
     }
-    outcome.map(|(rows, summary)| RunOutcome {
+    outcome.map(|(rows, summary, csv)| RunOutcome {
         rows,
+        csv,
         summary,
         events,
     })
@@ -168,8 +199,10 @@ pub fn alive_nodes(domain: &Domain) -> Option<String> {
 fn graph_of(opts: &RunOptions) -> Vec<ServiceId> {
     ServiceId::ALL
         .into_iter()
+        .chain(ServiceId::OPTIONAL)
         .filter(|s| *s != ServiceId::PlantSim || opts.profile.services.plant_sim)
         .filter(|s| *s != ServiceId::Recorder || opts.record.is_some())
+        .filter(|s| *s != ServiceId::Bridge || opts.profile.bridge.enabled())
         .collect()
 }
 
@@ -192,6 +225,14 @@ fn spawn(
         };
         args = vec!["--out".to_string(), out.display().to_string()];
     }
+    if id == ServiceId::Planner
+        && opts.profile.services.planner == polyknee_common::profile::PlannerBackend::Zenoh
+    {
+        // a planner on another host: the bridge binary's planner role (Zenoh stays there)
+        args = vec!["--role".into(), "planner".into()];
+        let (bin, dir) = ("polyknee-bridge", &opts.work_dir);
+        return graph::spawn_binary(id, bin, resolved, &domain.prefix, dir, &args, env);
+    }
     graph::spawn_with(id, resolved, &domain.prefix, &opts.work_dir, &args, env)
 }
 
@@ -202,13 +243,21 @@ fn run_inner(
     resolved: &std::path::Path,
     procs: &mut Vec<ServiceProcess>,
     events: &mut Vec<String>,
-) -> Result<(Vec<Row>, Summary), RunError> {
+) -> Result<(Vec<Row>, Summary, Option<CsvReport>), RunError> {
     let mut shell = shell::Shell::open(opts, domain, resolved)?;
     let cfg = Config::new(&opts.profile, graph_of(opts), &domain.prefix);
     let mut core = SupervisorCore::new(cfg);
+    // systemd (Type=notify): READY=1, WATCHDOG=1 while healthy, STOPPING=1 (crate::notify)
+    let mut notify = crate::notify::Notifier::from_env();
     core.start(now_ns());
-    while !shell.act(&mut core, procs, events)? {
-        shell.pass(&mut core, procs)?;
-    }
+    let supervised = (|| {
+        while !shell.act(&mut core, procs, events)? {
+            notify.update(&core, now_ns());
+            shell.pass(&mut core, procs)?;
+        }
+        Ok::<(), RunError>(())
+    })();
+    notify.stopping();
+    supervised?;
     Ok(shell.summary(&mut core, events))
 }

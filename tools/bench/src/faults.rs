@@ -332,7 +332,9 @@ fn output_stamps(
         ServiceId::Controller => newest(dom.subscriber(node, &topics::MOTOR_COMMAND, n).ok()?),
         ServiceId::Motor => newest(dom.subscriber(node, &topics::MOTOR_STATE, n).ok()?),
         ServiceId::PlantSim => newest(dom.subscriber(node, &topics::PLANT_STATE, n).ok()?),
-        ServiceId::Recorder => newest(dom.subscriber(node, &topics::HEALTH, 256).ok()?),
+        ServiceId::Recorder | ServiceId::Bridge => {
+            newest(dom.subscriber(node, &topics::HEALTH, 256).ok()?)
+        }
     })
 }
 
@@ -350,7 +352,7 @@ fn output_deadline(
         ServiceId::Controller => topics::MOTOR_COMMAND.deadline(period),
         ServiceId::Motor => Duration::from_millis(u64::from(p.drive.consumer_heartbeat_ms)),
         ServiceId::PlantSim => topics::PLANT_STATE.deadline(period),
-        ServiceId::Recorder => topics::HEALTH.deadline(period),
+        ServiceId::Recorder | ServiceId::Bridge => topics::HEALTH.deadline(period),
     }
 }
 

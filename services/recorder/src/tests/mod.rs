@@ -1,6 +1,7 @@
 //! Unit tests of the writer and the reader on synthetic recordings (no processes, no IPC).
 
 mod roundtrip;
+mod split;
 mod synthetic;
 mod truncation;
 
@@ -24,4 +25,11 @@ impl Drop for TempFile {
     fn drop(&mut self) {
         let _ = std::fs::remove_file(&self.0);
     }
+}
+
+/// The file name of part `k` of `run.mcap`.
+pub(crate) fn split_name(k: u32) -> String {
+    crate::split::part_path(std::path::Path::new("run.mcap"), k)
+        .to_string_lossy()
+        .into_owned()
 }

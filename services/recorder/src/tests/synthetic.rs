@@ -8,7 +8,7 @@ use polyknee_common::timing::{InputHealth, topic_index};
 use polyknee_common::topics;
 
 use crate::schema::Recorded;
-use crate::{McapRecorder, ProfileInfo};
+use crate::{ProfileInfo, RecorderError, SplitPolicy, SplitRecorder, WriterOptions};
 
 /// Ticks written; data channels get one sample per tick.
 pub(crate) const TICKS: u64 = 2000;
@@ -67,31 +67,89 @@ pub(crate) fn planner_health(t: u64) -> Health {
     }
 }
 
-fn sample<T: Recorded>(rec: &mut McapRecorder, s: &T) {
+fn sample<T: Recorded>(rec: &mut SplitRecorder, s: &T) {
     let h = *s.header();
     let ok = rec
         .write(s)
-        .and_then(|_| rec.write_receive_age(T::TOPIC, h.tick, h.stamp_ns, h.stamp_ns + 25_000));
+        .and_then(|_| rec.note_receive_age(T::TOPIC, h.tick, h.stamp_ns, h.stamp_ns + 25_000));
     assert!(ok.is_ok(), "write {}: {ok:?}", T::TOPIC);
 }
 
-/// Writes the synthetic run to `path` with chunks of `chunk_kib`; returns the messages written
-/// per topic, as the writer counted them.
-pub(crate) fn write(path: &Path, chunk_kib: u64) -> BTreeMap<String, u64> {
-    let info = ProfileInfo {
+/// The metadata of the synthetic run.
+pub(crate) fn info() -> ProfileInfo {
+    ProfileInfo {
         profile: "sim".into(),
         mode: "lockstep".into(),
         rate_hz: 500,
         monotonic_to_unix_ns: OFFSET_NS,
+    }
+}
+
+/// No split, a budget that holds everything.
+pub(crate) const ONE_FILE: SplitPolicy = SplitPolicy {
+    split_bytes: 0,
+    split_ns: 0,
+    max_total_bytes: u64::MAX,
+};
+
+/// The plant state of tick `t` (a NaN pressure with a payload, an awkward sum).
+pub(crate) fn plant(t: u64) -> PlantState {
+    PlantState {
+        header: header(t, 5),
+        p1_bar: f64::from_bits(0x7ff8_0000_0000_0000 | t),
+        rod_mm: 0.1 * t as f64 + 0.2,
+        ..Default::default()
+    }
+}
+
+/// Writes the synthetic run to `path` with chunks of `chunk_kib` (indexed), in one file;
+/// returns the messages written per topic, as the writer counted them.
+pub(crate) fn write(path: &Path, chunk_kib: u64) -> BTreeMap<String, u64> {
+    let options = WriterOptions {
+        chunk_kib,
+        index: true,
     };
-    let mut rec = match McapRecorder::create(path, chunk_kib, &info) {
+    match write_split(path, &options, ONE_FILE) {
+        Ok((counts, _)) => counts,
+        Err(e) => panic!("write {}: {e}", path.display()),
+    }
+}
+
+/// Writes the synthetic run starting at `first` with `options` and `policy`; returns the
+/// messages written per topic and the number of files.
+pub(crate) fn write_split(
+    first: &Path,
+    options: &WriterOptions,
+    policy: SplitPolicy,
+) -> Result<(BTreeMap<String, u64>, u32), RecorderError> {
+    let mut rec = SplitRecorder::create(first, options, &info(), policy)?;
+    write_ticks(&mut rec);
+    let files = rec.part() + 1;
+    let total = rec.finish()?;
+    let out = read_counts(first);
+    if crate::parts_of(first).len() as u32 == files {
+        assert_eq!(out.values().sum::<u64>(), total, "as the writer counted");
+    }
+    Ok((out, files))
+}
+
+/// Messages per topic over every file of the recording starting at `first`.
+pub(crate) fn read_counts(first: &Path) -> BTreeMap<String, u64> {
+    let rec = match crate::read_recordings(&crate::parts_of(first)) {
         Ok(r) => r,
-        Err(e) => panic!("create: {e}"),
+        Err(e) => panic!("{e}"),
     };
+    rec.channels
+        .iter()
+        .map(|c| (c.topic.clone(), c.message_count))
+        .collect()
+}
+
+fn write_ticks(rec: &mut SplitRecorder) {
     for t in 0..TICKS {
-        sample(&mut rec, &encoder(t));
+        sample(rec, &encoder(t));
         sample(
-            &mut rec,
+            rec,
             &ReferenceSample {
                 header: header(t, 1),
                 t_s: t as f64 * 0.002,
@@ -100,7 +158,7 @@ pub(crate) fn write(path: &Path, chunk_kib: u64) -> BTreeMap<String, u64> {
             },
         );
         sample(
-            &mut rec,
+            rec,
             &ControllerStatus {
                 header: header(t, 2),
                 s: -(t as f64),
@@ -108,28 +166,21 @@ pub(crate) fn write(path: &Path, chunk_kib: u64) -> BTreeMap<String, u64> {
             },
         );
         sample(
-            &mut rec,
+            rec,
             &MotorCommand {
                 header: header(t, 3),
                 ..MotorCommand::run(t, t as f64)
             },
         );
         sample(
-            &mut rec,
+            rec,
             &MotorState {
                 header: header(t, 4),
                 speed_rpm: t as f64,
                 ..Default::default()
             },
         );
-        sample(
-            &mut rec,
-            &PlantState {
-                header: header(t, 5),
-                p1_bar: f64::NAN,
-                ..Default::default()
-            },
-        );
+        sample(rec, &plant(t));
         if t % HEALTH_EVERY == 0 {
             let controller = Health {
                 header: header(t, 8),
@@ -152,9 +203,5 @@ pub(crate) fn write(path: &Path, chunk_kib: u64) -> BTreeMap<String, u64> {
             e.header = header(t, 6);
             assert!(rec.write_event(&e).is_ok());
         }
-    }
-    match rec.finish() {
-        Ok(counts) => counts.into_iter().map(|c| (c.topic, c.messages)).collect(),
-        Err(e) => panic!("finish: {e}"),
     }
 }

@@ -34,9 +34,10 @@ impl RecordedRun {
     /// Reads the run directory (or `.mcap` file) `input`: its recording, and its resolved
     /// profile (`profile.resolved.toml` beside it) with `sets` (`key=value`) applied on top.
     pub fn load(input: &Path, sets: &[String]) -> Result<Self, ReplayError> {
-        let (mcap, profile_path) =
-            crate::replay::locate(input).map_err(ReplayError::NotARecording)?;
-        let recording = polyknee_recorder::read_recording(&mcap)?;
+        let (files, profile_path) =
+            crate::replay::recording_files(input).map_err(ReplayError::NotARecording)?;
+        let recording = polyknee_recorder::read_recordings(&files)?;
+        let mcap = files.into_iter().next().unwrap_or_default();
         let Some(profile_path) = profile_path else {
             return Err(ReplayError::NoProfile {
                 dir: mcap.parent().map(Path::to_path_buf).unwrap_or_default(),
@@ -70,7 +71,7 @@ impl RecordedRun {
         };
         let recorded = match ch.type_name() {
             Some(v) if v != T::type_name() => v.to_string(),
-            _ if ch.schema_name != T::SCHEMA_NAME => ch.schema_name.clone(),
+            _ if !T::names_schema(&ch.schema_name) => ch.schema_name.clone(),
             _ => return Ok(()),
         };
         Err(ReplayError::OldVersion {

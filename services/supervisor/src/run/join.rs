@@ -1,5 +1,7 @@
 //! The supervisor's live recorder: joins the samples of each tick into a [`Row`] (also used to
-//! turn an MCAP recording back into rows).
+//! turn an MCAP recording back into rows). It keeps the last 64 ticks of samples; the live run
+//! takes the joined rows out after each [`Recorder::finalize`] (`rows` stays short), replay
+//! leaves them in.
 
 use std::collections::BTreeMap;
 
@@ -17,8 +19,11 @@ pub(crate) struct Recorder {
     pub(crate) status: BTreeMap<u64, ControllerStatus>,
     pub(crate) motor: BTreeMap<u64, MotorState>,
     pub(crate) plant: BTreeMap<u64, PlantState>,
+    /// Rows joined since they were last taken out.
     pub(crate) rows: Vec<Row>,
     pub(crate) next_tick: u64,
+    /// Time of the last row joined, s (0 before the first).
+    last_t_s: f64,
     pub(crate) period_s: f64,
 }
 
@@ -37,6 +42,7 @@ impl Recorder {
             plant: BTreeMap::new(),
             rows: Vec::new(),
             next_tick: 0,
+            last_t_s: 0.0,
             period_s,
         }
     }
@@ -53,14 +59,10 @@ impl Recorder {
             ) {
                 let m = latest_le(&self.motor, k);
                 let p = latest_le(&self.plant, k);
-                self.rows.push(Row::from_samples(
-                    k as f64 * self.period_s,
-                    e,
-                    r,
-                    s,
-                    m.as_ref(),
-                    p.as_ref(),
-                ));
+                let t_s = k as f64 * self.period_s;
+                self.rows
+                    .push(Row::from_samples(t_s, e, r, s, m.as_ref(), p.as_ref()));
+                self.last_t_s = t_s;
             }
             self.next_tick += 1;
         }
@@ -76,7 +78,7 @@ impl Recorder {
 impl Recorder {
     /// Time of the last row, s (0 before the first).
     pub(crate) fn last_t_s(&self) -> f64 {
-        self.rows.last().map_or(0.0, |r| r.t_s)
+        self.last_t_s
     }
 
     /// The newest motor state (by stamp).

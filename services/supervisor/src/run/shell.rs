@@ -2,7 +2,7 @@
 //! It moves samples, reads the clock and does what the core says; every decision is
 //! [`SupervisorCore`]'s.
 
-use std::io::Write;
+use std::io::{IsTerminal, Write};
 use std::path::Path;
 use std::time::Duration;
 
@@ -11,12 +11,13 @@ use polyknee_common::clock::now_ns;
 use polyknee_common::ipc::{Domain, IpcError, Pub, Sub};
 use polyknee_common::msg::{
     ArmRequest, ControllerStatus, EncoderSample, EventLog, Health, MotorState, PlantState,
-    ReferenceSample, RunControl, ServiceId, event_level,
+    ReferenceSample, RunControl, ServiceId, StopRequest, event_level,
 };
 use polyknee_common::topics;
 
 use super::join::Recorder;
-use super::{RunError, RunOptions, spawn};
+use super::sink::RowSink;
+use super::{CsvReport, RunError, RunOptions, spawn};
 use crate::graph::ServiceProcess;
 use crate::record::{Row, Summary};
 use crate::supervise::{Action, Event, Failure, Phase, SupervisorCore};
@@ -78,12 +79,18 @@ pub(super) struct Shell<'a> {
     resolved: &'a Path,
     taps: Taps,
     arm: Sub<ArmRequest>,
+    stop: Sub<StopRequest>,
     run_ctl: Pub<RunControl>,
     event_pub: Pub<EventLog>,
     events_sent: usize,
     rec: Recorder,
+    /// Where the joined rows go (summary figures, CSV, kept rows).
+    sink: RowSink,
     /// Services whose current process's exit the core was told of.
     reported: Vec<ServiceId>,
+    /// The progress line is drawn: asked for, and stderr is a terminal (a journal or a file
+    /// gets no `\r` updates).
+    progress: bool,
     last_progress_ns: u64,
     // dropped last: the ports above belong to it
     _node: Node<iox::Service>,
@@ -103,11 +110,14 @@ impl<'a> Shell<'a> {
             resolved,
             taps: Taps::open(domain, &node)?,
             arm: domain.subscriber(&node, &topics::ARM, 16)?,
+            stop: domain.subscriber(&node, &topics::STOP, 16)?,
             run_ctl: domain.publisher(&node, &topics::RUN_CONTROL)?,
             event_pub: domain.publisher(&node, &topics::EVENTS)?,
             events_sent: 0,
             rec: Recorder::new(opts.profile.run.period_s()),
+            sink: RowSink::open(opts)?,
             reported: Vec::new(),
+            progress: opts.progress && std::io::stderr().is_terminal(),
             last_progress_ns: 0,
             _node: node,
         })
@@ -241,6 +251,8 @@ impl<'a> Shell<'a> {
         }
         self.arm
             .drain(|r| core.handle_event(now, Event::ArmRequest(r.arm == 1)))?;
+        self.stop
+            .drain(|r| core.handle_event(now, Event::StopCommand { pid: r.pid }))?;
         if core.phase() == Phase::Running {
             self.join_rows();
             let (next_tick, t_s) = (self.rec.next_tick, self.rec.last_t_s());
@@ -282,6 +294,14 @@ impl<'a> Shell<'a> {
         } else if let Some((&k, _)) = rec.enc.iter().next_back() {
             rec.finalize(k.saturating_sub(5));
         }
+        self.take_rows();
+    }
+
+    /// Moves the rows joined so far into the sink.
+    fn take_rows(&mut self) {
+        for row in self.rec.rows.drain(..) {
+            self.sink.push(row);
+        }
     }
 
     fn print_progress(&mut self, core: &SupervisorCore) {
@@ -289,28 +309,34 @@ impl<'a> Shell<'a> {
             return;
         };
         let now = now_ns();
-        if !self.opts.progress || now.saturating_sub(self.last_progress_ns) <= 250_000_000 {
+        if !self.progress || now.saturating_sub(self.last_progress_ns) <= 250_000_000 {
             return;
         }
         self.last_progress_ns = now;
         let t = self.rec.last_t_s();
-        let err = self.rec.rows.last().map_or(0.0, |r| r.error_deg);
+        let err = self.sink.last().map_or(0.0, |r| r.error_deg);
+        let run = &self.opts.profile.run;
+        let of = if run.forever() {
+            "until stopped".to_string()
+        } else {
+            format!("{:.1} s", run.duration_s)
+        };
         eprint!(
-            "\r  t = {t:7.2} s / {:.1} s   knee error {err:+.3} deg   wall {:.1} s   ",
-            self.opts.profile.run.duration_s,
+            "\r  t = {t:7.2} s / {of}   knee error {err:+.3} deg   wall {:.1} s   ",
             now.saturating_sub(started) as f64 * 1e-9
         );
         let _ = std::io::stderr().flush();
     }
 
-    /// After the stop sequence: the last samples and heartbeats, the rows and the summary.
+    /// After the stop sequence: the last samples and heartbeats, the summary, the kept rows and
+    /// the CSV file's report.
     pub(super) fn summary(
         mut self,
         core: &mut SupervisorCore,
         events: &mut Vec<String>,
-    ) -> (Vec<Row>, Summary) {
+    ) -> (Vec<Row>, Summary, Option<CsvReport>) {
         let profile = &self.opts.profile;
-        if self.opts.progress {
+        if self.progress && self.last_progress_ns > 0 {
             eprintln!();
         }
         let mut health = Vec::new();
@@ -323,17 +349,18 @@ impl<'a> Shell<'a> {
             let last = self.rec.enc.keys().next_back().copied().unwrap_or(0);
             self.rec.finalize(last);
         }
+        // real time: the sink drops the rows after the run's end (joined while stopping)
+        self.take_rows();
         let done = core.finished(self.rec.last_motor().as_ref());
         events.extend(done.log);
-        let mut rows = std::mem::take(&mut self.rec.rows);
-        if !profile.run.lockstep {
-            let limit = profile.run.duration_s + 1e-9;
-            rows.retain(|r| r.t_s <= limit);
-        }
-        let summary = Summary::new(profile, &rows, done.facts);
         if core.interrupted() {
-            events.push(format!("recorded {} rows before the interrupt", rows.len()));
+            events.push(format!(
+                "recorded {} rows before the interrupt",
+                self.sink.samples()
+            ));
         }
-        (rows, summary)
+        let (stats, rows, csv) = self.sink.finish();
+        let summary = Summary::from_stats(profile, &stats, done.facts);
+        (rows, summary, csv)
     }
 }

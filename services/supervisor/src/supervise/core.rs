@@ -9,6 +9,7 @@ use polyknee_common::msg::{Header, Health, MotorState, RunControl, ServiceId, ru
 use super::arming::ArmState;
 use super::counters::Counters;
 use super::flow::{self, Flow};
+use super::health::{HealthBook, Unhealthy};
 use super::policy::RestartBook;
 use super::stop::{self, StopStage, StopStep};
 use super::{Action, Config, Event, Failure};
@@ -80,6 +81,7 @@ pub struct SupervisorCore {
     phase: Phase,
     slots: Vec<Slot>,
     counters: Counters,
+    beats: HealthBook,
     book: RestartBook,
     arm: ArmState,
     flow: Flow,
@@ -111,6 +113,7 @@ impl SupervisorCore {
             phase: Phase::Idle,
             slots,
             counters: Counters::default(),
+            beats: HealthBook::default(),
             book: RestartBook::default(),
             flow: Flow::started(0),
             next_tick: 0,
@@ -140,13 +143,8 @@ impl SupervisorCore {
     /// Feeds one event that arrived by `now_ns`.
     pub fn handle_event(&mut self, now_ns: u64, event: Event) {
         match event {
-            Event::Health(h) => self.on_health(h),
-            Event::ArmRequest(arm) => {
-                // before START nothing is listened to: arming follows the graph being up
-                if self.phase == Phase::Running {
-                    self.arm.request(arm);
-                }
-            }
+            Event::Health(h) => self.on_health(now_ns, h),
+            Event::ArmRequest(arm) => self.on_arm_request(arm),
             Event::Progress { next_tick, t_s } => {
                 self.next_tick = next_tick;
                 self.t_s = t_s;
@@ -163,7 +161,13 @@ impl SupervisorCore {
                 status,
                 success,
             } => self.on_exit(now_ns, id, status, success),
-            Event::StopRequested => self.on_stop_requested(now_ns),
+            Event::StopRequested => {
+                self.on_stop_requested(now_ns, "interrupted (Ctrl-C): stopping".into())
+            }
+            Event::StopCommand { pid } => self.on_stop_requested(
+                now_ns,
+                format!("stop requested by `polyknee stop` (pid {pid}): stopping"),
+            ),
         }
     }
 
@@ -188,7 +192,9 @@ impl SupervisorCore {
         match self.phase {
             Phase::Starting { since_ns, .. } => Some(since_ns + t.start_timeout_ns + 1),
             Phase::Running => {
-                let end = (!self.cfg.lockstep).then_some(self.start_ns + self.cfg.duration_ns);
+                // a run until stopped (`duration_ns` u64::MAX) never ends by itself
+                let end = (!self.cfg.lockstep)
+                    .then_some(self.start_ns.saturating_add(self.cfg.duration_ns));
                 let restarts = self.slots.iter().filter_map(|s| match s.life {
                     Life::RestartDue { at_ns } => Some(at_ns),
                     _ => None,
@@ -237,6 +243,35 @@ impl SupervisorCore {
     /// The last heartbeat of `id` that counts (its current instance's).
     pub fn health(&self, id: ServiceId) -> Option<&Health> {
         self.counters.latest(id)
+    }
+
+    /// Whether the graph is healthy at `now_ns` (what `WATCHDOG=1` is sent on): running,
+    /// every service alive, up and heard from, every input within its deadline; see
+    /// [`super::health`].
+    pub fn healthy(&self, now_ns: u64) -> bool {
+        self.health_report(now_ns).is_ok()
+    }
+
+    /// [`SupervisorCore::healthy`], with the first reason it is not.
+    pub fn health_report(&self, now_ns: u64) -> Result<(), Unhealthy> {
+        match self.phase {
+            Phase::Running => {}
+            Phase::Idle | Phase::Starting { .. } => return Err(Unhealthy::NotRunning("starting")),
+            Phase::Stopping(_) | Phase::Done => return Err(Unhealthy::NotRunning("stopping")),
+            Phase::Failed => return Err(Unhealthy::NotRunning("failed")),
+        }
+        let timeout = self.cfg.timing.heartbeat_timeout_ns;
+        // the bridge (`!arms()`) is no part of the graph's health
+        for s in self.slots.iter().filter(|s| s.id.arms()) {
+            if !matches!(s.life, Life::Alive { .. }) {
+                return Err(Unhealthy::Down(s.id));
+            }
+            if !self.counters.up(s.id) {
+                return Err(Unhealthy::NotUp(s.id));
+            }
+            self.beats.check(s.id, now_ns, timeout)?;
+        }
+        Ok(())
     }
 
     /// The summary's figures, once [`Action::Finish`] was given (and the last heartbeats fed);
@@ -298,7 +333,7 @@ impl SupervisorCore {
 
     /// A heartbeat counts if it is the current instance's (a dead one's late heartbeats do
     /// not bring a service back up).
-    fn on_health(&mut self, h: Health) {
+    fn on_health(&mut self, now_ns: u64, h: Health) {
         let Some(slot) = ServiceId::from_u32(h.service).and_then(|id| self.slot_mut(id)) else {
             return;
         };
@@ -307,7 +342,31 @@ impl SupervisorCore {
             Life::NotStarted | Life::RestartDue { .. } | Life::Dead => false,
         };
         if counts {
+            self.beats.seen(now_ns, &h, !self.cfg.lockstep);
             self.counters.seen(h);
+        }
+    }
+
+    /// `polyknee arm` / `polyknee disarm`. Before START nothing is listened to (arming follows
+    /// the graph being up); on a manual profile an arm while a service is down is refused.
+    fn on_arm_request(&mut self, arm: bool) {
+        if self.phase != Phase::Running {
+            return;
+        }
+        let down = self
+            .cfg
+            .graph
+            .iter()
+            .find(|&&id| id.arms() && !self.counters.up(id))
+            .copied();
+        if self.arm.request(arm, down.is_none()).is_err() {
+            let name = down.map_or("a service", ServiceId::name);
+            let line = format!(
+                "arm refused at t = {:.3} s: {name} is not running (restarting); arm again with `polyknee arm --domain {}` once it runs",
+                self.t_s, self.cfg.label.domain
+            );
+            self.log(line.clone());
+            self.out.push_back(Action::Warn(line));
         }
     }
 
@@ -320,15 +379,37 @@ impl SupervisorCore {
             return; // reported already
         };
         slot.life = Life::Gone { pid };
+        self.beats.forget(id);
         match phase {
             Phase::Starting { .. } => self.fail(Failure::StartupExit { id, status }),
-            Phase::Running => self.restart_or_give_up(now_ns, id, status, success),
+            Phase::Running => {
+                if id.arms() && self.arm.service_died() {
+                    let line = format!(
+                        "arm request withdrawn: {} died at t = {:.3} s; the motor holds until `polyknee arm --domain {}`",
+                        id.name(),
+                        self.t_s,
+                        self.cfg.label.domain
+                    );
+                    self.log(line.clone());
+                    self.out.push_back(Action::Warn(line));
+                }
+                self.restart_or_give_up(now_ns, id, status, success)
+            }
             Phase::Idle | Phase::Stopping(_) | Phase::Done | Phase::Failed => {}
         }
     }
 
     fn restart_or_give_up(&mut self, now_ns: u64, id: ServiceId, status: String, success: bool) {
         match self.book.on_exit(&self.cfg.supervisor, id, success, now_ns) {
+            // a service outside the armed graph (the bridge) given up: the run goes on
+            Err(reason) if !id.arms() => {
+                self.log(format!(
+                    "{} died ({status}) at t = {:.3} s and is not restarted{reason}; the run goes on without it",
+                    id.name(),
+                    self.t_s
+                ));
+                self.out.push_back(Action::CleanDeadNodes { after: id });
+            }
             Err(reason) => self.fail(Failure::GaveUp { id, status, reason }),
             Ok(r) => {
                 self.log(format!(
@@ -351,12 +432,12 @@ impl SupervisorCore {
         }
     }
 
-    fn on_stop_requested(&mut self, now_ns: u64) {
+    fn on_stop_requested(&mut self, now_ns: u64, why: String) {
         match self.phase {
             Phase::Starting { .. } => self.fail(Failure::Interrupted),
             Phase::Running => {
                 self.interrupted = true;
-                self.log("interrupted (Ctrl-C): stopping".into());
+                self.log(why);
                 self.begin_stop(now_ns);
             }
             Phase::Idle | Phase::Stopping(_) | Phase::Done | Phase::Failed => {}
@@ -413,7 +494,7 @@ impl SupervisorCore {
         self.send(run_command::START, 0, self.arm.armed());
         let l = &self.cfg.label;
         let line = format!(
-            "started {} ({}, {} Hz, {} s)",
+            "started {} ({}, {} Hz, {})",
             l.profile,
             if self.cfg.lockstep {
                 "lockstep"
@@ -421,7 +502,11 @@ impl SupervisorCore {
                 "real time"
             },
             l.rate_hz,
-            l.duration_s
+            if l.duration_s.is_finite() {
+                format!("{} s", l.duration_s)
+            } else {
+                "until stopped".into()
+            }
         );
         self.log(line);
         self.run_started_ns = Some(now_ns);
@@ -435,9 +520,13 @@ impl SupervisorCore {
             // tick k is complete once the motor (last in the chain) has answered it
             self.next_tick > self.cfg.end_tick
         } else {
-            now_ns >= self.start_ns + self.cfg.duration_ns
+            now_ns >= self.start_ns.saturating_add(self.cfg.duration_ns)
         };
-        let all_up = self.cfg.graph.iter().all(|&id| self.counters.up(id));
+        let all_up = self
+            .cfg
+            .graph
+            .iter()
+            .all(|&id| !id.arms() || self.counters.up(id));
         if let Some(armed) = self.arm.update(all_up) {
             self.log(format!(
                 "graph {} at t = {:.3} s",

@@ -15,12 +15,14 @@
 //! - [`stop`]: STOP, grace, SIGTERM, SIGKILL, and the shutdown-hold check.
 //! - [`counters`]: the services' last heartbeats, the counters of dead instances, the summary
 //!   figures.
+//! - [`health`]: whether the graph is healthy (what the systemd watchdog is fed on).
 //! - [`inject_guard`]: no fault injection on hardware unless asked for.
 
 pub mod arming;
 mod core;
 pub mod counters;
 pub mod flow;
+pub mod health;
 pub mod inject_guard;
 pub mod policy;
 pub mod stop;
@@ -31,6 +33,7 @@ use polyknee_common::msg::{Health, RunControl, ServiceId};
 use polyknee_common::profile::{Arming, Profile, RestartPolicy, SupervisorConfig};
 
 pub use self::core::{Finished, Phase, SupervisorCore};
+pub use self::health::Unhealthy;
 
 /// What the shell tells the core.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,6 +68,12 @@ pub enum Event {
     },
     /// Ctrl-C or SIGTERM to the supervisor.
     StopRequested,
+    /// `polyknee stop` arrived on `polyknee/stop` (`pid`: the requester's, 0 when unknown):
+    /// the same stop as [`Event::StopRequested`].
+    StopCommand {
+        /// Process id of `polyknee stop`.
+        pid: u32,
+    },
 }
 
 /// What the core asks the shell to do, in order.
@@ -169,6 +178,9 @@ pub struct Timing {
     pub real_time_poll_ns: u64,
     /// Pass period while stopping, ns.
     pub stop_poll_ns: u64,
+    /// A service not heard from for longer than this is not healthy (heartbeats come every
+    /// 100 ms), ns.
+    pub heartbeat_timeout_ns: u64,
 }
 
 impl Default for Timing {
@@ -184,6 +196,7 @@ impl Default for Timing {
             lockstep_poll_ns: 200_000,
             real_time_poll_ns: 2_000_000,
             stop_poll_ns: 5_000_000,
+            heartbeat_timeout_ns: 1_000_000_000,
         }
     }
 }

@@ -461,33 +461,170 @@ fn auto_arming_is_armed_at_start_and_disarm_holds() {
     assert!(h.core.armed());
 }
 
+/// Warnings for the operator's terminal.
+fn warns(actions: &[Action]) -> Vec<String> {
+    actions
+        .iter()
+        .filter_map(|a| match a {
+            Action::Warn(l) => Some(l.clone()),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Whether any START of `actions` carried `armed`.
+fn any_armed(actions: &[Action]) -> bool {
+    sends(actions).iter().any(|s| s.1)
+}
+
 #[test]
-fn a_restart_disarms_until_the_new_instance_is_up_then_the_standing_request_re_arms() {
-    // docs/SAFETY.md: "the graph is disarmed (motor holds) until the new instance is up"; the
-    // arm request (auto at START, or `polyknee arm`) stands through a restart
-    for arming in [Arming::Auto, Arming::Manual] {
-        let mut h = Harness::with(|p| p.run.arming = arming);
-        h.start_all();
+fn auto_a_restart_disarms_until_the_new_instance_is_up_then_the_standing_request_re_arms() {
+    // docs/SAFETY.md: "the graph is disarmed (motor holds) until the new instance is up"; with
+    // `run.arming = "auto"` the request (made at START) stands through a restart
+    let mut h = Harness::with(|p| p.run.arming = Arming::Auto);
+    h.start_all();
+    h.all_running();
+    assert!(h.core.armed());
+    h.exit(ServiceId::Motor, false);
+    let a = h.actions();
+    assert!(
+        !logs(&a).iter().any(|l| l.contains("withdrawn")),
+        "auto: {a:?}"
+    );
+    h.advance(MS);
+    assert!(!h.core.armed(), "disarmed at once");
+    assert_eq!(spawns(&h.run_for(60 * MS, MS)), [(ServiceId::Motor, 1)]);
+    assert!(!h.core.armed(), "not before the new instance is up");
+    h.beat(ServiceId::Motor, service_state::STARTING);
+    h.advance(MS);
+    assert!(!h.core.armed(), "STARTING is not up");
+    h.beat(ServiceId::Motor, service_state::READY);
+    let a = h.advance(MS);
+    assert!(h.core.armed(), "up again: armed again");
+    assert_eq!(sends(&a), [(run_command::START, true, 0)]);
+}
+
+/// A manual core armed by `polyknee arm` with every service running.
+fn armed_manual(edit: impl FnOnce(&mut Profile)) -> Harness {
+    let mut h = Harness::with(|p| {
+        p.run.arming = Arming::Manual;
+        edit(p);
+    });
+    h.start_all();
+    h.all_running();
+    h.event(Event::ArmRequest(true));
+    h.advance(MS);
+    assert!(h.core.armed());
+    h
+}
+
+#[test]
+fn manual_a_restart_withdraws_the_arm_request_and_only_a_new_polyknee_arm_re_arms() {
+    // docs/SAFETY.md: on a manual profile a restarted service never re-arms the graph by itself
+    let mut h = armed_manual(|_| {});
+    h.exit(ServiceId::Motor, false);
+    let a = h.actions();
+    let withdrawn = "arm request withdrawn: motor died at t = 0.000 s; the motor holds until `polyknee arm --domain test-domain`";
+    assert!(logs(&a).iter().any(|l| l == withdrawn), "{a:?}");
+    assert!(warns(&a).iter().any(|l| l == withdrawn), "{a:?}");
+    let a = h.advance(MS);
+    assert!(!h.core.armed(), "disarmed at once");
+    assert_eq!(sends(&a), [(run_command::START, false, 0)]);
+    // an arm while the motor is down (sent before the operator could know of the death) is
+    // refused, so it cannot re-arm the graph once the motor is back
+    h.event(Event::ArmRequest(true));
+    let a = h.actions();
+    assert!(
+        warns(&a)
+            .iter()
+            .any(|l| l.starts_with("arm refused") && l.contains("motor is not running")),
+        "{a:?}"
+    );
+    assert_eq!(spawns(&h.run_for(60 * MS, MS)), [(ServiceId::Motor, 1)]);
+    h.beat(ServiceId::Motor, service_state::STARTING);
+    h.event(Event::ArmRequest(true));
+    assert!(
+        warns(&h.actions())
+            .iter()
+            .any(|l| l.starts_with("arm refused")),
+        "STARTING is not up: refused too"
+    );
+    h.beat(ServiceId::Motor, service_state::READY);
+    h.advance(MS);
+    h.all_running();
+    // every service runs again: still disarmed, however long
+    let a = h.run_for(10 * S, 10 * MS);
+    assert!(!h.core.armed(), "{:?}", logs(&a));
+    assert!(!any_armed(&a), "no START armed after the restart: {:?}", sends(&a));
+    assert!(sends(&a).len() >= 100, "START repeated, disarmed");
+    // a new `polyknee arm` arms it
+    h.event(Event::ArmRequest(true));
+    let a = h.advance(MS);
+    assert!(h.core.armed());
+    assert_eq!(sends(&a), [(run_command::START, true, 0)], "sent at once");
+}
+
+#[test]
+fn manual_any_service_death_withdraws_the_request_a_clean_exit_restarted_by_policy_too() {
+    let cases = [
+        (ServiceId::Planner, true),
+        (ServiceId::Encoder, false),
+        (ServiceId::PlantSim, false),
+        (ServiceId::Controller, false),
+    ];
+    for (id, success) in cases {
+        let mut h = armed_manual(|p| p.supervisor.planner = RestartPolicy::Always);
+        h.exit(id, success);
+        let a = h.actions();
+        assert!(failure(&a).is_none(), "{id:?}: {a:?}");
+        assert!(
+            logs(&a).iter().any(|l| l.starts_with("arm request withdrawn")),
+            "{id:?}: {a:?}"
+        );
+        assert_eq!(spawns(&h.run_for(60 * MS, MS)), [(id, 1)], "{id:?}");
+        h.beat(id, service_state::READY);
+        h.advance(MS);
         h.all_running();
+        let a = h.run_for(S, 10 * MS);
+        assert!(!h.core.armed() && !any_armed(&a), "{id:?}: re-armed by itself");
         h.event(Event::ArmRequest(true));
         h.advance(MS);
-        assert!(h.core.armed(), "{arming:?}");
-        h.exit(ServiceId::Motor, false);
-        h.actions();
-        h.advance(MS);
-        assert!(!h.core.armed(), "{arming:?}: disarmed at once");
-        assert_eq!(spawns(&h.run_for(60 * MS, MS)), [(ServiceId::Motor, 1)]);
-        assert!(
-            !h.core.armed(),
-            "{arming:?}: not before the new instance is up"
-        );
-        h.beat(ServiceId::Motor, service_state::STARTING);
-        h.advance(MS);
-        assert!(!h.core.armed(), "{arming:?}: STARTING is not up");
-        h.beat(ServiceId::Motor, service_state::READY);
-        h.advance(MS);
-        assert!(h.core.armed(), "{arming:?}: up again");
+        assert!(h.core.armed(), "{id:?}: `polyknee arm` after the restart");
     }
+    // auto: the same clean exit re-arms once the new instance is up
+    let mut h = Harness::with(|p| p.supervisor.planner = RestartPolicy::Always);
+    h.start_all();
+    h.exit(ServiceId::Planner, true);
+    h.actions();
+    assert_eq!(spawns(&h.run_for(60 * MS, MS)), [(ServiceId::Planner, 1)]);
+    h.beat(ServiceId::Planner, service_state::READY);
+    h.advance(MS);
+    assert!(h.core.armed(), "auto re-arms");
+}
+
+#[test]
+fn a_new_supervisor_on_a_manual_profile_never_arms_by_itself() {
+    // a `polyknee run` started after the last one was killed: whatever arm requests came before
+    // its START (left over from the old run, or sent while the graph starts) are not
+    // remembered; only a `polyknee arm` to the running graph arms it
+    let mut h = Harness::with(|p| p.run.arming = Arming::Manual);
+    h.event(Event::ArmRequest(true));
+    h.core.start(h.now);
+    let mut a = h.actions();
+    for id in GRAPH {
+        h.event(Event::ArmRequest(true));
+        h.beat(id, service_state::READY);
+        h.event(Event::ArmRequest(true));
+        a.extend(h.advance(MS));
+    }
+    assert_eq!(h.core.phase(), Phase::Running);
+    h.all_running();
+    a.extend(h.run_for(10 * S, 10 * MS));
+    assert!(!h.core.armed());
+    assert!(!any_armed(&a), "{:?}", sends(&a));
+    h.event(Event::ArmRequest(true));
+    h.advance(MS);
+    assert!(h.core.armed(), "armed by the first request to the running graph");
 }
 
 #[test]
@@ -601,6 +738,45 @@ fn ctrl_c_stops_at_once_and_a_pending_restart_is_called_off() {
     let a = h.run_for(S, 10 * MS);
     assert!(spawns(&a).is_empty(), "no restart after STOP: {a:?}");
     assert_eq!(a, [Action::Finish]);
+}
+
+#[test]
+fn a_forever_run_never_ends_by_itself_and_polyknee_stop_stops_it_as_ctrl_c_does() {
+    for lockstep in [false, true] {
+        let mut h = Harness::with(|p| {
+            p.run.duration_s = f64::INFINITY;
+            p.run.lockstep = lockstep;
+        });
+        h.start_all();
+        h.all_running();
+        // a day in passes of 10 s, the recorder's joined rows going on in lockstep
+        let mut a = Vec::new();
+        for k in 1..=8640u64 {
+            h.event(Event::Progress {
+                next_tick: k * 5000,
+                t_s: k as f64 * 10.0,
+            });
+            a.extend(h.advance(10 * S));
+            assert!(h.core.poll_timeout().is_some());
+        }
+        assert!(
+            !sends(&a).iter().any(|s| s.0 == run_command::STOP),
+            "lockstep {lockstep}: a run until stopped stopped by itself"
+        );
+        assert_eq!(h.core.phase(), Phase::Running);
+        h.event(Event::StopCommand { pid: 4242 });
+        let a = h.actions();
+        assert_eq!(
+            logs(&a)[0],
+            "stop requested by `polyknee stop` (pid 4242): stopping"
+        );
+        assert_eq!(sends(&a).last().map(|s| (s.0, s.1)), Some((run_command::STOP, false)));
+        for id in GRAPH {
+            h.exit(id, true);
+        }
+        assert_eq!(h.run_for(S, 10 * MS), [Action::Finish]);
+        assert_eq!(h.core.phase(), Phase::Done);
+    }
 }
 
 fn input(topic: &str, samples: u64) -> InputHealth {
@@ -724,4 +900,198 @@ fn two_identical_lockstep_runs_give_summaries_that_differ_only_in_wall_clock_fie
     sb.wall_s = sa.wall_s;
     sb.sim_speed = sa.sim_speed;
     assert_eq!(sa, sb);
+}
+
+impl Harness {
+    /// A RUNNING heartbeat of `id` stamped now, its one input (`polyknee/encoder`, deadline
+    /// 6 ms) having taken `samples` and missed `misses` deadlines so far.
+    fn beat_inputs(&mut self, id: ServiceId, samples: u64, misses: u32) {
+        let mut b = health(id, self.pid(id), service_state::RUNNING);
+        b.header.stamp_ns = self.now;
+        b.inputs[0] = InputHealth {
+            misses,
+            ..input(topics::ENCODER.name, samples)
+        };
+        self.event(Event::Health(b));
+    }
+
+    /// [`Harness::beat_inputs`] for every service of the graph.
+    fn beats_all(&mut self, samples: u64, misses: u32) {
+        for id in GRAPH {
+            self.beat_inputs(id, samples, misses);
+        }
+    }
+}
+
+#[test]
+fn healthy_while_every_service_is_heard_from_and_takes_its_inputs_within_their_deadlines() {
+    let mut h = Harness::with(|_| {});
+    assert_eq!(
+        h.core.health_report(h.now),
+        Err(Unhealthy::NotRunning("starting"))
+    );
+    h.core.start(h.now);
+    h.actions();
+    h.beat(ServiceId::PlantSim, service_state::READY);
+    h.advance(MS);
+    assert!(!h.core.healthy(h.now), "not before every service is READY");
+    h.start_all_after_first();
+    assert!(h.core.healthy(h.now), "READY is up: {:?}", h.core.health_report(h.now));
+    let mut n = 0;
+    for _ in 0..5 {
+        n += 50;
+        h.advance(100 * MS);
+        h.beats_all(n, 0);
+        assert_eq!(h.core.health_report(h.now), Ok(()));
+    }
+    // late wake-ups: 2 missed deadlines of 6 ms in 100 ms are no fault
+    n += 50;
+    h.advance(100 * MS);
+    h.beats_all(n, 2);
+    assert_eq!(h.core.health_report(h.now), Ok(()));
+    // an input that took nothing over a heartbeat interval
+    h.advance(100 * MS);
+    h.beats_all(n, 2);
+    let fault = health::InputFault::NoSample {
+        topic: topics::ENCODER.name,
+        interval_ms: 100,
+    };
+    assert_eq!(
+        h.core.health_report(h.now),
+        Err(Unhealthy::Input {
+            id: ServiceId::PlantSim,
+            fault
+        })
+    );
+    // samples again, but 9 misses × 6 ms cover more than half of the 100 ms
+    n += 10;
+    h.advance(100 * MS);
+    h.beats_all(n, 11);
+    let report = h.core.health_report(h.now);
+    assert_eq!(
+        report.as_ref().map_err(ToString::to_string),
+        Err("plant-sim: input `polyknee/encoder` missed 9 deadlines of 6000 µs in 100 ms".into())
+    );
+    // in time again
+    n += 50;
+    h.advance(100 * MS);
+    h.beats_all(n, 11);
+    assert_eq!(h.core.health_report(h.now), Ok(()));
+    // two heartbeats closer than 50 ms are not compared (a pair may hold no new sample)
+    h.advance(10 * MS);
+    h.beats_all(n, 11);
+    assert_eq!(h.core.health_report(h.now), Ok(()));
+    // a service not heard from for over a second (hung, stopped)
+    for _ in 0..11 {
+        n += 50;
+        h.advance(100 * MS);
+        for id in GRAPH.iter().filter(|i| **i != ServiceId::Controller) {
+            h.beat_inputs(*id, n, 11);
+        }
+    }
+    assert_eq!(
+        h.core.health_report(h.now),
+        Err(Unhealthy::Silent {
+            id: ServiceId::Controller,
+            silent_ms: 1100
+        })
+    );
+    h.beat_inputs(ServiceId::Controller, n, 11);
+    assert_eq!(h.core.health_report(h.now), Ok(()), "heard from again");
+}
+
+impl Harness {
+    /// The ordered start after plant-sim's READY: every other service READY in turn.
+    fn start_all_after_first(&mut self) {
+        for id in &GRAPH[1..] {
+            self.beat(*id, service_state::READY);
+            self.advance(MS);
+        }
+        assert_eq!(self.core.phase(), Phase::Running);
+    }
+}
+
+#[test]
+fn a_dead_service_leaves_the_graph_unhealthy_until_its_new_instance_is_up() {
+    let mut h = Harness::with(|p| p.supervisor.backoff_ms = 400);
+    h.start_all();
+    h.beats_all(10, 0);
+    assert!(h.core.healthy(h.now));
+    h.exit(ServiceId::Encoder, false);
+    h.actions();
+    assert_eq!(
+        h.core.health_report(h.now),
+        Err(Unhealthy::Down(ServiceId::Encoder))
+    );
+    // the whole back-off long (the others go on)
+    for k in 1..=3 {
+        h.advance(100 * MS);
+        h.beats_all(10 + 50 * k, 0);
+        assert_eq!(
+            h.core.health_report(h.now),
+            Err(Unhealthy::Down(ServiceId::Encoder))
+        );
+    }
+    assert_eq!(spawns(&h.run_for(101 * MS, MS)), [(ServiceId::Encoder, 1)]);
+    assert_eq!(
+        h.core.health_report(h.now),
+        Err(Unhealthy::NotUp(ServiceId::Encoder)),
+        "its process runs, it is not up"
+    );
+    h.beat(ServiceId::Encoder, service_state::STARTING);
+    assert_eq!(
+        h.core.health_report(h.now),
+        Err(Unhealthy::NotUp(ServiceId::Encoder))
+    );
+    h.beat(ServiceId::Encoder, service_state::READY);
+    h.beats_all(250, 0);
+    assert_eq!(h.core.health_report(h.now), Ok(()));
+    // the stop sequence: not healthy from STOP on
+    h.event(Event::StopRequested);
+    h.actions();
+    assert_eq!(
+        h.core.health_report(h.now),
+        Err(Unhealthy::NotRunning("stopping"))
+    );
+}
+
+#[test]
+fn restarts_exhausted_or_a_restart_stuck_in_its_back_off_leave_the_graph_unhealthy() {
+    // exhausted: the run fails, never healthy again
+    let mut h = Harness::with(|p| p.supervisor.max_restarts = 0);
+    h.start_all();
+    h.beats_all(10, 0);
+    assert!(h.core.healthy(h.now));
+    h.exit(ServiceId::Planner, false);
+    assert!(failure(&h.actions()).is_some());
+    h.beats_all(60, 0);
+    assert_eq!(
+        h.core.health_report(h.now),
+        Err(Unhealthy::NotRunning("failed"))
+    );
+    // a long back-off: the graph is down the whole time, while the supervisor runs on
+    let mut h = Harness::with(|p| p.supervisor.backoff_ms = 30_000);
+    h.start_all();
+    h.exit(ServiceId::Planner, false);
+    h.actions();
+    for k in 0..29 {
+        h.advance(S);
+        h.beats_all(500 * k, 0);
+        assert_eq!(
+            h.core.health_report(h.now),
+            Err(Unhealthy::Down(ServiceId::Planner)),
+            "{k} s into the back-off"
+        );
+    }
+}
+
+#[test]
+fn in_lockstep_no_deadline_is_supervised_and_inputs_are_not_judged() {
+    let mut h = Harness::with(|p| p.run.lockstep = true);
+    h.start_all();
+    for _ in 0..5 {
+        h.advance(100 * MS);
+        h.beats_all(7, 1000);
+    }
+    assert_eq!(h.core.health_report(h.now), Ok(()));
 }
