@@ -49,10 +49,10 @@ impl TryFrom<String> for Integrator {
         match word.as_str() {
             "rk4" => Ok(Integrator::Rk4),
             "rosenbrock" => Ok(Integrator::Rosenbrock),
+            // `Profile` prefixes "`hydraulics.integrator` = "…" is not allowed; expected "
             other => Err(format!(
-                "`hydraulics.integrator`: \"{other}\" is not an integrator; use \"rk4\" (the \
-                 reference, RK4 at step_us) or \"rosenbrock\" (linearly implicit, at \
-                 implicit_step_us)"
+                "\"rk4\" (the reference, RK4 at step_us) or \"rosenbrock\" (linearly implicit, at \
+                 implicit_step_us) for hydraulics.integrator, not \"{other}\""
             )),
         }
     }
