@@ -331,7 +331,8 @@ impl DriveDevice {
     /// The caller's clock changes (a simulated drive goes from wall time to a lockstep run's
     /// simulated time at `now_ns`): the watches running on the old clock — the RPDO timeout
     /// and the heartbeat consumers — restart at `now_ns`, so the jump between the clocks is not
-    /// taken for a silent host. `now_ns` becomes the drive's time even when it is earlier.
+    /// taken for a silent host. `now_ns` becomes the drive's time even when it is earlier. The
+    /// drive's own timers (heartbeat producer, event TPDOs) keep their times.
     pub fn rebase_clock(&mut self, now_ns: u64) {
         self.now_ns = now_ns;
         if self.last_rpdo_ns.is_some() {
@@ -341,12 +342,6 @@ impl DriveDevice {
             if c.last_ns.is_some() {
                 c.last_ns = Some(now_ns);
             }
-        }
-        if self.hb_next_ns.is_some() {
-            self.hb_next_ns = Some(now_ns);
-        }
-        for t in self.tpdo_due_ns.iter_mut().flatten() {
-            *t = now_ns;
         }
     }
 

@@ -566,3 +566,43 @@ fn a_host_restarted_before_any_watchdog_fired_quick_stops_then_enables_from_a_kn
     p.run_ms(100);
     assert_eq!(p.host.phase(), HostPhase::Running, "{:?}", p.host_events);
 }
+
+/// EMCY codes the device has raised and not yet handed out.
+fn drained_emcys(dev: &mut DriveDevice) -> Vec<u16> {
+    std::iter::from_fn(|| dev.poll_event())
+        .filter_map(|e| match e {
+            DeviceEvent::Emcy { code } => Some(code),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_clock_switch_restarts_the_drives_watches_instead_of_tripping_them() {
+    // a simulated drive that goes from wall time to a lockstep run's simulated time: its clock
+    // jumps by the graph's start-up time (300 ms here, on a busy machine)
+    let jumped = |rebase: bool| {
+        let mut p = Pair::enabled(&DriveHostConfig::default()); // 0x60C2 = 2 ms
+        p.host.set_target_rpm(500.0);
+        p.run_ms(50);
+        let _ = drained_emcys(&mut p.dev);
+        let t = p.now_ns + 300 * MS;
+        if rebase {
+            p.dev.rebase_clock(t);
+        }
+        p.dev.handle_timeout(t);
+        (drained_emcys(&mut p.dev), p.dev.state())
+    };
+    // without the rebase the jump reads as a silent host: heartbeat consumer 0x8130 (100 ms)
+    // or RPDO timeout 0x8250
+    let (codes, state) = jumped(false);
+    assert!(
+        !codes.is_empty() && codes.iter().all(|c| [0x8130, 0x8250].contains(c)),
+        "{codes:x?}"
+    );
+    assert_ne!(state, Cia402State::OperationEnabled);
+    // with it, every watch restarts at the new time: nothing trips, the drive stays enabled
+    let (codes, state) = jumped(true);
+    assert!(codes.is_empty(), "EMCY after a rebase: {codes:x?}");
+    assert_eq!(state, Cia402State::OperationEnabled);
+}

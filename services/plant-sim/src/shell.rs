@@ -31,7 +31,7 @@ impl Devices {
         let mut d = Devices::default();
         if p.services.sim_epos4 {
             d.drive = Some(
-                SimDrive::spawn(&p.sim_drive, &p.can.cannelloni)
+                SimDrive::spawn(&p.sim_drive, &p.can.cannelloni, p.run.lockstep)
                     .map_err(|e| ServiceError::Model(e.to_string()))?,
             );
             tracing::info!(

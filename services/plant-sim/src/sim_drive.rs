@@ -47,9 +47,16 @@ fn lock(d: &Mutex<DriveDevice>) -> MutexGuard<'_, DriveDevice> {
 
 impl SimDrive {
     /// Powers the drive on and serves it on `link` (the motor service's link, reversed).
+    ///
+    /// With `lockstep`, the drive's watches (RPDO timeout 0x8250, heartbeat consumers) run on
+    /// simulated time only: until the run's clock starts ([`Self::set_virtual_time`]) they are
+    /// held at the current time, so a host that a busy machine deschedules for a few periods
+    /// while the graph starts is not taken for a dead one (a lockstep run models no wall-time
+    /// faults; a real-time run keeps the drive's real timing).
     pub fn spawn(
         cfg: &DriveDeviceConfig,
         motor_side: &CannelloniConfig,
+        lockstep: bool,
     ) -> Result<Self, SimDriveError> {
         let link = CannelloniConfig {
             bind_addr: motor_side.peer_addr.clone(),
@@ -82,6 +89,9 @@ impl SimDrive {
                                 break;
                             }
                         }
+                    }
+                    if lockstep && vt == 0 {
+                        dev.rebase_clock(now);
                     }
                     dev.handle_timeout(now);
                     while let Some(f) = dev.poll_transmit() {

@@ -63,7 +63,7 @@ pub fn can_loopback(rate_hz: u64, seconds: f64) -> Result<Latency, BenchError> {
         bind_addr: format!("127.0.0.1:{}", ports[0]),
         peer_addr: format!("127.0.0.1:{}", ports[1]),
     };
-    let _drive = SimDrive::spawn(&DriveDeviceConfig::default(), &host_side)
+    let _drive = SimDrive::spawn(&DriveDeviceConfig::default(), &host_side, false)
         .map_err(|e| BenchError::Drive(e.to_string()))?;
     // let its power-on boot-up pass before the host listens (the host resets it anyway)
     std::thread::sleep(Duration::from_millis(100));
