@@ -314,7 +314,10 @@ mod tests {
             Some("127.0.0.1:7447")
         );
         assert_eq!(split_host_port("[::1]:7447"), Some(("::1", 7447)));
-        assert_eq!(split_host_port("lab-pc.local:7447"), Some(("lab-pc.local", 7447)));
+        assert_eq!(
+            split_host_port("lab-pc.local:7447"),
+            Some(("lab-pc.local", 7447))
+        );
         assert_eq!(split_host_port(":7447"), None);
         assert!(is_loopback("127.0.0.2") && is_loopback("::1") && !is_loopback("0.0.0.0"));
     }

@@ -146,13 +146,15 @@ impl StopPayload {
                 by: None,
                 reason: Some(reason),
             },
-            Ok(v @ serde_json::Value::Object(_)) => match serde_json::from_value::<StopMessage>(v) {
-                Ok(m) => StopPayload::Parsed {
-                    by: m.by,
-                    reason: m.reason,
-                },
-                Err(_) => unparseable(),
-            },
+            Ok(v @ serde_json::Value::Object(_)) => {
+                match serde_json::from_value::<StopMessage>(v) {
+                    Ok(m) => StopPayload::Parsed {
+                        by: m.by,
+                        reason: m.reason,
+                    },
+                    Err(_) => unparseable(),
+                }
+            }
             _ => unparseable(),
         }
     }
@@ -408,7 +410,10 @@ mod tests {
     fn keys_follow_the_recording_topics() {
         let k = Keys::new("polyknee");
         assert_eq!(k.topic("polyknee/encoder"), "polyknee/polyknee/encoder");
-        assert_eq!(k.topic("polyknee/motor/state"), "polyknee/polyknee/motor/state");
+        assert_eq!(
+            k.topic("polyknee/motor/state"),
+            "polyknee/polyknee/motor/state"
+        );
         assert_eq!(k.topic("/events"), "polyknee/polyknee/events");
         assert_eq!(k.stop(), "polyknee/polyknee/operator/stop");
         assert_eq!(k.inbound(), "polyknee/polyknee/**");
@@ -438,16 +443,29 @@ mod tests {
             }
         );
         let line = s.log_line();
-        assert!(line.contains("\"therapist tablet\" (zenoh id 1f2e)"), "{line}");
-        assert!(line.contains("by \"Dana\", reason \"wearer asked\""), "{line}");
+        assert!(
+            line.contains("\"therapist tablet\" (zenoh id 1f2e)"),
+            "{line}"
+        );
+        assert!(
+            line.contains("by \"Dana\", reason \"wearer asked\""),
+            "{line}"
+        );
         assert!(line.contains("disarm requested"), "{line}");
         // an empty payload and a bare string stop too
         assert!(matches!(
             c.on_sample("polyknee/lab1/operator/stop", b"", Source::default()),
-            Inbound::Stop(StopRequest { payload: StopPayload::Empty, count: 2, .. })
+            Inbound::Stop(StopRequest {
+                payload: StopPayload::Empty,
+                count: 2,
+                ..
+            })
         ));
-        let Inbound::Stop(s) = c.on_sample("polyknee/lab1/operator/stop", b"\"fall\"", Source::default())
-        else {
+        let Inbound::Stop(s) = c.on_sample(
+            "polyknee/lab1/operator/stop",
+            b"\"fall\"",
+            Source::default(),
+        ) else {
             panic!("not a stop")
         };
         assert!(s.log_line().contains("unknown source"), "{}", s.log_line());
@@ -458,11 +476,15 @@ mod tests {
     fn a_stop_that_does_not_parse_still_stops_and_says_so() {
         let mut c = core();
         for payload in [&b"STOP!"[..], b"{\"by\": 3}", b"[1,2]", b"\xff\xfe"] {
-            let Inbound::Stop(s) = c.on_sample("polyknee/lab1/operator/stop", payload, Source::default())
+            let Inbound::Stop(s) =
+                c.on_sample("polyknee/lab1/operator/stop", payload, Source::default())
             else {
                 panic!("{payload:?} did not stop")
             };
-            assert!(matches!(s.payload, StopPayload::Unparseable { .. }), "{payload:?}");
+            assert!(
+                matches!(s.payload, StopPayload::Unparseable { .. }),
+                "{payload:?}"
+            );
             assert!(s.log_line().contains("does not parse"), "{}", s.log_line());
         }
         assert_eq!(
@@ -517,7 +539,10 @@ mod tests {
         }
         for key in ["polyknee/*/operator/arm", "polyknee/*", "*/operator/stop"] {
             assert!(
-                matches!(c.on_sample(key, b"", Source::default()), Inbound::Dropped { .. }),
+                matches!(
+                    c.on_sample(key, b"", Source::default()),
+                    Inbound::Dropped { .. }
+                ),
                 "{key}"
             );
         }

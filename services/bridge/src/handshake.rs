@@ -38,7 +38,9 @@ pub fn rewrite_request(head: &[u8]) -> (Vec<u8>, bool) {
         .filter(|l| is_protocol_header(l))
         .flat_map(|l| {
             let v = l.split_once(':').map_or("", |(_, v)| v);
-            v.split(',').map(|p| p.trim().to_string()).collect::<Vec<_>>()
+            v.split(',')
+                .map(|p| p.trim().to_string())
+                .collect::<Vec<_>>()
         })
         .collect();
     let legacy = offered.iter().any(|p| p == LEGACY) && !offered.iter().any(|p| p == SDK);
@@ -98,11 +100,17 @@ mod tests {
         let (req, legacy) = rewrite_request(REQ.as_bytes());
         let req = String::from_utf8(req).unwrap_or_default();
         assert!(legacy);
-        assert!(req.contains("sec-websocket-protocol: foxglove.sdk.v1\r\n\r\n"), "{req}");
+        assert!(
+            req.contains("sec-websocket-protocol: foxglove.sdk.v1\r\n\r\n"),
+            "{req}"
+        );
         assert!(req.contains("Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"));
         let res = "HTTP/1.1 101 Switching Protocols\r\nsec-websocket-protocol: foxglove.sdk.v1\r\nsec-websocket-accept: s3pPLMBiTxaQ9kYGzzhZRbK+xOo=\r\n\r\n";
         let res = String::from_utf8(rewrite_response(res.as_bytes(), true)).unwrap_or_default();
-        assert!(res.contains("sec-websocket-protocol: foxglove.websocket.v1\r\n"), "{res}");
+        assert!(
+            res.contains("sec-websocket-protocol: foxglove.websocket.v1\r\n"),
+            "{res}"
+        );
         assert!(res.contains("s3pPLMBiTxaQ9kYGzzhZRbK+xOo="));
         assert!(res.ends_with("\r\n\r\n"));
     }

@@ -199,9 +199,15 @@ impl Net {
 struct Ends {
     foxglove: Option<Foxglove>,
     zenoh: Option<Zenoh>,
+    /// Held while the network side runs: the iceoryx2 side takes a closed channel for the
+    /// network side's end (also without Zenoh, where nothing else holds it).
+    _stops: mpsc::Sender<StopRequest>,
 }
 
 struct Foxglove {
+    /// The SDK's server holds its context weakly: without this one, no client would be given
+    /// the channels (their advertisement goes through the context).
+    _context: Arc<foxglove::Context>,
     channels: Vec<Arc<RawChannel>>,
     server: foxglove::WebSocketServerHandle,
     port: u16,
@@ -225,10 +231,16 @@ impl Ends {
             None => None,
         };
         let zenoh = match &cfg.zenoh {
-            Some(z) => Some(Zenoh::open(z, &cfg.keys, &specs, shared.clone(), stops).await?),
+            Some(z) => {
+                Some(Zenoh::open(z, &cfg.keys, &specs, shared.clone(), stops.clone()).await?)
+            }
             None => None,
         };
-        Ok(Self { foxglove, zenoh })
+        Ok(Self {
+            foxglove,
+            zenoh,
+            _stops: stops,
+        })
     }
 
     fn ready(&self) -> NetReady {
@@ -322,6 +334,7 @@ impl Foxglove {
             .map_err(|e| err(e.to_string()))?;
         tokio::spawn(front_door(front, server.port()));
         Ok(Self {
+            _context: ctx,
             channels,
             server,
             port,
@@ -488,5 +501,42 @@ fn on_inbound(
                 );
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn setup(file: Option<PathBuf>) -> ZenohSetup {
+        ZenohSetup {
+            listen: vec!["tls/0.0.0.0:7447".into()],
+            connect: Vec::new(),
+            config_file: file,
+        }
+    }
+
+    #[test]
+    fn the_lab_tls_and_access_control_file_loads_under_the_profiles_endpoints() {
+        let file = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("config/zenoh-lab.json5");
+        let c = zenoh_config(&setup(Some(file))).expect("the documented lab configuration");
+        let json: String = format!("{c}").split_whitespace().collect();
+        assert!(json.contains("\"enable_mtls\":true"), "{json}");
+        assert!(json.contains("\"default_permission\":\"deny\""), "{json}");
+        assert!(json.contains("tls/0.0.0.0:7447"), "{json}");
+        assert!(json.contains("\"therapist-tablet\""), "{json}");
+    }
+
+    #[test]
+    fn a_bad_configuration_file_names_the_key_and_the_file() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let bad = dir.path().join("bad.json5");
+        std::fs::write(&bad, "{ access_control: { enabled: maybe } }").expect("write");
+        let e = zenoh_config(&setup(Some(bad.clone()))).expect_err("a bad file");
+        let msg = e.to_string();
+        assert!(msg.contains("bridge.zenoh_config"), "{msg}");
+        assert!(msg.contains(&bad.display().to_string()), "{msg}");
+        let e = zenoh_config(&setup(Some(dir.path().join("missing.json5")))).expect_err("missing");
+        assert!(e.to_string().contains("bridge.zenoh_config"), "{e}");
     }
 }

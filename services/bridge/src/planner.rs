@@ -267,7 +267,10 @@ mod tests {
                 (r.rod_mm_s3, local.rod_mm_s3),
             ];
             for (a, b) in pairs {
-                assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "tick {tick}: {a} vs {b}");
+                assert!(
+                    (a - b).abs() <= 1e-12 * b.abs().max(1.0),
+                    "tick {tick}: {a} vs {b}"
+                );
             }
         }
         assert_eq!(
@@ -305,7 +308,10 @@ mod tests {
         );
         assert!(matches!(
             g.on_reference(&remote(&traj, 96)),
-            Err(Rejected::Late { tick: 96, newest: 100 })
+            Err(Rejected::Late {
+                tick: 96,
+                newest: 100
+            })
         ));
         assert!(g.on_reference(&remote(&traj, 97)).is_ok());
         assert!(matches!(

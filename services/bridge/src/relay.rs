@@ -41,7 +41,8 @@ fn zerr(what: &str, e: impl std::fmt::Display) -> ServiceError {
 struct Remote {
     session: zenoh::Session,
     encoder: zenoh::pubsub::Publisher<'static>,
-    references: zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    references:
+        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
 }
 
 impl Remote {
@@ -177,7 +178,10 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     if lockstep {
         enc_clock.start(start_fig_ns);
     } else {
-        enc_clock.arm(start_fig_ns, now_ns().max(start.start_ns + period.as_nanos() as u64));
+        enc_clock.arm(
+            start_fig_ns,
+            now_ns().max(start.start_ns + period.as_nanos() as u64),
+        );
     }
     // in lockstep nothing else wakes the slot for an answer that missed the reply window
     let idle = if lockstep {
@@ -204,7 +208,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             relay.gate.on_encoder(&s);
             relay.last_put = Some(s.header.tick);
             put = Some(s.header.tick);
-            if let Err(e) = remote.encoder.put(serde_json::to_vec(&s).unwrap_or_default()).wait() {
+            if let Err(e) = remote
+                .encoder
+                .put(serde_json::to_vec(&s).unwrap_or_default())
+                .wait()
+            {
                 relay.note(&format!("encoder sample not put on Zenoh: {e}"));
             }
         }

@@ -164,7 +164,10 @@ mod tests {
         );
         assert_eq!(c[0].schema, json_schema::<EncoderSample>());
         let s: serde_json::Value = serde_json::from_slice(&c[0].schema).unwrap_or_default();
-        assert_eq!(s["properties"]["header"]["properties"]["tick"]["type"], "integer");
+        assert_eq!(
+            s["properties"]["header"]["properties"]["tick"]["type"],
+            "integer"
+        );
         assert_eq!(c[0].schema_name, "polyknee.EncoderSample");
         assert_eq!(c[0].type_name, "polyknee::EncoderSample/v1");
         assert_eq!(c[7].schema_name, "foxglove.Log");

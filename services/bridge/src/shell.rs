@@ -210,8 +210,12 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let mut stopper = Stopper::open(&ctx)?;
     let shared = Arc::new(Shared::new(cfg.queue as usize, &keys));
     let (stop_tx, stops) = mpsc::channel();
-    let net = Net::start(net_config(&cfg, &ctx.domain.prefix), shared.clone(), stop_tx)
-        .map_err(|e| ServiceError::Model(e.to_string()))?;
+    let net = Net::start(
+        net_config(&cfg, &ctx.domain.prefix),
+        shared.clone(),
+        stop_tx,
+    )
+    .map_err(|e| ServiceError::Model(e.to_string()))?;
     announce(&cfg, &keys, &net);
     let mut tick = 0;
     let start = ctx.wait_for_start_with(Duration::from_millis(10), || {

@@ -75,7 +75,9 @@ fn measure(
 ) -> Figures {
     let d = Domain::new(&t.domain).expect("domain");
     let node = d.node("polyknee-bench-bridge").expect("node");
-    let enc = d.subscriber(&node, &topics::ENCODER, 2048).expect("encoder");
+    let enc = d
+        .subscriber(&node, &topics::ENCODER, 2048)
+        .expect("encoder");
     let cmd = d
         .subscriber(&node, &topics::MOTOR_COMMAND, 2048)
         .expect("command");
@@ -118,8 +120,7 @@ fn measure(
                 .into_iter()
                 .chain(ServiceId::OPTIONAL)
                 .find(|i| i.name() == *s)?;
-            hb.get(id)
-                .map(|h| format!("{s} {}", h.deadline_misses))
+            hb.get(id).map(|h| format!("{s} {}", h.deadline_misses))
         })
         .collect::<Vec<_>>()
         .join(", ");
@@ -210,6 +211,8 @@ fn bridge_cost_and_chain_latency_with_and_without_it() {
         let t = TestRun::new("bench_plain");
         let work = t.dir.join("work");
         let run = t.spawn_run(&work, &["--duration", &secs, "--no-record"]);
+        // the run refuses a domain with live nodes: watch only once it has started
+        wait_for_pid(&work, "controller");
         t.health_watch()
             .wait_running(&graph, ServiceId::Encoder, warm, Duration::from_secs(60));
         out.push(measure(&t, &work, "without the bridge", &GRAPH, &[]));
@@ -224,10 +227,20 @@ fn bridge_cost_and_chain_latency_with_and_without_it() {
         let run = t.spawn_run(
             &work,
             &[
-                "--duration", &secs, "--no-record", "--set", "bridge.foxglove=true", "--set",
-                &fa, "--set", "bridge.zenoh=true", "--set", &zl,
+                "--duration",
+                &secs,
+                "--no-record",
+                "--set",
+                "bridge.foxglove=true",
+                "--set",
+                &fa,
+                "--set",
+                "bridge.zenoh=true",
+                "--set",
+                &zl,
             ],
         );
+        wait_for_pid(&work, "bridge");
         let mut all = graph.clone();
         all.push(ServiceId::Bridge);
         t.health_watch()
@@ -261,8 +274,13 @@ fn bridge_cost_and_chain_latency_with_and_without_it() {
         let run = t.spawn_run(
             &work,
             &[
-                "--duration", &secs, "--no-record", "--set", "services.planner=\"zenoh\"",
-                "--set", &pl,
+                "--duration",
+                &secs,
+                "--no-record",
+                "--set",
+                "services.planner=\"zenoh\"",
+                "--set",
+                &pl,
             ],
         );
         wait_listening(port, "the planner slot", Duration::from_secs(60));
@@ -285,7 +303,9 @@ fn bridge_cost_and_chain_latency_with_and_without_it() {
         let _ = planner.wait();
         stop(run);
     }
-    println!("\n| run | chain p50 / p99 / max (µs) | pairs | deadline misses | CPU, % of one core |");
+    println!(
+        "\n| run | chain p50 / p99 / max (µs) | pairs | deadline misses | CPU, % of one core |"
+    );
     println!("|---|---|---|---|---|");
     for f in &out {
         print(f);

@@ -102,7 +102,11 @@ fn a_websocket_client_gets_the_recordings_channels_and_the_runs_knee_angle() {
             &addr,
         ],
     );
-    wait_listening(port, "the bridge's Foxglove server", Duration::from_secs(60));
+    wait_listening(
+        port,
+        "the bridge's Foxglove server",
+        Duration::from_secs(60),
+    );
     let mut ws = connect(port);
     let info = next_json(&mut ws);
     assert_eq!(info["op"], "serverInfo", "first message: {info}");

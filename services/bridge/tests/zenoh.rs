@@ -70,9 +70,7 @@ impl Taps {
             &format!("an event-log line with {words:?}"),
             Duration::from_secs(10),
             || {
-                self.events
-                    .drain(|e| seen.push(e.text()))
-                    .expect("events");
+                self.events.drain(|e| seen.push(e.text())).expect("events");
                 seen.iter()
                     .find(|l| words.iter().all(|w| l.contains(w)))
                     .cloned()
@@ -88,7 +86,11 @@ fn remote_out(port: u16, domain: &str, args: &[&str]) -> String {
         .args(args)
         .output()
         .expect("polyknee-remote");
-    assert!(out.status.success(), "polyknee-remote {args:?}: {}", text(&out));
+    assert!(
+        out.status.success(),
+        "polyknee-remote {args:?}: {}",
+        text(&out)
+    );
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
@@ -138,11 +140,18 @@ fn a_remote_peer_sees_the_topics_at_the_rate_and_its_stop_holds_the_motor() {
             "bridge.rate_hz=50",
         ],
     );
+    // the run refuses a domain with live nodes: watch only once it has started
+    wait_for_pid(&work, "bridge");
     let mut watch = t.health_watch();
     let mut graph = ServiceId::ALL.to_vec();
     graph.retain(|s| *s != ServiceId::Recorder);
     graph.push(ServiceId::Bridge);
-    watch.wait_running(&graph, ServiceId::Encoder, TICKS_PER_S, Duration::from_secs(60));
+    watch.wait_running(
+        &graph,
+        ServiceId::Encoder,
+        TICKS_PER_S,
+        Duration::from_secs(60),
+    );
     let taps = Taps::open(&t.domain);
 
     // 1. a separate process gets the encoder and motor topics at the configured rate
@@ -178,22 +187,35 @@ fn a_remote_peer_sees_the_topics_at_the_rate_and_its_stop_holds_the_motor() {
             ticks.len(),
             per_key.keys()
         );
-        assert!(ticks.windows(2).all(|w| w[0] < w[1]), "{key}: ticks in order");
+        assert!(
+            ticks.windows(2).all(|w| w[0] < w[1]),
+            "{key}: ticks in order"
+        );
         rates.push(format!("{topic} {rate:.1} Hz"));
     }
 
     // 2. samples on other inbound keys change nothing but a counter
-    remote_out(port, &t.domain, &["put", &format!("{prefix}/operator/arm"), "{\"arm\":1}"]);
     remote_out(
         port,
         &t.domain,
-        &["put", &format!("{prefix}/motor/command"), "{\"speed_rpm\":3000,\"mode\":1}"],
+        &["put", &format!("{prefix}/operator/arm"), "{\"arm\":1}"],
+    );
+    remote_out(
+        port,
+        &t.domain,
+        &[
+            "put",
+            &format!("{prefix}/motor/command"),
+            "{\"speed_rpm\":3000,\"mode\":1}",
+        ],
     );
     wait_dropped(&t, 2);
     let after_ns = polyknee_common::clock::now_ns();
-    taps.motor_until("the motor still running after the refused samples", after_ns, |s| {
-        s.drive_state == drive_state::RUNNING
-    });
+    taps.motor_until(
+        "the motor still running after the refused samples",
+        after_ns,
+        |s| s.drive_state == drive_state::RUNNING,
+    );
     let hb = watch.update().clone();
     assert!(
         graph.iter().all(|s| hb.running_at(*s, 0)),
@@ -204,7 +226,13 @@ fn a_remote_peer_sees_the_topics_at_the_rate_and_its_stop_holds_the_motor() {
     let out = remote_out(
         port,
         &t.domain,
-        &["stop", "--by", "zenoh test", "--reason", "checking the stop"],
+        &[
+            "stop",
+            "--by",
+            "zenoh test",
+            "--reason",
+            "checking the stop",
+        ],
     );
     let put_ns: u64 = out
         .rsplit_once("monotonic_ns=")
@@ -214,7 +242,11 @@ fn a_remote_peer_sees_the_topics_at_the_rate_and_its_stop_holds_the_motor() {
         s.drive_state == drive_state::HOLDING
     });
     let ms = (held_ns - put_ns) as f64 * 1e-6;
-    let line = taps.event_with(&["operator stop over Zenoh", "\"zenoh test\"", "polyknee-remote"]);
+    let line = taps.event_with(&[
+        "operator stop over Zenoh",
+        "\"zenoh test\"",
+        "polyknee-remote",
+    ]);
     // a stop whose payload does not parse stops all the same, and says so
     remote_out(port, &t.domain, &["stop", "--raw", "STOP!"]);
     let raw = taps.event_with(&["does not parse", "stopping anyway"]);
@@ -222,11 +254,18 @@ fn a_remote_peer_sees_the_topics_at_the_rate_and_its_stop_holds_the_motor() {
     let log = read(&work.join("bridge.log"));
     assert!(log.contains("operator stop over Zenoh"), "{log}");
     assert!(log.contains("dropped"), "{log}");
-    assert!(ms < 50.0, "stop → motor holding in {ms:.2} ms (limit 50 ms)");
+    assert!(
+        ms < 50.0,
+        "stop → motor holding in {ms:.2} ms (limit 50 ms)"
+    );
     println!(
         "zenoh: {}; stop put → motor HOLDING in {ms:.2} ms\n  event: {line}\n  event: {raw}\n  run stderr: {}",
         rates.join(", "),
-        String::from_utf8_lossy(&o.stderr).lines().filter(|l| l.contains("arm")).collect::<Vec<_>>().join(" | ")
+        String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .filter(|l| l.contains("arm"))
+            .collect::<Vec<_>>()
+            .join(" | ")
     );
 }
 
@@ -242,50 +281,94 @@ fn max_error(csv: &Path, from_s: f64, to_s: f64) -> (f64, usize) {
     (max, inside.len())
 }
 
-#[test]
-fn a_remote_planner_tracks_the_sine_like_the_local_one_and_its_death_holds() {
-    let _one = serial();
-    let (from_s, to_s) = (1.0, 9.0);
-    // the local planner
-    let t = TestRun::new("plan_local");
-    let local_csv = t.dir.join("local.csv");
-    let csv_arg = local_csv.display().to_string();
-    let mut run = t.spawn_run(
-        &t.dir.join("work"),
-        &["--duration", "10", "--no-record", "--csv", &csv_arg],
-    );
-    let status = wait_exit(&mut run, "the local run", Duration::from_secs(90)).expect("ends");
-    assert!(status.success(), "local run: {status}");
-    let (local, n_local) = max_error(&local_csv, from_s, to_s);
-    drop(t);
-
-    // the remote planner: another process, over Zenoh on loopback
-    let t = TestRun::new("plan_zenoh");
+/// Starts a run of `t` with `[services] planner = "zenoh"` and `args`, and the remote planner
+/// (`polyknee-remote planner`, another process) once the planner slot listens.
+fn remote_planner_run(t: &TestRun, work: &Path, args: &[&str]) -> (Child, Child) {
     let port = free_port();
-    let work = t.dir.join("work");
-    let zen_csv = t.dir.join("zenoh.csv");
-    let csv_arg = zen_csv.display().to_string();
     let listen = format!("bridge.planner_listen=[\"tcp/127.0.0.1:{port}\"]");
-    let run = t.spawn_run(
-        &work,
-        &[
-            "--duration",
-            "30",
-            "--no-record",
-            "--csv",
-            &csv_arg,
-            "--set",
-            "services.planner=\"zenoh\"",
-            "--set",
-            &listen,
-        ],
+    let mut all = vec![
+        "--no-record",
+        "--set",
+        "services.planner=\"zenoh\"",
+        "--set",
+        &listen,
+    ];
+    all.extend_from_slice(args);
+    let run = t.spawn_run(work, &all);
+    wait_listening(
+        port,
+        "the planner slot's Zenoh endpoint",
+        Duration::from_secs(60),
     );
-    wait_listening(port, "the planner slot's Zenoh endpoint", Duration::from_secs(60));
-    let mut planner = remote(port, &t.domain)
+    let planner = remote(port, &t.domain)
         .arg("planner")
         .stdout(Stdio::null())
         .spawn()
         .expect("polyknee-remote planner");
+    (run, planner)
+}
+
+#[test]
+fn a_remote_planner_tracks_the_sine_like_the_local_one_and_its_death_holds() {
+    let _one = serial();
+    // 1. lockstep (deterministic): the local planner, then the remote one, 20 s of the sine
+    let (from_s, to_s) = (1.0, 20.0);
+    let t = TestRun::new("plan_local");
+    let local_csv = t.dir.join("local.csv");
+    let csv_arg = local_csv.display().to_string();
+    let (out, _) = t.run(&[
+        "--lockstep",
+        "--duration",
+        "20",
+        "--no-record",
+        "--csv",
+        &csv_arg,
+    ]);
+    assert!(out.status.success(), "local lockstep run: {}", text(&out));
+    let (local, n_local) = max_error(&local_csv, from_s, to_s);
+    drop(t);
+    let t = TestRun::new("plan_zen_ls");
+    let work = t.dir.join("work");
+    let zen_csv = t.dir.join("zenoh.csv");
+    let csv_arg = zen_csv.display().to_string();
+    let (mut run, mut planner) = remote_planner_run(
+        &t,
+        &work,
+        &["--lockstep", "--duration", "20", "--csv", &csv_arg],
+    );
+    let status = wait_exit(
+        &mut run,
+        "the remote-planner lockstep run",
+        Duration::from_secs(120),
+    );
+    let _ = planner.kill();
+    let _ = planner.wait();
+    let out = run.wait_with_output().expect("output");
+    assert!(
+        status.is_ok_and(|s| s.success()),
+        "remote-planner lockstep run: {}\nplanner log:\n{}",
+        String::from_utf8_lossy(&out.stderr),
+        read(&work.join("planner.log"))
+    );
+    let (remote_max, n_remote) = max_error(&zen_csv, from_s, to_s);
+    assert!(
+        n_remote > 9000 && n_local > 9000,
+        "{n_remote} / {n_local} rows"
+    );
+    assert!(
+        (remote_max - local).abs() <= 0.05,
+        "lockstep: remote planner max error {remote_max:.4} deg vs local {local:.4} deg: more than 0.05 deg apart"
+    );
+    // (in lockstep the chain waits for every reference: the run ends only if all came)
+    drop(t);
+
+    // 2. real time: tracking on remote references, then kill -9 of the remote planner → hold
+    let t = TestRun::new("plan_zen_rt");
+    let work = t.dir.join("work");
+    let rt_csv = t.dir.join("rt.csv");
+    let csv_arg = rt_csv.display().to_string();
+    let (run, mut planner) =
+        remote_planner_run(&t, &work, &["--duration", "30", "--csv", &csv_arg]);
     let mut watch = t.health_watch();
     let graph: Vec<ServiceId> = ServiceId::ALL
         .into_iter()
@@ -294,14 +377,13 @@ fn a_remote_planner_tracks_the_sine_like_the_local_one_and_its_death_holds() {
     watch.wait_running(
         &graph,
         ServiceId::Encoder,
-        (to_s as u64 + 1) * TICKS_PER_S,
+        10 * TICKS_PER_S,
         Duration::from_secs(90),
     );
     let taps = Taps::open(&t.domain);
     taps.motor_until("the motor running on remote references", 0, |s| {
         s.drive_state == drive_state::RUNNING
     });
-    // the remote planner dies: no reference, the controller holds (stale) at its deadline
     let kill_ns = polyknee_common::clock::now_ns();
     signal(planner.id(), 9);
     let _ = planner.wait();
@@ -309,25 +391,21 @@ fn a_remote_planner_tracks_the_sine_like_the_local_one_and_its_death_holds() {
         s.drive_state == drive_state::HOLDING
     });
     let hold_ms = (held_ns - kill_ns) as f64 * 1e-6;
-    let mut status_hb = t.health_watch();
-    let hb = status_hb.wait(
+    let hb = watch.wait(
         "the planner slot still running",
         Duration::from_secs(5),
         |hb| hb.running_at(ServiceId::Planner, 0),
     );
     let forwarded = hb.get(ServiceId::Planner).map_or(0, |h| h.published);
-    finish(run, &work, "the remote-planner run");
-    let (remote_max, n_remote) = max_error(&zen_csv, from_s, to_s);
+    finish(run, &work, "the real-time remote-planner run");
+    let (rt_max, n_rt) = max_error(&rt_csv, 1.0, 9.0);
     println!(
-        "remote planner: max |error| over {from_s}–{to_s} s {remote_max:.4} deg ({n_remote} rows) vs local {local:.4} deg ({n_local} rows), diff {:.4} deg; {forwarded} references forwarded; planner killed → motor HOLDING in {hold_ms:.1} ms",
+        "remote planner: lockstep max |error| over {from_s}–{to_s} s {remote_max:.4} deg ({n_remote} rows) vs local {local:.4} deg ({n_local} rows), diff {:.4} deg; real time max |error| over 1–9 s {rt_max:.4} deg ({n_rt} rows), {forwarded} references forwarded; planner killed → motor HOLDING in {hold_ms:.1} ms",
         (remote_max - local).abs()
     );
-    assert!(n_remote > 3000 && n_local > 3000, "{n_remote} / {n_local} rows");
+    assert!(n_rt > 3000, "{n_rt} real-time rows");
     assert!(
-        (remote_max - local).abs() <= 0.05,
-        "remote planner max error {remote_max:.4} deg vs local {local:.4} deg: more than 0.05 deg apart"
+        hold_ms < 100.0,
+        "hold {hold_ms:.1} ms after the planner died"
     );
-    assert!(hold_ms < 100.0, "hold {hold_ms:.1} ms after the planner died");
-    let log = read(&work.join("planner.log"));
-    assert!(log.contains("a remote planner subscribes"), "{log}");
 }

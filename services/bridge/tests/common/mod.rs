@@ -31,9 +31,19 @@ pub fn wait_listening(port: u16, what: &str, timeout: Duration) {
 /// The only run directory under `runs`.
 pub fn run_dir(runs: &Path) -> PathBuf {
     let dirs: Vec<PathBuf> = std::fs::read_dir(runs)
-        .map(|rd| rd.flatten().map(|e| e.path()).filter(|p| p.is_dir()).collect())
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.path())
+                .filter(|p| p.is_dir())
+                .collect()
+        })
         .unwrap_or_default();
-    assert_eq!(dirs.len(), 1, "one run directory under {}: {dirs:?}", runs.display());
+    assert_eq!(
+        dirs.len(),
+        1,
+        "one run directory under {}: {dirs:?}",
+        runs.display()
+    );
     dirs[0].clone()
 }
 
