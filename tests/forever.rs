@@ -155,7 +155,10 @@ fn check_stopped(
     )
     .expect("summary json");
     assert_eq!(s["shutdown_hold_confirmed"], true, "{s}\n{all}");
-    assert!(s["samples"].as_u64().is_some_and(|n| n >= TICKS_PER_S), "{s}");
+    assert!(
+        s["samples"].as_u64().is_some_and(|n| n >= TICKS_PER_S),
+        "{s}"
+    );
     assert!(
         err.contains("actuator commanded to hold: last motor state"),
         "{all}"
@@ -197,7 +200,11 @@ fn a_forever_run_stops_on_sigterm_with_the_actuator_in_hold_and_the_summary_writ
 fn polyknee_stop_ends_a_forever_run_in_real_time_and_in_lockstep() {
     let _one_at_a_time = serial();
     for lockstep in [false, true] {
-        let t = TestRun::new(if lockstep { "stop_cmd_ls" } else { "stop_cmd_rt" });
+        let t = TestRun::new(if lockstep {
+            "stop_cmd_ls"
+        } else {
+            "stop_cmd_rt"
+        });
         let (work, summary) = (t.dir.join("work"), t.dir.join("summary.json"));
         let args: &[&str] = if lockstep { &["--lockstep"] } else { &[] };
         let mut run = spawn_forever(&t, &work, &summary, args);
@@ -246,8 +253,14 @@ fn polyknee_stop_without_a_run_and_forever_where_it_does_not_fit_name_the_fix() 
             &["run", "--set", "run.duration_s=always"],
             "--set run.duration_s=always: `run.duration_s` = \"always\" is not allowed; expected a number of seconds (0.01..=86400), or \"forever\" to run until stopped",
         ),
-        (&["run", "--forever", "--duration", "5"], "cannot be used with"),
-        (&["batch", "--forever"], "`polyknee batch` runs a bounded time"),
+        (
+            &["run", "--forever", "--duration", "5"],
+            "cannot be used with",
+        ),
+        (
+            &["batch", "--forever"],
+            "`polyknee batch` runs a bounded time",
+        ),
         (
             &["batch", "--set", "run.duration_s=forever"],
             "`polyknee batch` runs a bounded time",
@@ -261,7 +274,10 @@ fn polyknee_stop_without_a_run_and_forever_where_it_does_not_fit_name_the_fix() 
             .expect("polyknee");
         assert_eq!(out.status.code(), Some(2), "{args:?}: {}", text(&out));
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains(expect), "{args:?}: expected `{expect}` in\n{err}");
+        assert!(
+            err.contains(expect),
+            "{args:?}: expected `{expect}` in\n{err}"
+        );
     }
     assert!(t.leftovers().is_empty(), "{:?}", t.leftovers());
 }

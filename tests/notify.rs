@@ -123,8 +123,12 @@ fn a_run_sends_ready_then_watchdog_at_least_twice_per_interval_then_stopping() {
     let t = TestRun::new("notify");
     let sock = NotifySocket::bind(&t.dir);
     let mut run = spawn_notified(&t, &sock, &["--duration", "5"]);
-    let status = wait_exit(&mut run, "polyknee run --duration 5", Duration::from_secs(90))
-        .unwrap_or_else(|e| panic!("{e}"));
+    let status = wait_exit(
+        &mut run,
+        "polyknee run --duration 5",
+        Duration::from_secs(90),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     let err = run
         .stderr
         .take()
@@ -143,7 +147,11 @@ fn a_run_sends_ready_then_watchdog_at_least_twice_per_interval_then_stopping() {
         .find(|(_, m)| m == "READY=1")
         .map(|(t, _)| *t)
         .unwrap_or_else(|| panic!("no READY=1: {msgs:?}"));
-    assert_eq!(msgs.iter().filter(|m| **m == "READY=1").count(), 1, "{msgs:?}");
+    assert_eq!(
+        msgs.iter().filter(|m| **m == "READY=1").count(),
+        1,
+        "{msgs:?}"
+    );
     assert_eq!(
         msgs.iter().filter(|m| **m == "STOPPING=1").count(),
         1,
@@ -183,16 +191,16 @@ fn a_run_sends_ready_then_watchdog_at_least_twice_per_interval_then_stopping() {
         .map(|w| w[1].duration_since(w[0]))
         .max()
         .unwrap_or_default();
-    eprintln!("longest gap between pings: {:.0} ms", gap.as_secs_f64() * 1e3);
+    eprintln!(
+        "longest gap between pings: {:.0} ms",
+        gap.as_secs_f64() * 1e3
+    );
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }
 
 /// Starts a notified 10 s run with `sets`, waits for READY and a first ping of a healthy
 /// graph 1 s into the run, kills the planner; returns the run, the socket and the kill time.
-fn kill_planner(
-    t: &TestRun,
-    sets: &[&str],
-) -> (std::process::Child, NotifySocket, Instant) {
+fn kill_planner(t: &TestRun, sets: &[&str]) -> (std::process::Child, NotifySocket, Instant) {
     let sock = NotifySocket::bind(&t.dir);
     let mut args = vec!["--duration", "10"];
     for s in sets {
@@ -216,10 +224,18 @@ fn kill_planner(
         Duration::from_secs(30),
     );
     drop(watch);
-    wait_until("two pings of the healthy graph", Duration::from_secs(10), || {
-        let n = pings_between(&sock.received(), ready, Instant::now());
-        if n >= 2 { Ok(()) } else { Err(format!("{n} pings")) }
-    });
+    wait_until(
+        "two pings of the healthy graph",
+        Duration::from_secs(10),
+        || {
+            let n = pings_between(&sock.received(), ready, Instant::now());
+            if n >= 2 {
+                Ok(())
+            } else {
+                Err(format!("{n} pings"))
+            }
+        },
+    );
     let killed = Instant::now();
     signal(pid, SIGKILL);
     (run, sock, killed)
@@ -267,7 +283,10 @@ fn a_service_stuck_in_its_restart_back_off_stops_the_watchdog_while_the_supervis
     watch.wait(
         "the encoder 3 s further on",
         Duration::from_secs(30),
-        |hb| hb.get(ServiceId::Encoder).is_some_and(|h| h.header.tick >= until),
+        |hb| {
+            hb.get(ServiceId::Encoder)
+                .is_some_and(|h| h.header.tick >= until)
+        },
     );
     drop(watch);
     assert!(
@@ -278,8 +297,12 @@ fn a_service_stuck_in_its_restart_back_off_stops_the_watchdog_while_the_supervis
     let late = pings_between(&got, killed + NOTICED, Instant::now());
     assert_eq!(late, 0, "{:?}", messages(&got));
     signal(run.id(), SIGTERM);
-    let status = wait_exit(&mut run, "polyknee run after SIGTERM", Duration::from_secs(30))
-        .unwrap_or_else(|e| panic!("{e}"));
+    let status = wait_exit(
+        &mut run,
+        "polyknee run after SIGTERM",
+        Duration::from_secs(30),
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     sock.wait_for("STOPPING=1", Duration::from_secs(5));
     eprintln!(
         "planner killed, restart 30 s away: no ping for {intervals} s of the run, then SIGTERM: {status}"

@@ -85,7 +85,10 @@ fn the_hardware_units_pass_systemd_analyze_verify_and_hold_notify_watchdog_and_r
         .lines()
         .find_map(|l| l.strip_prefix("WatchdogSec="))
         .unwrap_or_else(|| panic!("no WatchdogSec=:\n{service}"));
-    assert_eq!(watchdog, "7", "the hardware profile's [supervisor] defaults");
+    assert_eq!(
+        watchdog, "7",
+        "the hardware profile's [supervisor] defaults"
+    );
     let exec = format!(
         "ExecStart={} run --forever --quiet --profile /etc/polyknee/hardware.toml",
         bin_dir().join("polyknee").display()
@@ -93,7 +96,8 @@ fn the_hardware_units_pass_systemd_analyze_verify_and_hold_notify_watchdog_and_r
     assert!(service.lines().any(|l| l == exec), "{exec}:\n{service}");
     let bring_up = read(&can);
     assert!(
-        bring_up.contains("bitrate 1000000 restart-ms 100") && bring_up.contains("Before=polyknee.service"),
+        bring_up.contains("bitrate 1000000 restart-ms 100")
+            && bring_up.contains("Before=polyknee.service"),
         "{bring_up}"
     );
     for f in [
@@ -175,7 +179,10 @@ fn an_unreadable_or_invalid_profile_or_an_unusable_out_dir_is_a_clear_error() {
     // not TOML
     let bad = t.dir.join("bad.toml");
     std::fs::write(&bad, "[run\nrate_hz = 500\n").expect("write");
-    let o = units(&t, &["--profile", &bad.display().to_string(), "--out", &out_arg]);
+    let o = units(
+        &t,
+        &["--profile", &bad.display().to_string(), "--out", &out_arg],
+    );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(err(&o).contains("not valid TOML"), "{}", text(&o));
     assert!(!out.exists(), "nothing written on bad input");
@@ -183,7 +190,10 @@ fn an_unreadable_or_invalid_profile_or_an_unusable_out_dir_is_a_clear_error() {
     let file = t.dir.join("a-file");
     std::fs::write(&file, "x").expect("write");
     let under = file.join("units").display().to_string();
-    let o = units(&t, &["--profile", "profiles/hardware.toml", "--out", &under]);
+    let o = units(
+        &t,
+        &["--profile", "profiles/hardware.toml", "--out", &under],
+    );
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(
         err(&o).contains(&format!("--out `{under}` cannot be used")),

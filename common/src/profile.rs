@@ -1220,9 +1220,7 @@ fn check_keys(
             }
             Ok(())
         }
-        (toml::Value::String(_), toml::Value::Float(_))
-            if NUMBER_OR_WORD_KEYS.contains(&path) =>
-        {
+        (toml::Value::String(_), toml::Value::Float(_)) if NUMBER_OR_WORD_KEYS.contains(&path) => {
             Ok(())
         }
         (toml::Value::Integer(_), toml::Value::Float(_))
@@ -1374,7 +1372,10 @@ mod tests {
         let e = Profile::from_toml_str("[run]\nduration_s = inf\n", "x.toml", &[])
             .unwrap_err()
             .to_string();
-        assert!(e.contains("`run.duration_s` = inf is not allowed") && e.contains("\"forever\""), "{e}");
+        assert!(
+            e.contains("`run.duration_s` = inf is not allowed") && e.contains("\"forever\""),
+            "{e}"
+        );
         let e = Profile::from_toml_str("[run]\nduration_s = 90000\n", "x.toml", &[])
             .unwrap_err()
             .to_string();
@@ -1383,8 +1384,8 @@ mod tests {
             "x.toml:2: `run.duration_s`: 90000 s is outside 0.01..=86400 s (or \"forever\": until stopped); pick a value in that range"
         );
         // a word in another number's place is still the wrong type
-        let e = Profile::from_toml_str("[run]\nsettle_s = \"forever\"\n", "x.toml", &[])
-            .unwrap_err();
+        let e =
+            Profile::from_toml_str("[run]\nsettle_s = \"forever\"\n", "x.toml", &[]).unwrap_err();
         assert!(matches!(e, ProfileError::WrongType { .. }), "{e:?}");
     }
 

@@ -22,8 +22,8 @@ use std::path::{Path, PathBuf};
 use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use polyknee_common::msg::{
-    ControllerStatus, EncoderSample, Health, MotorCommand, MotorState, PlantState,
-    ReferenceSample, RunControl,
+    ControllerStatus, EncoderSample, Health, MotorCommand, MotorState, PlantState, ReferenceSample,
+    RunControl,
 };
 use serde::de::DeserializeOwned;
 

@@ -288,7 +288,8 @@ mod tests {
         let h = definition(&Health::default()).unwrap_or_else(|e| panic!("{e}"));
         assert!(
             h.text.contains("polyknee/msg/InputHealth[2] inputs\n")
-                && h.text.contains("MSG: polyknee/msg/InputHealth\nuint32 topic\n")
+                && h.text
+                    .contains("MSG: polyknee/msg/InputHealth\nuint32 topic\n")
                 && h.text.contains("int32 slack_min_us\n"),
             "{}",
             h.text

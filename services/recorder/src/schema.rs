@@ -264,10 +264,18 @@ mod tests {
         let s = ros2_schema::<T>();
         assert_eq!(s.name, T::ROS2_NAME, "{}", s.text);
         assert!(T::names_schema(T::SCHEMA_NAME) && T::names_schema(T::ROS2_NAME));
-        assert!(s.text.starts_with("polyknee/msg/Header header\n"), "{}", s.text);
+        assert!(
+            s.text.starts_with("polyknee/msg/Header header\n"),
+            "{}",
+            s.text
+        );
         let mut bytes = Vec::new();
         assert!(encode_cdr(&T::default(), &mut bytes).is_ok());
-        assert_eq!(&bytes[..4], &[0, 1, 0, 0], "CDR little endian encapsulation");
+        assert_eq!(
+            &bytes[..4],
+            &[0, 1, 0, 0],
+            "CDR little endian encapsulation"
+        );
     }
 
     #[test]

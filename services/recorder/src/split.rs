@@ -29,10 +29,10 @@ use std::path::{Path, PathBuf};
 
 use polyknee_common::msg::{EventLog, Health};
 
+use crate::RecorderError;
 use crate::budget::{self, RunLock};
 use crate::schema::Recorded;
 use crate::writer::{ChannelCount, McapRecorder, ProfileInfo, WriterOptions};
-use crate::RecorderError;
 
 /// Metadata key of a file's part index (0 for the first file of a recorder instance).
 pub const PART_KEY: &str = "part";

@@ -291,7 +291,10 @@ fn end_of_run_plot(opts: &polyknee_supervisor::run::RunOptions, dir: &std::path:
             .arg("--out")
             .arg(&png)
             .arg("--profile")
-            .arg(opts.work_dir.join(polyknee_supervisor::replay::PROFILE_NAME))
+            .arg(
+                opts.work_dir
+                    .join(polyknee_supervisor::replay::PROFILE_NAME),
+            )
             .stdin(std::process::Stdio::null())
             .output()
     });
@@ -412,9 +415,8 @@ fn cmd_stop(domain: Option<String>) -> Result<(), String> {
     let prefix = domain_name(domain);
     polyknee_common::ipc::init_iceoryx_logging();
     let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
-    let supervised = |d: &polyknee_common::ipc::Domain| {
-        d.live_nodes().iter().any(|(_, n)| n == SUPERVISOR_NODE)
-    };
+    let supervised =
+        |d: &polyknee_common::ipc::Domain| d.live_nodes().iter().any(|(_, n)| n == SUPERVISOR_NODE);
     if !supervised(&d) {
         let running = polyknee_supervisor::run::alive_nodes(&d)
             .map_or(String::new(), |a| format!(" (running: {a})"));
@@ -520,7 +522,9 @@ fn main() -> ExitCode {
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
         // its own exit status: 1 when outputs differ, 2 on bad input
         Some(Cmd::Replay(a)) => return polyknee_supervisor::regress::replay_main(&a),
-        Some(Cmd::Units(a)) => polyknee_supervisor::units::units_main(&a).map_err(|e| e.to_string()),
+        Some(Cmd::Units(a)) => {
+            polyknee_supervisor::units::units_main(&a).map_err(|e| e.to_string())
+        }
         Some(Cmd::Top(a)) => polyknee_top::run_top(&a).map_err(|e| e.to_string()),
         Some(Cmd::Plot(a)) => cmd_plot(&a),
         Some(Cmd::Sweep(a)) => {

@@ -189,7 +189,13 @@ mod tests {
         assert_eq!(n.ping_every_ns(), Some(250 * MS));
         let mut now = 1_000_000 * MS;
         core.start(now);
-        core.handle_event(now, Event::Spawned { id: ServiceId::Planner, pid: 7 });
+        core.handle_event(
+            now,
+            Event::Spawned {
+                id: ServiceId::Planner,
+                pid: 7,
+            },
+        );
         pass(&mut core, &mut n, now);
         beat(&mut core, now, ServiceId::Planner, service_state::READY);
         for _ in 0..1000 {

@@ -370,7 +370,10 @@ fn main_unit(
     let _ = writeln!(u, "[Unit]");
     let _ = writeln!(u, "Description=polyknee knee exoskeleton control ({name})");
     if let Some(iface) = can {
-        let _ = writeln!(u, "# the CAN bus is up at its bit rate before the drive is used");
+        let _ = writeln!(
+            u,
+            "# the CAN bus is up at its bit rate before the drive is used"
+        );
         let _ = writeln!(u, "Requires=polyknee-{iface}.service");
         let _ = writeln!(u, "After=polyknee-{iface}.service");
     }
@@ -460,7 +463,10 @@ fn service_limits(u: &mut String, prio: u32, mlock: bool, rt_cpus: &[usize], cpu
         );
         let _ = writeln!(u, "LimitMEMLOCK=infinity");
     } else {
-        let _ = writeln!(u, "# LimitMEMLOCK: the default (no [rt.<service>] mlockall)");
+        let _ = writeln!(
+            u,
+            "# LimitMEMLOCK: the default (no [rt.<service>] mlockall)"
+        );
     }
     let others: Vec<String> = (0..cpus)
         .filter(|c| !rt_cpus.contains(c))
@@ -504,7 +510,10 @@ fn can_unit(profile: &Profile, iface: &str) -> String {
     let _ = writeln!(u, "[Service]");
     let _ = writeln!(u, "Type=oneshot");
     let _ = writeln!(u, "RemainAfterExit=yes");
-    let _ = writeln!(u, "# down first: the bit rate can only be set on a down interface");
+    let _ = writeln!(
+        u,
+        "# down first: the bit rate can only be set on a down interface"
+    );
     let _ = writeln!(u, "ExecStartPre=-{IP} link set {iface} down");
     let _ = writeln!(
         u,
@@ -589,10 +598,10 @@ pub fn write(out: &Path, files: &[UnitFile]) -> Result<Vec<PathBuf>, UnitsError>
 /// `polyknee units`: loads the profile, writes its units, prints where each goes.
 pub fn units_main(args: &UnitsArgs) -> Result<(), UnitsError> {
     let profile = Profile::load(Some(&args.profile), &args.set)?;
-    let file_name = args
-        .profile
-        .file_name()
-        .map_or_else(|| "profile.toml".into(), |n| n.to_string_lossy().into_owned());
+    let file_name = args.profile.file_name().map_or_else(
+        || "profile.toml".into(),
+        |n| n.to_string_lossy().into_owned(),
+    );
     let layout = Layout {
         bin_dir: args.bin_dir.clone(),
         profile_path: args.config_dir.join(file_name),
@@ -668,7 +677,10 @@ mod tests {
         let users = text_of(&files, "sysusers.d/polyknee.conf");
         assert!(users.contains("u polyknee - ") && users.contains("m polyknee spi"));
         let udev = text_of(&files, "udev/rules.d/60-polyknee-spidev.rules");
-        assert!(udev.contains("KERNEL==\"spidev0.0\", GROUP=\"spi\""), "{udev}");
+        assert!(
+            udev.contains("KERNEL==\"spidev0.0\", GROUP=\"spi\""),
+            "{udev}"
+        );
         assert!(text_of(&files, "tmpfiles.d/polyknee.conf").contains("/var/lib/polyknee/runs"));
     }
 
@@ -686,12 +698,22 @@ mod tests {
         assert!(main.contains("\nLimitMEMLOCK=infinity\n"), "{main}");
         assert!(main.contains("\nCPUAffinity=0 1\n"), "{main}");
         // every CPU real-time: no affinity; a CPU the board lacks: an error
-        let l = Layout { cpus: 4, ..layout() };
+        let l = Layout {
+            cpus: 4,
+            ..layout()
+        };
         p.rt.planner.fifo_priority = 10;
         p.rt.planner.cpus = vec![0, 1];
         let main = units(&p, &l).expect("units")[0].text.clone();
         assert!(!main.contains("\nCPUAffinity="), "{main}");
-        let e = units(&p, &Layout { cpus: 2, ..layout() }).unwrap_err();
+        let e = units(
+            &p,
+            &Layout {
+                cpus: 2,
+                ..layout()
+            },
+        )
+        .unwrap_err();
         assert_eq!(
             e.to_string(),
             "`rt.encoder.cpus` names CPU 2, but the board has 2 (CPUs 0–1); fix the profile or pass --cpus"
@@ -736,7 +758,10 @@ mod tests {
         };
         assert!(matches!(
             units(&hardware(), &l),
-            Err(UnitsError::NotAbsolute { arg: "--bin-dir", .. })
+            Err(UnitsError::NotAbsolute {
+                arg: "--bin-dir",
+                ..
+            })
         ));
         let l = Layout {
             bin_dir: "/opt/my bins".into(),
@@ -747,7 +772,13 @@ mod tests {
             Err(UnitsError::Unsafe { .. })
         ));
         assert!(matches!(
-            units(&hardware(), &Layout { cpus: 0, ..layout() }),
+            units(
+                &hardware(),
+                &Layout {
+                    cpus: 0,
+                    ..layout()
+                }
+            ),
             Err(UnitsError::Cpus(0))
         ));
     }

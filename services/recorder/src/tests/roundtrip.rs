@@ -18,7 +18,10 @@ const DATA_TOPICS: [(&str, &str); 8] = [
     (topics::MOTOR_COMMAND.name, "polyknee/msg/MotorCommand"),
     (topics::MOTOR_STATE.name, "polyknee/msg/MotorState"),
     (topics::PLANT_STATE.name, "polyknee/msg/PlantState"),
-    (topics::CONTROLLER_STATUS.name, "polyknee/msg/ControllerStatus"),
+    (
+        topics::CONTROLLER_STATUS.name,
+        "polyknee/msg/ControllerStatus",
+    ),
     (topics::HEALTH.name, "polyknee/msg/Health"),
     (topics::RUN_CONTROL.name, "polyknee/msg/RunControl"),
 ];
@@ -60,7 +63,10 @@ fn every_channel_comes_back_with_its_schema_counts_and_values() {
     );
     for (topic, _) in &DATA_TOPICS[..6] {
         let t = format!("/timing/recorder/{topic}");
-        assert_eq!(rec.channel(&t).unwrap().schema_name, "polyknee/msg/ReceiveAges");
+        assert_eq!(
+            rec.channel(&t).unwrap().schema_name,
+            "polyknee/msg/ReceiveAges"
+        );
     }
     assert!(
         rec.channel("/timing/recorder/polyknee/health").is_none()
@@ -77,8 +83,7 @@ fn every_channel_comes_back_with_its_schema_counts_and_values() {
     assert_eq!(read, written);
     assert_eq!(read[topics::ENCODER.name], TICKS);
     assert_eq!(
-        read["/timing/recorder/polyknee/plant/state"],
-        AGE_INTERVALS,
+        read["/timing/recorder/polyknee/plant/state"], AGE_INTERVALS,
         "one receive-age message per second, not one per sample"
     );
     assert_eq!(read[topics::HEALTH.name], 2 * TICKS / HEALTH_EVERY);
@@ -120,7 +125,11 @@ fn every_channel_comes_back_with_its_schema_counts_and_values() {
     let per = TICKS / AGE_INTERVALS;
     let a = &ages[1].data;
     assert_eq!(
-        (a["first_tick"].as_u64(), a["last_tick"].as_u64(), a["samples"].as_u64()),
+        (
+            a["first_tick"].as_u64(),
+            a["last_tick"].as_u64(),
+            a["samples"].as_u64()
+        ),
         (Some(per), Some(2 * per - 1), Some(per))
     );
     assert_eq!(a["missing_ticks"], 0);

@@ -133,7 +133,9 @@ fn the_budget_removes_older_runs_then_the_oldest_files_and_keeps_the_newest() {
     assert!(!left.is_empty() && left.len() < files as usize, "{left:?}");
     let last = super::split_name(files - 1);
     assert_eq!(
-        left.last().and_then(|p| p.file_name()).map(|n| n.to_string_lossy().into_owned()),
+        left.last()
+            .and_then(|p| p.file_name())
+            .map(|n| n.to_string_lossy().into_owned()),
         Some(last),
         "the newest file is kept"
     );
@@ -154,7 +156,10 @@ fn the_split_keys_are_checked_with_the_fix_in_the_message() {
     let load = |set: &str| Profile::load(None, &[set.to_string()]).map(|p| p.recorder);
     let r = load("recorder.split_mib=64").unwrap();
     assert_eq!((r.split_mib, r.split_ns()), (64, 0));
-    assert_eq!(load("recorder.split_s=600").unwrap().split_ns(), 600_000_000_000);
+    assert_eq!(
+        load("recorder.split_s=600").unwrap().split_ns(),
+        600_000_000_000
+    );
     for (set, says) in [
         ("recorder.split_mib=4096", "max_total_mib"),
         ("recorder.split_s=0.5", "0 (no split by time)"),

@@ -555,7 +555,11 @@ fn manual_a_restart_withdraws_the_arm_request_and_only_a_new_polyknee_arm_re_arm
     // every service runs again: still disarmed, however long
     let a = h.run_for(10 * S, 10 * MS);
     assert!(!h.core.armed(), "{:?}", logs(&a));
-    assert!(!any_armed(&a), "no START armed after the restart: {:?}", sends(&a));
+    assert!(
+        !any_armed(&a),
+        "no START armed after the restart: {:?}",
+        sends(&a)
+    );
     assert!(sends(&a).len() >= 100, "START repeated, disarmed");
     // a new `polyknee arm` arms it
     h.event(Event::ArmRequest(true));
@@ -578,7 +582,9 @@ fn manual_any_service_death_withdraws_the_request_a_clean_exit_restarted_by_poli
         let a = h.actions();
         assert!(failure(&a).is_none(), "{id:?}: {a:?}");
         assert!(
-            logs(&a).iter().any(|l| l.starts_with("arm request withdrawn")),
+            logs(&a)
+                .iter()
+                .any(|l| l.starts_with("arm request withdrawn")),
             "{id:?}: {a:?}"
         );
         assert_eq!(spawns(&h.run_for(60 * MS, MS)), [(id, 1)], "{id:?}");
@@ -586,7 +592,10 @@ fn manual_any_service_death_withdraws_the_request_a_clean_exit_restarted_by_poli
         h.advance(MS);
         h.all_running();
         let a = h.run_for(S, 10 * MS);
-        assert!(!h.core.armed() && !any_armed(&a), "{id:?}: re-armed by itself");
+        assert!(
+            !h.core.armed() && !any_armed(&a),
+            "{id:?}: re-armed by itself"
+        );
         h.event(Event::ArmRequest(true));
         h.advance(MS);
         assert!(h.core.armed(), "{id:?}: `polyknee arm` after the restart");
@@ -624,7 +633,10 @@ fn a_new_supervisor_on_a_manual_profile_never_arms_by_itself() {
     assert!(!any_armed(&a), "{:?}", sends(&a));
     h.event(Event::ArmRequest(true));
     h.advance(MS);
-    assert!(h.core.armed(), "armed by the first request to the running graph");
+    assert!(
+        h.core.armed(),
+        "armed by the first request to the running graph"
+    );
 }
 
 #[test]
@@ -770,7 +782,10 @@ fn a_forever_run_never_ends_by_itself_and_polyknee_stop_stops_it_as_ctrl_c_does(
             logs(&a)[0],
             "stop requested by `polyknee stop` (pid 4242): stopping"
         );
-        assert_eq!(sends(&a).last().map(|s| (s.0, s.1)), Some((run_command::STOP, false)));
+        assert_eq!(
+            sends(&a).last().map(|s| (s.0, s.1)),
+            Some((run_command::STOP, false))
+        );
         for id in GRAPH {
             h.exit(id, true);
         }
@@ -936,7 +951,11 @@ fn healthy_while_every_service_is_heard_from_and_takes_its_inputs_within_their_d
     h.advance(MS);
     assert!(!h.core.healthy(h.now), "not before every service is READY");
     h.start_all_after_first();
-    assert!(h.core.healthy(h.now), "READY is up: {:?}", h.core.health_report(h.now));
+    assert!(
+        h.core.healthy(h.now),
+        "READY is up: {:?}",
+        h.core.health_report(h.now)
+    );
     let mut n = 0;
     for _ in 0..5 {
         n += 50;
