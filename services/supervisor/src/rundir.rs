@@ -144,20 +144,9 @@ pub fn prune(base: &Path, max_bytes: u64) -> Result<Vec<PathBuf>, RunDirError> {
     Ok(removed)
 }
 
-/// Bytes of the files under `dir` (recursively; unreadable entries count 0).
-pub fn dir_bytes(dir: &Path) -> u64 {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return 0;
-    };
-    entries
-        .filter_map(Result::ok)
-        .map(|e| match e.file_type() {
-            Ok(t) if t.is_dir() => dir_bytes(&e.path()),
-            Ok(_) => e.metadata().map_or(0, |m| m.len()),
-            Err(_) => 0,
-        })
-        .sum()
-}
+/// Bytes of the files under `dir` (recursively; unreadable entries count 0): the recorder's
+/// budget and this one measure alike.
+pub use polyknee_recorder::budget::dir_bytes;
 
 #[cfg(test)]
 mod tests {
