@@ -7,9 +7,9 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
-use polyknee_common::ipc::{Domain, Sub};
 use polyknee_common::msg::{MotorState, drive_state};
 use polyknee_common::topics;
+use polyknee_runtime::ipc::{Domain, Sub};
 use polyknee_tests::{TICKS_PER_S, TestRun, signal, text, try_wait_until, wait_for_pid};
 
 const SIGTERM: i32 = 15;

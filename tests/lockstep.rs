@@ -363,7 +363,7 @@ fn a_lone_service_waits_and_says_what_for_and_a_second_commander_is_refused() {
     // counter, `<prefix>…node.<version>.global_mgmt`), which iceoryx2 keeps by design and which
     // only a sole user may remove: `polyknee run` removes it after its graph is stopped, as
     // `remove_files` does here.
-    let d = polyknee_common::ipc::Domain::new(&t.domain).expect("domain");
+    let d = polyknee_runtime::ipc::Domain::new(&t.domain).expect("domain");
     assert!(
         d.cleanup_dead_nodes().is_empty(),
         "no controller died without cleaning up"

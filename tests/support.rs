@@ -7,9 +7,9 @@ use std::process::{Child, Command, ExitStatus, Output};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
-use polyknee_common::ipc::{Domain, Sub};
 use polyknee_common::msg::{Health, ServiceId, service_state};
 use polyknee_common::topics;
+use polyknee_runtime::ipc::{Domain, Sub};
 
 /// Directory holding `polyknee` and the `polyknee-*` service binaries (target/<profile>/).
 pub fn bin_dir() -> PathBuf {
@@ -367,10 +367,10 @@ impl HealthWatch {
 /// Sends `sig` (2, 9, 15, 18, 19) to `pid` (a process this test started) through the workspace's
 /// one kill(2) wrapper; a process already gone is no error, an unknown signal number panics.
 pub fn signal(pid: u32, sig: i32) {
-    let sig = polyknee_common::signals::Signal::try_from(sig)
+    let sig = polyknee_runtime::signals::Signal::try_from(sig)
         .unwrap_or_else(|e| panic!("signal({pid}, {sig}): {e}"));
-    match polyknee_common::signals::send(pid, sig) {
-        Ok(()) | Err(polyknee_common::signals::SignalError::Gone(_)) => {}
+    match polyknee_runtime::signals::send(pid, sig) {
+        Ok(()) | Err(polyknee_runtime::signals::SignalError::Gone(_)) => {}
         Err(e) => panic!("{e}"),
     }
 }

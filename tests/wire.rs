@@ -5,12 +5,12 @@ use std::net::UdpSocket;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use polyknee_common::ipc::Domain;
 use polyknee_common::msg::{
     Header, Health, MotorCommand, PlantState, RunControl, ServiceId, run_command, service_state,
     sim_drive,
 };
 use polyknee_common::topics;
+use polyknee_runtime::ipc::Domain;
 use polyknee_tests::{TICKS_PER_S, TestRun, signal, text, try_wait_until, wait_exit, wait_for_pid};
 
 /// The control period of the sim-wire profile (500 Hz), at which this test commands the motor.
@@ -143,7 +143,7 @@ fn kill_the_motor_service(tag: &str, extra: &[&str], restart: bool) -> Killed {
         header: Header::default(),
         command,
         lockstep: 0,
-        start_ns: polyknee_common::clock::now_ns(),
+        start_ns: polyknee_runtime::clock::now_ns(),
         end_tick: u64::MAX / 4,
         ack_tick: 0,
         armed: 1,

@@ -10,21 +10,21 @@
 //!   [`control`] (SMC of eq. 27, observer, PID, open loop), [`trajectory`] (reference generators);
 //! - [`profile`]: TOML profiles → typed, validated configuration with `--set` overrides;
 //! - [`msg`] and [`topics`]: the fixed-size messages and one contract per topic;
-//! - [`ipc`]: the only module that touches iceoryx2 (nodes, domains, ports, waiting);
-//! - [`service`]: what every service shell shares (arguments, start protocol, heartbeat).
+//! - [`rt`]: the real-time options of a service (applied by `polyknee-runtime`);
+//! - [`timing`], [`inject`], [`stats`]: the timing contract, fault injection, statistics.
 //!
-//! Where to start: [`profile::Profile`], then [`topics`] and [`ipc`]. The batch runner (all
+//! This crate is pure: no iceoryx2, clap or libc. The feature `zero-copy` derives iceoryx2's
+//! `ZeroCopySend` on the messages (enabled by `polyknee-runtime`, which holds ipc, the real-time
+//! calls, the service protocol, signals and the clock).
+//!
+//! Where to start: [`profile::Profile`], then [`topics`]. The batch runner (all
 //! cores in one loop) is `polyknee_supervisor::batch`.
 #![warn(missing_docs)]
 
-pub mod clock;
 pub mod inject;
-pub mod ipc;
 pub mod msg;
 pub mod profile;
 pub mod rt;
-pub mod service;
-pub mod signals;
 pub mod stats;
 pub mod timing;
 pub mod topics;

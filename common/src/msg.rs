@@ -5,6 +5,7 @@
 //! the version whenever the layout changes, so that an old binary fails to connect instead of
 //! reading garbage. Units are in the field names.
 
+#[cfg(feature = "zero-copy")]
 use iceoryx2::prelude::*;
 
 /// Common header of every sample.
@@ -15,12 +16,15 @@ use iceoryx2::prelude::*;
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::Header/v1")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::Header/v1")
+)]
 pub struct Header {
     /// Per-publisher sequence number, starting at 0 when the publisher starts.
     pub seq: u64,
@@ -50,12 +54,15 @@ pub mod encoder_status {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::EncoderSample/v1")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::EncoderSample/v1")
+)]
 pub struct EncoderSample {
     /// Header; `tick` is the control tick this reading was taken at.
     pub header: Header,
@@ -79,12 +86,15 @@ pub struct EncoderSample {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::ReferenceSample/v1")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::ReferenceSample/v1")
+)]
 pub struct ReferenceSample {
     /// Header; `tick` matches the encoder sample this reference was made for.
     pub header: Header,
@@ -173,12 +183,15 @@ impl MotorMode {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::MotorCommand/v1")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::MotorCommand/v1")
+)]
 pub struct MotorCommand {
     /// Header; `tick` is the encoder tick the command was computed from.
     pub header: Header,
@@ -233,12 +246,15 @@ pub mod drive_state {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::MotorState/v1")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::MotorState/v1")
+)]
 pub struct MotorState {
     /// Header; `tick` is the tick of the command that was applied.
     pub header: Header,
@@ -266,12 +282,15 @@ pub struct MotorState {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::PlantState/v2")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::PlantState/v2")
+)]
 pub struct PlantState {
     /// Header; `tick` is the tick at which this state holds.
     pub header: Header,
@@ -347,12 +366,15 @@ pub mod controller_flags {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::ControllerStatus/v2")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::ControllerStatus/v2")
+)]
 pub struct ControllerStatus {
     /// Header.
     pub header: Header,
@@ -465,12 +487,15 @@ pub mod service_state {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::Health/v2")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::Health/v2")
+)]
 pub struct Health {
     /// Header; `tick` is the last tick the service handled.
     pub header: Header,
@@ -511,12 +536,15 @@ pub mod run_command {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::RunControl/v2")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::RunControl/v2")
+)]
 pub struct RunControl {
     /// Header.
     pub header: Header,
@@ -545,12 +573,15 @@ pub struct RunControl {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::ArmRequest/v1")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::ArmRequest/v1")
+)]
 pub struct ArmRequest {
     /// Header.
     pub header: Header,
@@ -569,12 +600,15 @@ pub struct ArmRequest {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::StopRequest/v1")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::StopRequest/v1")
+)]
 pub struct StopRequest {
     /// Header.
     pub header: Header,
@@ -630,8 +664,12 @@ pub const EVENT_TEXT_BYTES: usize = 240;
 
 /// `polyknee/events`: one line of the supervisor's event log (start, ready, restart, stop ...).
 #[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("polyknee::EventLog/v1")]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::EventLog/v1")
+)]
 pub struct EventLog {
     /// Header.
     pub header: Header,
@@ -675,4 +713,36 @@ impl EventLog {
         let n = (self.len as usize).min(EVENT_TEXT_BYTES);
         String::from_utf8_lossy(&self.text[..n]).into_owned()
     }
+}
+
+/// The versioned type name of a message (`polyknee::EncoderSample/v1`), without iceoryx2: the
+/// same string as its `ZeroCopySend::type_name()` with the feature `zero-copy` (a test of
+/// polyknee-runtime checks that they agree). Recordings name their types with it.
+pub trait TypeName {
+    /// The versioned type name.
+    const TYPE_NAME: &'static str;
+}
+
+macro_rules! type_names {
+    ($($t:ty => $name:literal;)*) => {$(
+        impl TypeName for $t {
+            const TYPE_NAME: &'static str = $name;
+        }
+    )*};
+}
+
+type_names! {
+    Header => "polyknee::Header/v1";
+    EncoderSample => "polyknee::EncoderSample/v1";
+    ReferenceSample => "polyknee::ReferenceSample/v1";
+    MotorCommand => "polyknee::MotorCommand/v1";
+    MotorState => "polyknee::MotorState/v1";
+    PlantState => "polyknee::PlantState/v2";
+    ControllerStatus => "polyknee::ControllerStatus/v2";
+    Health => "polyknee::Health/v2";
+    RunControl => "polyknee::RunControl/v2";
+    ArmRequest => "polyknee::ArmRequest/v1";
+    StopRequest => "polyknee::StopRequest/v1";
+    EventLog => "polyknee::EventLog/v1";
+    crate::timing::InputHealth => "polyknee::InputHealth/v1";
 }

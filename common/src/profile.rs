@@ -496,7 +496,7 @@ impl RunConfig {
     pub fn period_s(&self) -> f64 {
         self.period_ns() as f64 * 1e-9
     }
-    /// Lockstep: the poll before a hand-off blocks ([`crate::ipc::handoff`]).
+    /// Lockstep: the poll before a hand-off blocks (`polyknee_runtime::ipc::handoff`).
     pub fn lockstep_spin(&self) -> std::time::Duration {
         std::time::Duration::from_micros(self.lockstep_spin_us)
     }
@@ -546,14 +546,14 @@ impl RunConfig {
             100_000,
             "µs",
         )?;
-        crate::ipc::Domain::new(&self.domain).map_err(|_| {
-            crate::validate::relation_error(
+        if !crate::topics::is_valid_domain(&self.domain) {
+            return Err(crate::validate::relation_error(
                 p,
                 "domain",
                 format!("{:?}", self.domain),
                 "1–64 characters from [A-Za-z0-9_-]",
-            )
-        })?;
+            ));
+        }
         Ok(())
     }
 }

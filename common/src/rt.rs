@@ -1,25 +1,25 @@
 //! Real-time options of one service process, and the wait of its loop.
 //!
 //! Every service takes an [`RtConfig`] from its profile (`[rt.encoder]`, `[rt.controller]`, …,
-//! see [`RtProfile`]) and calls [`apply`] once at start, before it spawns threads: CPU affinity,
+//! see [`RtProfile`]) and calls `polyknee_runtime::rt::apply` once at start, before it spawns threads: CPU affinity,
 //! SCHED_FIFO priority, `mlockall`, timer slack. Without the privilege an option needs, `apply`
 //! returns a warning and the process runs on with the normal setting — never an error.
 //!
-//! The wait: [`Waiter::wait`] wraps the loop's blocking wait (`ipc::wait(&ws, timeout)`), and
-//! [`sleep_until`] the encoder's absolute `clock_nanosleep`. With [`WaitKind::SleepThenPoll`]
+//! The wait: `Waiter::wait` (polyknee-runtime) wraps the loop's blocking wait (`ipc::wait(&ws, timeout)`), and
+//! `sleep_until` the encoder's absolute `clock_nanosleep`. With [`WaitKind::SleepThenPoll`]
 //! the process sleeps until `lead_us` before the input is expected, then polls for it until
 //! `poll_us` after that time, then blocks on the event as before. Why: on a 2-vCPU VM waking a
 //! sleeping process costs 4–60 µs, far more than the shared-memory transfer (< 1 µs); a process
 //! that is already running when the sample lands sees it at once. A late or silent publisher
 //! costs at most `lead_us + poll_us` of spinning per period.
 //!
-//! No I/O besides the system calls named above; time is CLOCK_MONOTONIC ns ([`crate::clock`]).
+//! This module holds the options and the pure decisions (no I/O); applying them and waiting is
+//! `polyknee_runtime::rt`. Time is CLOCK_MONOTONIC ns.
 
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
-use crate::clock::{now_ns, sleep_until_ns};
 use crate::validate::{ConfigError, check_range_u64, key, relation_error};
 
 /// Largest CPU index accepted in [`RtConfig::cpus`] (the kernel's `CPU_SETSIZE` − 1).
@@ -77,7 +77,7 @@ impl Default for RtConfig {
     }
 }
 
-/// The wait of a loop, as [`Waiter`] and [`sleep_until`] use it.
+/// The wait of a loop, as `Waiter` (polyknee-runtime) and `sleep_until` use it.
 #[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub enum WaitStrategy {
@@ -188,29 +188,15 @@ static NORMAL: RtConfig = RtConfig {
     poll_us: 500,
 };
 
-fn errno() -> i32 {
-    std::io::Error::last_os_error().raw_os_error().unwrap_or(0)
-}
-
 fn errno_text(e: i32) -> String {
     std::io::Error::from_raw_os_error(e).to_string()
-}
-
-fn rlimit(resource: libc::__rlimit_resource_t) -> Option<u64> {
-    let mut r = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
-    };
-    // SAFETY: `r` is a valid, writable rlimit.
-    let rc = unsafe { libc::getrlimit(resource, &mut r) };
-    (rc == 0 && r.rlim_cur != libc::RLIM_INFINITY).then_some(r.rlim_cur)
 }
 
 /// The warning for a refused SCHED_FIFO priority; `rtprio_limit` is RLIMIT_RTPRIO (`None`:
 /// unlimited).
 pub fn fifo_warning(who: &str, priority: u32, errno: i32, rtprio_limit: Option<u64>) -> String {
     let limit = rtprio_limit.map_or("unlimited".to_string(), |l| l.to_string());
-    if errno == libc::EPERM {
+    if std::io::Error::from_raw_os_error(errno).kind() == std::io::ErrorKind::PermissionDenied {
         format!(
             "{who}: SCHED_FIFO priority {priority} needs CAP_SYS_NICE or root (RLIMIT_RTPRIO is {limit}); running with the normal scheduler"
         )
@@ -267,101 +253,7 @@ pub fn cpu_list(cpus: &[usize]) -> String {
     }
 }
 
-/// The CPUs the calling thread may run on.
-pub fn allowed_cpus() -> Vec<usize> {
-    // SAFETY: a zeroed cpu_set_t is a valid empty set; the kernel writes at most its size.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
-            return Vec::new();
-        }
-        (0..=MAX_CPU)
-            .filter(|&c| libc::CPU_ISSET(c, &set))
-            .collect()
-    }
-}
-
-/// Applies `cfg` to the calling thread (and so to the threads it spawns later); `who` names
-/// the process in the warnings. Returns one warning per option that could not be applied.
-pub fn apply(cfg: &RtConfig, who: &str) -> Vec<String> {
-    let mut warnings = Vec::new();
-    if cfg.timer_slack_ns > 0 {
-        // SAFETY: PR_SET_TIMERSLACK takes one integer argument.
-        let rc =
-            unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, cfg.timer_slack_ns as libc::c_ulong) };
-        if rc != 0 {
-            warnings.push(format!(
-                "{who}: timer slack {} ns refused: {}; running with the kernel's",
-                cfg.timer_slack_ns,
-                errno_text(errno())
-            ));
-        }
-    }
-    if !cfg.cpus.is_empty() {
-        // SAFETY: a zeroed cpu_set_t is a valid empty set; every index is ≤ MAX_CPU (validated,
-        // and filtered here again) so CPU_SET stays inside it.
-        let rc = unsafe {
-            let mut set: libc::cpu_set_t = std::mem::zeroed();
-            for &c in cfg.cpus.iter().filter(|&&c| c <= MAX_CPU) {
-                libc::CPU_SET(c, &mut set);
-            }
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        };
-        if rc != 0 {
-            warnings.push(affinity_warning(who, &cfg.cpus, errno(), &allowed_cpus()));
-        }
-    }
-    if cfg.mlockall {
-        // SAFETY: mlockall has no memory-safety preconditions.
-        if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
-            let e = errno();
-            warnings.push(mlock_warning(who, e, rlimit(libc::RLIMIT_MEMLOCK)));
-        }
-    }
-    if cfg.fifo_priority > 0 {
-        let param = libc::sched_param {
-            sched_priority: cfg.fifo_priority.min(99) as libc::c_int,
-        };
-        // SAFETY: `param` is a valid sched_param; pid 0 is the calling thread.
-        if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-            let e = errno();
-            warnings.push(fifo_warning(
-                who,
-                cfg.fifo_priority,
-                e,
-                rlimit(libc::RLIMIT_RTPRIO),
-            ));
-        }
-    }
-    warnings
-}
-
-/// Sleeps until `due_ns` (CLOCK_MONOTONIC): [`WaitStrategy::Block`] sleeps to it directly,
-/// [`WaitStrategy::SleepThenPoll`] sleeps to `lead_ns` before it and spins on the clock for the
-/// rest (a periodic clock without the timer's wake-up lateness). Returns the time woken, ns.
-pub fn sleep_until(strategy: WaitStrategy, due_ns: u64) -> u64 {
-    match strategy {
-        WaitStrategy::Block => {
-            sleep_until_ns(due_ns);
-            now_ns()
-        }
-        WaitStrategy::SleepThenPoll { lead_ns, .. } => {
-            let wake = due_ns.saturating_sub(lead_ns);
-            if now_ns() < wake {
-                sleep_until_ns(wake);
-            }
-            loop {
-                let now = now_ns();
-                if now >= due_ns || crate::signals::stop_requested() {
-                    return now;
-                }
-                std::hint::spin_loop();
-            }
-        }
-    }
-}
-
-/// What one [`Waiter::wait`] will do, from the strategy, the times and the timeout (pure).
+/// What one `Waiter::wait` (polyknee-runtime) will do, from the strategy, the times and the timeout (pure).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct WaitPlan {
     /// Sleep until this time first, ns (`None`: poll or block at once).
@@ -400,11 +292,11 @@ impl WaitPlan {
     }
 }
 
-/// Counters of a [`Waiter`].
+/// Counters of a `Waiter` (polyknee-runtime).
 #[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct WaitStats {
-    /// Calls of [`Waiter::wait`].
+    /// Calls of `Waiter::wait` (polyknee-runtime).
     pub waits: u64,
     /// The input was there before any sleep.
     pub ready_at_once: u64,
@@ -418,85 +310,8 @@ pub struct WaitStats {
     pub poll_ns: u64,
 }
 
-/// The wait of a service loop: a [`WaitStrategy`] and its counters.
-#[derive(Debug, Clone)]
-pub struct Waiter {
-    strategy: WaitStrategy,
-    stats: WaitStats,
-}
-
-impl Waiter {
-    /// A waiter with `strategy`.
-    pub fn new(strategy: WaitStrategy) -> Self {
-        Self {
-            strategy,
-            stats: WaitStats::default(),
-        }
-    }
-
-    /// The strategy.
-    pub fn strategy(&self) -> WaitStrategy {
-        self.strategy
-    }
-
-    /// The counters so far.
-    pub fn stats(&self) -> WaitStats {
-        self.stats
-    }
-
-    /// Waits for input expected at `expected_ns` (CLOCK_MONOTONIC; `None`: unknown) for at most
-    /// `timeout`. `ready` says, without consuming it, whether input is there; `block` is the
-    /// loop's blocking wait (e.g. `|t| ipc::wait(&ws, t)`, `false`: stop). Returns `false` when
-    /// the process was asked to stop.
-    pub fn wait<E>(
-        &mut self,
-        expected_ns: Option<u64>,
-        timeout: Duration,
-        mut ready: impl FnMut() -> bool,
-        mut block: impl FnMut(Duration) -> Result<bool, E>,
-    ) -> Result<bool, E> {
-        self.stats.waits += 1;
-        let now = now_ns();
-        let plan = WaitPlan::new(self.strategy, expected_ns, now, timeout);
-        let Some(poll_until) = plan.poll_until_ns else {
-            self.stats.blocked += 1;
-            return block(timeout);
-        };
-        if ready() {
-            self.stats.ready_at_once += 1;
-            return Ok(!crate::signals::stop_requested());
-        }
-        if let Some(t) = plan.sleep_until_ns {
-            sleep_until_ns(t);
-            if crate::signals::stop_requested() {
-                return Ok(false);
-            }
-        }
-        let t0 = now_ns();
-        if expected_ns.is_some_and(|e| t0 > e) {
-            self.stats.woke_late += 1;
-        }
-        loop {
-            if ready() {
-                self.stats.ready_in_poll += 1;
-                self.stats.poll_ns += now_ns().saturating_sub(t0);
-                return Ok(!crate::signals::stop_requested());
-            }
-            let t = now_ns();
-            if t >= poll_until {
-                self.stats.poll_ns += t.saturating_sub(t0);
-                break;
-            }
-            std::hint::spin_loop();
-        }
-        self.stats.blocked += 1;
-        let left = plan.block_until_ns.saturating_sub(now_ns());
-        block(Duration::from_nanos(left))
-    }
-}
-
 /// The start of tick `tick` of a run that started at `start_ns` with period `period_ns` (when
-/// the encoder publishes it): what a loop passes to [`Waiter::wait`] as `expected_ns`.
+/// the encoder publishes it): what a loop passes to `Waiter::wait` (polyknee-runtime) as `expected_ns`.
 pub fn tick_due_ns(start_ns: u64, period_ns: u64, tick: u64) -> u64 {
     start_ns.saturating_add(tick.saturating_mul(period_ns))
 }
@@ -586,34 +401,6 @@ mod tests {
     }
 
     #[test]
-    fn unavailable_options_give_warnings_not_errors() {
-        // in a thread of its own: the options apply to the calling thread only
-        let w = std::thread::spawn(|| {
-            let cfg = RtConfig {
-                cpus: vec![MAX_CPU],
-                fifo_priority: 10,
-                ..RtConfig::default()
-            };
-            apply(&cfg, "test")
-        })
-        .join()
-        .unwrap();
-        assert!(
-            w.iter()
-                .any(|w| w.starts_with("test: cannot pin to CPU 1023")),
-            "{w:?}"
-        );
-        // SAFETY: geteuid has no preconditions.
-        if unsafe { libc::geteuid() } != 0 {
-            assert!(
-                w.iter().any(|w| w.contains("SCHED_FIFO priority 10")),
-                "{w:?}"
-            );
-        }
-        assert!(apply(&RtConfig::default(), "test").is_empty());
-    }
-
-    #[test]
     fn plan_sleeps_to_the_lead_then_polls_past_the_expected_time() {
         let s = Duration::from_secs(1);
         let p = WaitPlan::new(POLL, Some(1_000_000), 0, s);
@@ -637,59 +424,5 @@ mod tests {
             assert_eq!(p.block_until_ns, 1_000_000_007);
         }
         assert_eq!(tick_due_ns(100, 10, 3), 130);
-    }
-
-    #[test]
-    fn waiter_returns_on_input_seen_while_polling_and_blocks_otherwise() {
-        let strategy = WaitStrategy::SleepThenPoll {
-            lead_ns: 0,
-            poll_ns: 5_000_000,
-        };
-        let mut w = Waiter::new(strategy);
-        let mut calls = 0;
-        let r: Result<bool, ()> = w.wait(
-            Some(now_ns()),
-            Duration::from_secs(1),
-            || {
-                calls += 1;
-                calls >= 3
-            },
-            |_| panic!("must not block"),
-        );
-        assert_eq!(r, Ok(true));
-        assert_eq!(calls, 3);
-        assert_eq!((w.stats().ready_in_poll, w.stats().blocked), (1, 0));
-        // input never comes: one blocking wait, with what is left of the timeout
-        let mut blocked_for = None;
-        let r: Result<bool, ()> = w.wait(
-            Some(now_ns()),
-            Duration::from_secs(1),
-            || false,
-            |t| {
-                blocked_for = Some(t);
-                Ok(true)
-            },
-        );
-        assert_eq!(r, Ok(true));
-        assert!(blocked_for.is_some_and(|t| t <= Duration::from_secs(1)));
-        // input already there: no sleep, no poll
-        assert_eq!(
-            w.wait::<()>(
-                Some(u64::MAX),
-                Duration::from_secs(1),
-                || true,
-                |_| Ok(true)
-            ),
-            Ok(true)
-        );
-        let st = w.stats();
-        assert_eq!((st.waits, st.ready_at_once, st.blocked), (3, 1, 1));
-        // Block: straight to the blocking wait
-        let mut b = Waiter::new(WaitStrategy::Block);
-        assert_eq!(
-            b.wait::<()>(Some(0), Duration::ZERO, || true, |_| Ok(false)),
-            Ok(false)
-        );
-        assert_eq!(b.stats().blocked, 1);
     }
 }

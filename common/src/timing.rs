@@ -11,6 +11,7 @@
 
 use std::time::Duration;
 
+#[cfg(feature = "zero-copy")]
 use iceoryx2::prelude::*;
 
 use crate::topics::Topic;
@@ -55,12 +56,15 @@ pub fn topic_index(name: &str) -> u32 {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     serde::Serialize,
     serde::Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("polyknee::InputHealth/v1")]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::InputHealth/v1")
+)]
 pub struct InputHealth {
     /// Index into [`TOPIC_NAMES`]; 0 marks an unused slot.
     pub topic: u32,

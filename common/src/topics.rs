@@ -1,7 +1,7 @@
 //! One contract per topic: name, payload, QoS, nominal period and deadline.
 //!
-//! Every process opens a topic through [`crate::ipc::Domain::publisher`] /
-//! [`crate::ipc::Domain::subscriber`] with the contract below, so the QoS is identical
+//! Every process opens a topic through `polyknee_runtime::ipc::Domain::publisher` /
+//! `Domain::subscriber` with the contract below, so the QoS is identical
 //! everywhere (iceoryx2 rejects an `open` that asks for more than the creator set).
 
 use std::marker::PhantomData;
@@ -121,3 +121,12 @@ pub const EVENTS: Topic<EventLog> = Topic {
     deadline_ticks: 5000,
     ..Topic::data("polyknee/events", 2, 5000)
 };
+
+/// Whether `prefix` can name an iceoryx2 domain: 1–64 characters from `[A-Za-z0-9_-]`.
+pub fn is_valid_domain(prefix: &str) -> bool {
+    !prefix.is_empty()
+        && prefix.len() <= 64
+        && prefix
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
+}

@@ -9,7 +9,7 @@
 //!
 //! Both follow quinn-proto's contract: `handle_frame` / `handle_timeout` in, `poll_transmit`,
 //! `poll_timeout`, `poll_event` out. Frames travel over a [`transport::CanTransport`]:
-//! [`transport::MemoryBus`] (in-process, tests), [`cannelloni::UdpCannelloni`] (processes,
+//! [`transport::MemoryBus`] (in-process, tests), `polyknee_transport::cannelloni::UdpCannelloni` (processes,
 //! or a real bus through the `cannelloni` daemon) or SocketCAN (in the motor service).
 //!
 //! Codecs: [`frame`] (CanFrame, COB-IDs), [`nmt`] (NMT, heartbeat, SYNC), [`emcy`], [`sdo`],
@@ -62,7 +62,7 @@ mod tests_prop;
 #[cfg(test)]
 mod tests_transport;
 
-pub use cannelloni::{CannelloniConfig, UdpCannelloni};
+pub use cannelloni::CannelloniConfig;
 pub use cia402::{Cia402State, Controlword, Statusword};
 pub use device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
 pub use frame::{CanFrame, DecodeError, NodeId, PdoNum};

@@ -1,8 +1,8 @@
-//! Transports: one conformance suite instantiated for every `CanTransport` (memory, UDP
-//! cannelloni, FaultyBus without faults), then each implementation's own behaviour, and the
+//! Transports: one conformance suite instantiated for every in-process `CanTransport` (memory,
+//! FaultyBus without faults; the UDP link's is in polyknee-transport), then each implementation's own behaviour, and the
 //! cannelloni v2 codec against hand-built datagrams of `doc/udp_format.md`.
 
-use super::cannelloni::{self, CannelloniConfig, CannelloniError, UdpCannelloni};
+use super::cannelloni::{self, CannelloniConfig, CannelloniError};
 use super::frame::CanFrame;
 use super::transport::{CanTransport, FaultConfig, FaultyBus, MemoryBus};
 
@@ -37,52 +37,6 @@ fn faulty_bus_without_faults_conforms() {
     );
 }
 
-fn udp_pair() -> (UdpCannelloni, UdpCannelloni) {
-    let cfg = |b: &str| CannelloniConfig {
-        bind_addr: b.into(),
-        peer_addr: "127.0.0.1:9".into(),
-    };
-    let mut a = UdpCannelloni::open(&cfg("127.0.0.1:0")).unwrap();
-    let mut b = UdpCannelloni::open(&cfg("127.0.0.1:0")).unwrap();
-    a.set_peer(b.local_addr().unwrap());
-    b.set_peer(a.local_addr().unwrap());
-    (a, b)
-}
-
-#[test]
-fn udp_cannelloni_conforms_on_loopback() {
-    let (mut a, mut b) = udp_pair();
-    conformance(&mut a, &mut b);
-    assert_eq!(a.stats().sent, 3);
-    assert_eq!(b.stats().received, 3);
-}
-
-#[test]
-fn udp_cannelloni_wait_readable_sees_a_pending_datagram() {
-    let (mut a, b) = udp_pair();
-    assert!(!b.wait_readable(std::time::Duration::from_millis(1)));
-    a.send(&f(0x080, &[])).unwrap();
-    assert!(b.wait_readable(std::time::Duration::from_millis(500)));
-}
-
-#[test]
-fn udp_cannelloni_drops_foreign_and_malformed_datagrams() {
-    let (mut a, mut b) = udp_pair();
-    let stranger = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    let mut dgram = Vec::new();
-    cannelloni::encode(0, &[f(0x201, &[1, 2])], &mut dgram);
-    stranger.send_to(&dgram, b.local_addr().unwrap()).unwrap();
-    let a_sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    b.set_peer(a_sock.local_addr().unwrap());
-    a_sock
-        .send_to(&[2, 0, 0, 0, 1, 0xFF], b.local_addr().unwrap())
-        .unwrap(); // truncated
-    a_sock.send_to(&dgram, b.local_addr().unwrap()).unwrap();
-    assert_eq!(recv_n(&mut b, 1), [f(0x201, &[1, 2])]);
-    assert_eq!((b.stats().foreign, b.stats().malformed), (1, 1));
-    let _ = a.recv();
-}
-
 #[test]
 fn cannelloni_config_validation_names_the_field() {
     assert!(
@@ -101,7 +55,6 @@ fn cannelloni_config_validation_names_the_field() {
         ..CannelloniConfig::default()
     };
     assert_eq!(same.validate("c").unwrap_err().key, "c.peer_addr");
-    assert!(UdpCannelloni::open(&bad).is_err());
 }
 
 #[test]

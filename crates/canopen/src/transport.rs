@@ -35,7 +35,7 @@ pub enum CanError {
 }
 
 /// A CAN interface: send one frame, receive one frame without blocking. Implementations:
-/// [`MemoryEndpoint`], [`FaultyBus`], [`super::cannelloni::UdpCannelloni`], and the motor
+/// [`MemoryEndpoint`], [`FaultyBus`], `polyknee_transport::cannelloni::UdpCannelloni`, and the motor
 /// service's `SocketCanTransport`.
 pub trait CanTransport {
     /// Queues `frame` for transmission.

@@ -2,8 +2,8 @@
 //! samples on any key into `InboundCore` (the operator's stop) and remote planner answers
 //! into `ReferenceGate`, between encoder samples of the run.
 
-use polyknee_bridge::core::{InboundCore, Keys, Source};
-use polyknee_bridge::planner::ReferenceGate;
+use polyknee_bridge_core::inbound::{InboundCore, Keys, Source};
+use polyknee_bridge_core::reference_gate::ReferenceGate;
 use polyknee_common::msg::{EncoderSample, Header};
 
 use crate::input::Input;
@@ -39,14 +39,14 @@ pub fn bridge_inbound(data: &[u8]) {
                     let n = usize::from(inp.u8() % 64);
                     String::from_utf8_lossy(inp.bytes(n)).into_owned()
                 };
-                let is_stop = polyknee_bridge::core::includes(&key, &stop);
+                let is_stop = polyknee_bridge_core::inbound::includes(&key, &stop);
                 samples += 1;
                 let source = Source {
                     attachment: (op & 0x80 != 0).then(|| bytes.to_vec()),
                     zenoh_id: None,
                 };
                 let out = core.on_sample(&key, bytes, source);
-                let stopped = matches!(out, polyknee_bridge::core::Inbound::Stop(_));
+                let stopped = matches!(out, polyknee_bridge_core::inbound::Inbound::Stop(_));
                 assert_eq!(
                     stopped, is_stop,
                     "invariant `stop iff the key includes the stop key`: {key:?}"

@@ -5,7 +5,7 @@ use std::io::Write;
 
 use polyknee_plot::PlotData;
 use polyknee_plot::csv::parse_rows;
-use polyknee_supervisor::replay;
+use polyknee_recording::rows as replay;
 
 /// Target `mcap_replay`: the bytes as a stand-alone `.mcap` file, through `replay::load`
 /// (the reader `polyknee replay` and `polyknee plot` use; the file lives in a temporary

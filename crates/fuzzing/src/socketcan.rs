@@ -1,7 +1,7 @@
 //! SocketCAN target: raw kernel `can_frame` structs through the `socketcan` crate's decoding
 //! into the motor service's [`frame_from_socketcan`] ([`socketcan_frame`]).
 
-use polyknee_motor::socketcan::{SkippedFrame, frame_from_socketcan};
+use polyknee_transport::socketcan::{SkippedFrame, frame_from_socketcan};
 use socketcan::{EmbeddedFrame, StandardId};
 
 use crate::input::Input;

@@ -8,6 +8,9 @@
 //! as `polyknee_supervisor::record`.
 #![warn(missing_docs)]
 
+pub mod join;
+pub use join::Recorder;
+
 use std::io::Write;
 use std::path::Path;
 

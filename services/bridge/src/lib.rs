@@ -28,10 +28,12 @@
 //! access-control setup for a lab network.
 #![warn(missing_docs)]
 
-pub mod core;
+/// The bridge's inbound decisions: crate `polyknee-bridge-core`.
+pub use polyknee_bridge_core::inbound as core;
 pub mod handshake;
 pub mod net;
-pub mod planner;
+/// The remote reference gate: crate `polyknee-bridge-core`.
+pub use polyknee_bridge_core::reference_gate as planner;
 pub mod relay;
 pub mod remote;
 pub mod sample;

@@ -2,7 +2,7 @@
 //! run with `[services] planner = "zenoh"` ([`polyknee_bridge::relay`]).
 use clap::Parser;
 
-use polyknee_common::service::{ServiceArgs, exit_code, init_tracing};
+use polyknee_runtime::service::{ServiceArgs, exit_code, init_tracing};
 
 /// What this process is in the graph.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

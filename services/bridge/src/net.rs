@@ -314,7 +314,7 @@ impl Foxglove {
                         c.schema.clone(),
                     ));
                 if !c.type_name.is_empty() {
-                    b = b.add_metadata(polyknee_recorder::schema::TYPE_NAME_KEY, c.type_name);
+                    b = b.add_metadata(polyknee_recording::schema::TYPE_NAME_KEY, c.type_name);
                 }
                 b.build_raw()
             })

@@ -13,12 +13,12 @@
 
 use std::time::{Duration, Instant};
 
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc;
 use polyknee_common::msg::{ServiceId, service_state};
-use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc;
+use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 use zenoh::Wait;
 
 use crate::core::Keys;
@@ -118,7 +118,7 @@ impl Remote {
             if self.matched() {
                 return true;
             }
-            if t0.elapsed() >= limit || polyknee_common::signals::stop_requested() {
+            if t0.elapsed() >= limit || polyknee_runtime::signals::stop_requested() {
                 return false;
             }
             ctx.heartbeat(0, service_state::STARTING);

@@ -177,7 +177,7 @@ pub fn put_when_matched(
         }
         let _ = listener.recv_timeout(left.min(Duration::from_millis(100)));
     }
-    let t = polyknee_common::clock::now_ns();
+    let t = polyknee_runtime::clock::now_ns();
     publisher
         .put(payload)
         .attachment(whoami())
@@ -247,7 +247,7 @@ fn watch(session: &zenoh::Session, keys: &Keys, for_s: f64) -> Result<(), Remote
         let Ok(Some(s)) = sub.recv_timeout(left) else {
             continue;
         };
-        let recv_ns = polyknee_common::clock::now_ns();
+        let recv_ns = polyknee_runtime::clock::now_ns();
         let payload: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes())
             .unwrap_or_else(|_| serde_json::Value::String("<not JSON>".into()));
         let line = serde_json::json!({

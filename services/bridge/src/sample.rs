@@ -2,7 +2,7 @@
 //! and JSON fields, so a Foxglove layout made on a recording works on the live view.
 //!
 //! The channel names, schema names, type names and the event log's `foxglove.Log` come from
-//! polyknee-recorder's [`schema`](polyknee_recorder::schema) module (one source for both). The
+//! polyknee-recorder's [`schema`](polyknee_recording::schema) module (one source for both). The
 //! messages are the samples serialized with serde, the fields the recording's channels carry
 //! (the recording encodes them in CDR since issue 11; the field names, and so a layout's
 //! message paths, are the same), with the JSON Schema that schemars derives from the same types
@@ -12,7 +12,7 @@ use polyknee_common::msg::{
     ControllerStatus, EncoderSample, EventLog, HasHeader, Health, MotorCommand, MotorState,
     PlantState, ReferenceSample,
 };
-use polyknee_recorder::schema::{self, LogEntry, Recorded};
+use polyknee_recording::schema::{self, LogEntry, Recorded};
 use schemars::JsonSchema;
 
 /// One forwarded channel: name, schema and versioned type name.

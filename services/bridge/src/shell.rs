@@ -10,15 +10,15 @@
 use std::sync::{Arc, mpsc};
 use std::time::Duration;
 
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::{Pub, Sub};
 use polyknee_common::msg::{
     ArmRequest, ControllerStatus, EncoderSample, EventLog, Health, MotorCommand, MotorState,
     PlantState, ReferenceSample, ServiceId, event_level, service_state,
 };
 use polyknee_common::profile::BridgeConfig;
-use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::{Pub, Sub};
+use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use crate::core::{Keys, Pace, StopRequest};
 use crate::net::{Net, NetConfig, Shared, ZenohSetup};

@@ -23,9 +23,9 @@ use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use common::*;
-use polyknee_common::ipc::Domain;
 use polyknee_common::msg::ServiceId;
 use polyknee_common::topics;
+use polyknee_runtime::ipc::Domain;
 
 /// Seconds measured per run.
 const BENCH_S: f64 = 20.0;

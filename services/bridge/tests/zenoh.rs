@@ -14,9 +14,9 @@ use std::process::{Child, Stdio};
 use std::time::Duration;
 
 use common::*;
-use polyknee_common::ipc::{Domain, Sub};
 use polyknee_common::msg::{EventLog, MotorState, ServiceId, drive_state};
 use polyknee_common::topics;
+use polyknee_runtime::ipc::{Domain, Sub};
 
 /// Real-time runs of this file take turns: eight processes each on a 2-core machine.
 fn serial() -> std::sync::MutexGuard<'static, ()> {
@@ -210,7 +210,7 @@ fn a_remote_peer_sees_the_topics_at_the_rate_and_its_stop_holds_the_motor() {
         ],
     );
     wait_dropped(&t, 2);
-    let after_ns = polyknee_common::clock::now_ns();
+    let after_ns = polyknee_runtime::clock::now_ns();
     taps.motor_until(
         "the motor still running after the refused samples",
         after_ns,
@@ -384,7 +384,7 @@ fn a_remote_planner_tracks_the_sine_like_the_local_one_and_its_death_holds() {
     taps.motor_until("the motor running on remote references", 0, |s| {
         s.drive_state == drive_state::RUNNING
     });
-    let kill_ns = polyknee_common::clock::now_ns();
+    let kill_ns = polyknee_runtime::clock::now_ns();
     signal(planner.id(), 9);
     let _ = planner.wait();
     let held_ns = taps.motor_until("the motor holding after the planner died", kill_ns, |s| {

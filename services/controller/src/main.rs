@@ -1,6 +1,6 @@
 //! `polyknee-controller`: see the crate documentation.
 fn main() -> std::process::ExitCode {
-    polyknee_common::service::service_main(
+    polyknee_runtime::service::service_main(
         "controller",
         "Sliding-mode (or PID, open-loop) control of the knee EHA",
         polyknee_controller::shell::run,

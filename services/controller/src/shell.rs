@@ -2,15 +2,15 @@
 
 use std::time::Duration;
 
-use polyknee_common::clock::now_ns;
 use polyknee_common::inject::FaultInjector;
-use polyknee_common::ipc;
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, MotorCommand, MotorState, ReferenceSample, ServiceId,
     controller_state, service_state,
 };
-use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc;
+use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use crate::core::ControllerCore;
 use crate::pairing::Decision;
@@ -145,7 +145,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let period_ns = ctx.profile.run.period_ns();
     let deadline = topics::ENCODER.deadline(Duration::from_nanos(period_ns));
     let mut faults = armed_faults(&ctx.profile);
-    let mut waiter = polyknee_common::rt::Waiter::new(
+    let mut waiter = polyknee_runtime::rt::Waiter::new(
         ctx.profile
             .rt
             .for_service(polyknee_common::msg::ServiceId::Controller)

@@ -20,17 +20,16 @@ pub use polyknee_common::amt203::{
 };
 
 mod delay;
-mod one_byte;
+
 mod sim;
 #[cfg(feature = "spidev")]
 mod spidev;
-mod udp;
 
 pub use delay::{NoDelay, StdDelay};
+pub use polyknee_transport::amt203_udp::{LinkStats, VirtualSpi, VirtualSpiError};
 pub use sim::{SimSpi, SimSpiError};
 #[cfg(feature = "spidev")]
 pub use spidev::{SpidevOpenError, open_spidev};
-pub use udp::{LinkStats, VirtualSpi, VirtualSpiError};
 
 /// Shortest chip-select-high gap the driver uses, µs (notes §10.1).
 pub const MIN_GAP_US: u32 = 20;

@@ -1,6 +1,6 @@
 //! `polyknee-encoder`: see the crate documentation.
 fn main() -> std::process::ExitCode {
-    polyknee_common::service::service_main(
+    polyknee_runtime::service::service_main(
         "encoder",
         "Reads the knee encoder and publishes `polyknee/encoder`",
         polyknee_encoder::shell::run,

@@ -2,14 +2,14 @@
 
 use std::time::Duration;
 
-use polyknee_common::clock::now_ns;
 use polyknee_common::inject::FaultInjector;
-use polyknee_common::ipc;
 use polyknee_common::msg::{PlantState, RunControl, ServiceId, service_state};
 use polyknee_common::profile::EncoderBackend as Backend;
-use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc;
+use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use crate::backend::{EncoderBackend, SimEncoder};
 
@@ -247,7 +247,7 @@ fn real_time(
         tick += 1;
         let due = start.start_ns + tick * period;
         // the clock of the graph: an absolute sleep, or sleep-then-spin (rt.encoder.wait)
-        polyknee_common::rt::sleep_until(wait, due);
+        polyknee_runtime::rt::sleep_until(wait, due);
         let now = now_ns();
         if now > due + period {
             // overran a whole period: skip the missed samples and realign (the readers count

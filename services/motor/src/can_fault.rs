@@ -22,7 +22,7 @@ pub struct FaultyLink<T> {
 impl<T: CanLink> FaultyLink<T> {
     /// `inner` behind `gate`, timed by the monotonic clock.
     pub fn new(inner: T, gate: CanFaultGate) -> Self {
-        Self::with_clock(inner, gate, polyknee_common::clock::now_ns)
+        Self::with_clock(inner, gate, polyknee_runtime::clock::now_ns)
     }
 
     /// `inner` behind `gate`, timed by `clock` (ns; tests pass their own).

@@ -13,9 +13,9 @@ use std::time::{Duration, Instant};
 use polyknee_common::canopen::host::{DriveEvent, DriveHost, DriveHostError, FaultKind, HostPhase};
 use polyknee_common::canopen::host_config::DriveHostConfig;
 use polyknee_common::canopen::{CanError, CanFrame, CanTransport, Cia402State};
-use polyknee_common::clock::now_ns;
 use polyknee_common::msg::drive_state;
 use polyknee_common::profile::Profile;
+use polyknee_runtime::clock::now_ns;
 
 use crate::backend::{DriveReport, MotorBackend};
 
@@ -28,7 +28,7 @@ pub trait CanLink: CanTransport {
     fn start_run(&mut self, _start_ns: u64) {}
 }
 
-impl CanLink for polyknee_common::canopen::cannelloni::UdpCannelloni {
+impl CanLink for polyknee_transport::cannelloni::UdpCannelloni {
     fn wait(&self, timeout: Duration) {
         self.wait_readable(timeout);
     }

@@ -22,5 +22,5 @@ pub mod core;
 pub mod epos4;
 pub mod guard;
 pub mod shell;
-pub mod socketcan;
+pub use polyknee_transport::socketcan;
 pub mod watch;

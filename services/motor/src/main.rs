@@ -1,6 +1,6 @@
 //! `polyknee-motor`: see the crate documentation.
 fn main() -> std::process::ExitCode {
-    polyknee_common::service::service_main(
+    polyknee_runtime::service::service_main(
         "motor",
         "Drives the EHA motor and guards the actuator",
         polyknee_motor::shell::run,

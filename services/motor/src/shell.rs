@@ -3,15 +3,15 @@
 
 use std::time::Duration;
 
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc;
 use polyknee_common::msg::{
     EncoderSample, MotorCommand, MotorState, RunControl, ServiceId, service_state,
 };
 use polyknee_common::profile::{CanTransportKind, MotorBackend as Backend};
-use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc;
+use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use polyknee_common::inject::can::CanFaultGate;
 
@@ -42,9 +42,8 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         }
         Backend::Epos4 => match p.can.transport {
             CanTransportKind::Cannelloni => {
-                let bus =
-                    polyknee_common::canopen::cannelloni::UdpCannelloni::open(&p.can.cannelloni)
-                        .map_err(|e| ServiceError::Model(format!("motor: cannelloni link: {e}")))?;
+                let bus = polyknee_transport::cannelloni::UdpCannelloni::open(&p.can.cannelloni)
+                    .map_err(|e| ServiceError::Model(format!("motor: cannelloni link: {e}")))?;
                 with_can_faults(ctx, ports, bus, "cannelloni")
             }
             CanTransportKind::Socketcan => {
@@ -120,7 +119,7 @@ fn run_with<B: MotorBackend>(
         .attach_notification(run.listener())
         .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
     let mut m = MotorRun::new(&ctx, core, state, start);
-    let mut waiter = polyknee_common::rt::Waiter::new(
+    let mut waiter = polyknee_runtime::rt::Waiter::new(
         ctx.profile
             .rt
             .for_service(polyknee_common::msg::ServiceId::Motor)
@@ -298,7 +297,7 @@ fn leave_holding<B: MotorBackend>(
     last_tick: Option<u64>,
     now_ns: Option<u64>,
 ) {
-    let now = now_ns.unwrap_or_else(polyknee_common::clock::now_ns);
+    let now = now_ns.unwrap_or_else(polyknee_runtime::clock::now_ns);
     let period_s = ctx.profile.run.period_s();
     let s = core.period(last_tick.map_or(0, |t| t + 1), now, None, None, period_s);
     let _ = state.publish(s);

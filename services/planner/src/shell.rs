@@ -2,11 +2,11 @@
 
 use std::time::Duration;
 
-use polyknee_common::ipc;
 use polyknee_common::msg::{ServiceId, service_state};
-use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
+use polyknee_runtime::ipc;
+use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use crate::core::PlannerCore;
 
@@ -44,7 +44,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         enc_clock.start(start_fig_ns);
     } else {
         let first_due_ns =
-            polyknee_common::clock::now_ns().max(start.start_ns + ctx.profile.run.period_ns());
+            polyknee_runtime::clock::now_ns().max(start.start_ns + ctx.profile.run.period_ns());
         enc_clock.arm(start_fig_ns, first_due_ns);
     }
     // lockstep: poll the encoder briefly before blocking; real time: block (rt has no planner)
@@ -64,7 +64,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
             ctx.counters.published += 1;
         }
         if !lockstep {
-            enc_clock.check(polyknee_common::clock::now_ns());
+            enc_clock.check(polyknee_runtime::clock::now_ns());
         }
         ctx.counters.inputs[0] = enc_clock.health();
         ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);

@@ -2,12 +2,12 @@
 
 use std::time::Duration;
 
-use polyknee_common::clock::{now_ns, sleep_until_ns};
-use polyknee_common::ipc;
 use polyknee_common::msg::{MotorState, RunControl, ServiceId, service_state};
-use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
+use polyknee_runtime::clock::{now_ns, sleep_until_ns};
+use polyknee_runtime::ipc;
+use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use crate::amt203_server::Amt203Server;
 use crate::core::{DriveWatchdog, PlantSimCore};
@@ -157,7 +157,7 @@ fn lockstep(
     let mut tick = 0u64;
     let mut published_tick = 0u64;
     // the simulated drive runs on simulated time from here: wall time of the start + tick × period
-    let t0_ns = polyknee_common::clock::now_ns();
+    let t0_ns = polyknee_runtime::clock::now_ns();
     let period_ns = ctx.profile.run.period_ns();
     if let Some(d) = &devices.drive {
         d.set_virtual_time(t0_ns);

@@ -8,11 +8,12 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::Duration;
 
-use polyknee_common::canopen::cannelloni::{CannelloniConfig, UdpCannelloni};
+use polyknee_common::canopen::cannelloni::CannelloniConfig;
 use polyknee_common::canopen::device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
 use polyknee_common::canopen::{CanError, CanTransport, Cia402State};
-use polyknee_common::clock::now_ns;
 use polyknee_common::msg::sim_drive;
+use polyknee_runtime::clock::now_ns;
+use polyknee_transport::cannelloni::UdpCannelloni;
 
 /// Why the simulated drive did not start.
 #[derive(Debug, thiserror::Error)]

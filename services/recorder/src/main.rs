@@ -1,12 +1,12 @@
 //! `polyknee-recorder --out PATH.mcap`: see the crate documentation.
 //!
-//! The same start-up as `polyknee_common::service::service_main`, with the extra `--out`. Its
+//! The same start-up as `polyknee_runtime::service::service_main`, with the extra `--out`. Its
 //! log and its exit never panic on a full disk (`init_tracing`, `exit_code`).
 
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    polyknee_common::service::init_tracing();
+    polyknee_runtime::service::init_tracing();
     let args = polyknee_recorder::shell::RecorderArgs::parse();
-    polyknee_common::service::exit_code("recorder", polyknee_recorder::shell::run(&args))
+    polyknee_runtime::service::exit_code("recorder", polyknee_recorder::shell::run(&args))
 }

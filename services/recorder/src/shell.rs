@@ -24,16 +24,16 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use iceoryx2::prelude::ZeroCopySend;
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::{self, Sub};
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, EventLog, Health, MotorCommand, MotorState, PlantState,
     ReferenceSample, RunControl, ServiceId, service_state,
 };
 use polyknee_common::profile::Profile;
-use polyknee_common::service::{ServiceArgs, ServiceContext, ServiceError};
 use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::{self, Sub};
+use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use crate::schema::Recorded;
 use crate::{ProfileInfo, RecorderError, SplitPolicy, SplitRecorder, WriterOptions};

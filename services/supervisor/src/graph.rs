@@ -4,9 +4,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use polyknee_common::ipc::DOMAIN_ENV;
 use polyknee_common::msg::ServiceId;
-use polyknee_common::signals::{self, Signal};
+use polyknee_runtime::ipc::DOMAIN_ENV;
+use polyknee_runtime::signals::{self, Signal};
 
 /// One running service process.
 pub struct ServiceProcess {
@@ -55,7 +55,7 @@ pub fn service_binary(id: ServiceId) -> Result<PathBuf, SpawnError> {
 
 /// The one search for polyknee's executables (`POLYKNEE_BIN_DIR`, next to the running
 /// executable, one level up), in `polyknee-common` so the bench tools use it too.
-pub use polyknee_common::service::find_binary;
+pub use polyknee_runtime::service::find_binary;
 
 /// Starts service `id` on `profile` in `domain`; its stderr goes to `<log_dir>/<name>.log`.
 pub fn spawn(
@@ -113,7 +113,7 @@ pub fn spawn_binary(
         .env(DOMAIN_ENV, domain)
         // the service stops (SIGTERM, its normal stop) if this process dies
         .env(
-            polyknee_common::signals::SUPERVISOR_PID_ENV,
+            polyknee_runtime::signals::SUPERVISOR_PID_ENV,
             std::process::id().to_string(),
         )
         .stdin(Stdio::null())

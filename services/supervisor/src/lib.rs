@@ -30,7 +30,7 @@ pub mod graph;
 pub mod notify;
 pub use polyknee_runlog as record;
 pub mod regress;
-pub mod replay;
+pub use polyknee_recording::rows as replay;
 pub mod run;
 pub mod rundir;
 pub mod scenarios;

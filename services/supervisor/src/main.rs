@@ -316,7 +316,7 @@ fn cmd_run(args: &RunArgs) -> Result<(), String> {
     if let Some(d) = &args.domain {
         // the command line wins over the environment
         // SAFETY: single-threaded at this point; no other thread reads the environment.
-        unsafe { std::env::set_var(polyknee_common::ipc::DOMAIN_ENV, d) };
+        unsafe { std::env::set_var(polyknee_runtime::ipc::DOMAIN_ENV, d) };
     }
     let run_dir = run_dir_of(args, &profile)?;
     let work_dir = match (&args.work_dir, &run_dir) {
@@ -417,7 +417,7 @@ fn lockstep_rows(
     p.run.lockstep = true;
     p.run.domain = domain.clone();
     // SAFETY: the sweep's checks run one after another on this thread; nothing else reads it.
-    unsafe { std::env::set_var(polyknee_common::ipc::DOMAIN_ENV, &domain) };
+    unsafe { std::env::set_var(polyknee_runtime::ipc::DOMAIN_ENV, &domain) };
     let work = std::env::temp_dir().join(format!("polyknee-{domain}"));
     let opts = polyknee_supervisor::run::RunOptions {
         profile: p,
@@ -519,7 +519,7 @@ fn cmd_soak(a: &SoakArgs) -> Result<(), String> {
             a.window
         ));
     }
-    let domain = std::env::var(polyknee_common::ipc::DOMAIN_ENV)
+    let domain = std::env::var(polyknee_runtime::ipc::DOMAIN_ENV)
         .unwrap_or_else(|_| format!("soak{}", std::process::id()));
     let mut sets = a.set.clone();
     sets.push(format!("run.duration_s={:?}", a.duration));
@@ -555,7 +555,7 @@ fn cmd_soak(a: &SoakArgs) -> Result<(), String> {
 fn cmd_tune(a: &TuneArgs) -> Result<(), String> {
     use polyknee_supervisor::{scenarios, tune};
     use std::io::{IsTerminal, Write};
-    polyknee_common::signals::install();
+    polyknee_runtime::signals::install();
     let threads = a
         .threads
         .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
@@ -581,7 +581,7 @@ fn cmd_tune(a: &TuneArgs) -> Result<(), String> {
             let _ = e.flush();
         }
     };
-    let stop = polyknee_common::signals::stop_requested;
+    let stop = polyknee_runtime::signals::stop_requested;
     let r = tune::tune(&opts, &stop, &progress).map_err(|e| e.to_string())?;
     if bar {
         eprintln!();
@@ -666,15 +666,15 @@ fn cmd_batch(a: &BatchArgs) -> Result<(), String> {
 fn domain_name(domain: Option<String>) -> String {
     match domain {
         Some(d) => d,
-        None => std::env::var(polyknee_common::ipc::DOMAIN_ENV)
+        None => std::env::var(polyknee_runtime::ipc::DOMAIN_ENV)
             .unwrap_or_else(|_| polyknee_common::profile::RunConfig::default().domain),
     }
 }
 
 fn cmd_arm(domain: Option<String>, arm: bool) -> Result<(), String> {
     let prefix = domain_name(domain);
-    polyknee_common::ipc::init_iceoryx_logging();
-    let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
+    polyknee_runtime::ipc::init_iceoryx_logging();
+    let d = polyknee_runtime::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
     if polyknee_supervisor::run::alive_nodes(&d).is_none() {
         return Err(format!(
             "domain `{prefix}` has no running graph; start one with `polyknee run` (or pass --domain)"
@@ -708,10 +708,11 @@ const SUPERVISOR_NODE: &str = "polyknee-supervisor";
 fn cmd_stop(domain: Option<String>) -> Result<(), String> {
     use std::time::{Duration, Instant};
     let prefix = domain_name(domain);
-    polyknee_common::ipc::init_iceoryx_logging();
-    let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
-    let supervised =
-        |d: &polyknee_common::ipc::Domain| d.live_nodes().iter().any(|(_, n)| n == SUPERVISOR_NODE);
+    polyknee_runtime::ipc::init_iceoryx_logging();
+    let d = polyknee_runtime::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
+    let supervised = |d: &polyknee_runtime::ipc::Domain| {
+        d.live_nodes().iter().any(|(_, n)| n == SUPERVISOR_NODE)
+    };
     if !supervised(&d) {
         let running = polyknee_supervisor::run::alive_nodes(&d)
             .map_or(String::new(), |a| format!(" (running: {a})"));
@@ -750,7 +751,7 @@ fn cmd_stop(domain: Option<String>) -> Result<(), String> {
 
 fn cmd_clean(domain: Option<String>) -> Result<(), String> {
     let prefix = domain_name(domain);
-    let d = polyknee_common::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
+    let d = polyknee_runtime::ipc::Domain::new(&prefix).map_err(|e| e.to_string())?;
     let dead = d.cleanup_dead_nodes();
     if let Some(alive) = polyknee_supervisor::run::alive_nodes(&d) {
         return Err(format!(
@@ -810,7 +811,7 @@ fn bench_graph(
 }
 
 fn main() -> ExitCode {
-    polyknee_common::service::init_tracing();
+    polyknee_runtime::service::init_tracing();
     let cli = Cli::parse();
     let result = match cli.command {
         None => cmd_run(&RunArgs::default()),

@@ -6,23 +6,20 @@
 //! they come ([`sink`]); they are kept in memory only when [`RunOptions::keep_rows`] asks, so a
 //! run until stopped (`run.duration_s = "forever"`) runs in constant memory.
 
-mod join;
 mod shell;
 mod sink;
 
 use std::path::PathBuf;
 use std::time::Duration;
 
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::{self, Domain};
 use polyknee_common::msg::ServiceId;
 use polyknee_common::profile::Profile;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::{self, Domain};
 
 use crate::graph::{self, ServiceProcess, SpawnError};
 use crate::record::{Row, Summary};
 use crate::supervise::{Config, Failure, SupervisorCore};
-
-pub(crate) use join::Recorder;
 
 /// What `polyknee run` was asked to do.
 #[derive(Debug, Clone, Default)]
@@ -132,7 +129,7 @@ pub enum RunError {
 /// and `polyknee stop`.
 pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
     let profile = &opts.profile;
-    polyknee_common::signals::install();
+    polyknee_runtime::signals::install();
     ipc::init_iceoryx_logging();
     let domain = Domain::from_env_or(&profile.run.domain)?;
     let cleaned = domain.cleanup_dead_nodes();

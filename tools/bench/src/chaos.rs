@@ -29,12 +29,12 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use polyknee_common::clock::now_ns;
 use polyknee_common::hydraulics::quick_stop_ms;
 use polyknee_common::msg::{ServiceId, drive_state, service_state};
 use polyknee_common::profile::Profile;
-use polyknee_common::signals::{self, Signal};
 use polyknee_common::stats::percentile_f64;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::signals::{self, Signal};
 use serde::Serialize;
 
 use crate::BenchError;
@@ -453,7 +453,7 @@ fn observe(
     ended: &AtomicBool,
 ) -> Option<(Vec<Outcome>, Option<String>)> {
     use polyknee_common::topics;
-    let dom = polyknee_common::ipc::Domain::new(domain).ok()?;
+    let dom = polyknee_runtime::ipc::Domain::new(domain).ok()?;
     // the graph is up once plant-sim wrote its pid file
     wait_service_pid(ServiceId::PlantSim, work, ended)?;
     let node = dom.node("polyknee-bench-chaos").ok()?;

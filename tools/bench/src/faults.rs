@@ -7,10 +7,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Duration;
 
-use polyknee_common::clock::now_ns;
 use polyknee_common::profile::Profile;
-use polyknee_common::signals::{self, Signal};
 use polyknee_common::stats::percentile_f64;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::signals::{self, Signal};
 use serde::Serialize;
 
 use crate::BenchError;
@@ -158,7 +158,7 @@ pub(crate) fn observed_run<T: Send + 'static>(
     profile.run.lockstep = false;
     profile.run.domain = domain.to_string();
     // SAFETY: set before the supervisor reads it; this thread owns the environment.
-    unsafe { std::env::set_var(polyknee_common::ipc::DOMAIN_ENV, domain) };
+    unsafe { std::env::set_var(polyknee_runtime::ipc::DOMAIN_ENV, domain) };
     let work = std::env::temp_dir().join(format!("polyknee-bench-{domain}"));
     // the observer: its own node in the run's domain, in a thread of its own
     let (w, d) = (work.clone(), domain.to_string());
@@ -170,7 +170,7 @@ pub(crate) fn observed_run<T: Send + 'static>(
     ended.store(true, Ordering::SeqCst);
     let seen = observer.join().ok().flatten();
     result?;
-    let leaked = polyknee_common::ipc::Domain::new(domain)
+    let leaked = polyknee_runtime::ipc::Domain::new(domain)
         .map(|d| d.files().len())
         .unwrap_or(0);
     let _ = std::fs::remove_dir_all(&work);
@@ -251,7 +251,7 @@ fn inject(fault: Fault, pid: u32) {
 /// watches motor state, plant state and health for 1.3 s. `None` when it saw no hold.
 fn observe(fault: Fault, domain: &str, work: &Path, ended: &AtomicBool) -> Option<Seen> {
     use polyknee_common::msg::{ServiceId, drive_state, service_state};
-    let dom = polyknee_common::ipc::Domain::new(domain).ok()?;
+    let dom = polyknee_runtime::ipc::Domain::new(domain).ok()?;
     let pid = wait_pid(fault, work, ended)?;
     let node = dom.node("polyknee-bench-observer").ok()?;
     let motor = dom
@@ -330,13 +330,13 @@ fn observe(fault: Fault, domain: &str, work: &Path, ended: &AtomicBool) -> Optio
 /// A closure giving the newest stamp (ns) not after its argument (ns) on the output topic of
 /// `id`, `None` when nothing new.
 pub(crate) fn output_stamps(
-    dom: &polyknee_common::ipc::Domain,
+    dom: &polyknee_runtime::ipc::Domain,
     node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
     id: polyknee_common::msg::ServiceId,
 ) -> Option<Box<dyn FnMut(u64) -> Option<u64>>> {
     use polyknee_common::msg::{HasHeader, ServiceId};
     use polyknee_common::topics;
-    fn newest<T>(sub: polyknee_common::ipc::Sub<T>) -> Box<dyn FnMut(u64) -> Option<u64>>
+    fn newest<T>(sub: polyknee_runtime::ipc::Sub<T>) -> Box<dyn FnMut(u64) -> Option<u64>>
     where
         T: HasHeader + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static,
     {

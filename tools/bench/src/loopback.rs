@@ -3,14 +3,15 @@
 
 use std::time::Duration;
 
-use polyknee_common::canopen::cannelloni::{CannelloniConfig, UdpCannelloni};
+use polyknee_common::canopen::cannelloni::CannelloniConfig;
 use polyknee_common::canopen::device::DriveDeviceConfig;
 use polyknee_common::canopen::host_config::DriveHostConfig;
-use polyknee_common::clock::{now_ns, sleep_until_ns};
 use polyknee_common::stats::percentile;
 use polyknee_motor::backend::MotorBackend;
 use polyknee_motor::epos4::Epos4;
 use polyknee_plant_sim::sim_drive::SimDrive;
+use polyknee_runtime::clock::{now_ns, sleep_until_ns};
+use polyknee_transport::cannelloni::UdpCannelloni;
 use serde::Serialize;
 
 use crate::BenchError;

@@ -9,7 +9,7 @@
 //! - [`startup`]: `polyknee run` → first motor command, and each service's resident memory.
 //!
 //! The processes of a bench are `polyknee-bench-peer` ([`peer`]): each gets its role and
-//! real-time options ([`polyknee_common::rt`]) as JSON, reports `ready`, starts at a common
+//! real-time options ([`polyknee_runtime::rt`]) as JSON, reports `ready`, starts at a common
 //! CLOCK_MONOTONIC time, writes its raw samples and reports CPU time and wait counters. Every
 //! group runs in its own iceoryx2 domain and temp directory, removed afterwards. Figures are
 //! printed as tables, or with `--json` as JSON (latencies in µs); [`stats`] computes them.

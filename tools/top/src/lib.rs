@@ -28,7 +28,7 @@ pub mod shell;
 use std::io::IsTerminal;
 use std::time::Duration;
 
-use polyknee_common::ipc::{self, Domain, IpcError};
+use polyknee_runtime::ipc::{self, Domain, IpcError};
 use ratatui::DefaultTerminal;
 use ratatui::crossterm::event::{self, Event, KeyCode, KeyEventKind, KeyModifiers};
 
@@ -127,7 +127,7 @@ pub fn run_top(args: &TopArgs) -> Result<(), TopError> {
     }
     let domain = domain_of(args)?;
     let interval = Duration::from_millis(args.interval_ms);
-    polyknee_common::signals::install();
+    polyknee_runtime::signals::install();
     ipc::init_iceoryx_logging();
     if args.once {
         return shell::watch(&domain, interval, &mut PrintOnce, true);

@@ -7,7 +7,7 @@
 
 use std::collections::BTreeSet;
 
-use polyknee_common::ipc::Domain;
+use polyknee_runtime::ipc::Domain;
 
 /// The observer's node name (other observers of the domain do not count as a graph).
 pub const NODE_NAME: &str = "polyknee-top";

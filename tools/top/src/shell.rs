@@ -11,13 +11,13 @@ use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::{Node, ipc as ipc_service};
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::{self, Domain, IpcError, Sub, Wake};
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Health, MotorCommand, MotorState, PlantState, ReferenceSample,
     RunControl, run_command,
 };
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::{self, Domain, IpcError, Sub, Wake};
 
 use super::TopError;
 use super::model::{Snapshot, TopModel};
@@ -70,7 +70,7 @@ pub fn watch(
     model.set_note(waiting.clone());
     let mut lineage = Lineage::default();
     loop {
-        if polyknee_common::signals::stop_requested() || view.keys()? == Flow::Quit {
+        if polyknee_runtime::signals::stop_requested() || view.keys()? == Flow::Quit {
             return Ok(());
         }
         let nodes = graph_nodes(domain);
@@ -91,7 +91,7 @@ pub fn watch(
         }
         let until = now_ns() + interval.as_nanos() as u64;
         while now_ns() < until {
-            if polyknee_common::signals::stop_requested() || view.keys()? == Flow::Quit {
+            if polyknee_runtime::signals::stop_requested() || view.keys()? == Flow::Quit {
                 return Ok(());
             }
             std::thread::sleep(Duration::from_millis(KEY_POLL_MS));

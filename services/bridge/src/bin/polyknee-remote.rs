@@ -2,7 +2,7 @@
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
-    polyknee_common::service::init_tracing();
+    polyknee_runtime::service::init_tracing();
     let args = polyknee_bridge::remote::RemoteArgs::parse();
     match polyknee_bridge::remote::run(&args) {
         Ok(()) => std::process::ExitCode::SUCCESS,

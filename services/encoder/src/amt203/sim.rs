@@ -71,7 +71,7 @@ impl ErrorType for SimSpi {
 
 impl SpiDevice for SimSpi {
     fn transaction(&mut self, operations: &mut [Operation<'_, u8>]) -> Result<(), Self::Error> {
-        super::one_byte::transaction(
+        polyknee_transport::spi_one_byte::transaction(
             operations,
             |bytes| SimSpiError::MultiByte { bytes },
             |b| Ok(self.device.exchange(b)),

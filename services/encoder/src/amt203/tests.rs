@@ -257,6 +257,9 @@ fn links_reject_transactions_longer_than_one_byte() {
     );
 }
 
+#[path = "udp_tests.rs"]
+mod udp_tests;
+
 proptest! {
     /// Any angle, any number of wait bytes: the read is the angle quantised to 12 bits.
     #[test]
@@ -266,9 +269,6 @@ proptest! {
         prop_assert_eq!(enc.read_position(), Ok(Counts::from_deg(deg).unwrap()));
     }
 }
-
-#[path = "udp_tests.rs"]
-mod udp_tests;
 
 /// One plausibility filter: the same spike reads `IMPLAUSIBLE` (never `NO_READING`) whether
 /// it comes from the model-level encoder or from the AMT203 over its SPI driver.

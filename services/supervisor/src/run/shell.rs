@@ -7,20 +7,20 @@ use std::path::Path;
 use std::time::Duration;
 
 use iceoryx2::prelude::{Node, ipc as iox};
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::{Domain, IpcError, Pub, Sub};
 use polyknee_common::msg::{
     ArmRequest, ControllerStatus, EncoderSample, EventLog, Health, MotorState, PlantState,
     ReferenceSample, RunControl, ServiceId, StopRequest, event_level,
 };
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::{Domain, IpcError, Pub, Sub};
 
-use super::join::Recorder;
 use super::sink::RowSink;
 use super::{CsvReport, RunError, RunOptions, spawn};
 use crate::graph::ServiceProcess;
 use crate::record::{Row, Summary};
 use crate::supervise::{Action, Event, Failure, Phase, SupervisorCore};
+use polyknee_runlog::Recorder;
 
 /// The supervisor's subscribers of the recorded topics and of the heartbeats.
 struct Taps {
@@ -275,7 +275,7 @@ impl<'a> Shell<'a> {
             core.handle_event(now, Event::Progress { next_tick, t_s });
         }
         core.handle_timeout(now);
-        if polyknee_common::signals::stop_requested() {
+        if polyknee_runtime::signals::stop_requested() {
             core.handle_event(now, Event::StopRequested);
         }
         for p in procs.iter_mut() {

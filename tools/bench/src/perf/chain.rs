@@ -4,7 +4,7 @@
 //! same three over Unix stream sockets, in the same run, interleaved round by round.
 //! Latency = motor receive time − encoder publish stamp (CLOCK_MONOTONIC).
 
-use polyknee_common::rt::WaitKind;
+use polyknee_runtime::rt::WaitKind;
 use serde::Serialize;
 
 use super::PerfError;

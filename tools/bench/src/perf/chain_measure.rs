@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use polyknee_common::rt::{RtConfig, WaitStats};
+use polyknee_runtime::rt::{RtConfig, WaitStats};
 use serde::Serialize;
 
 use super::PerfError;

@@ -8,11 +8,11 @@
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::Duration;
 
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::{self, Domain};
 use polyknee_common::msg::{EncoderSample, Header, MotorCommand};
-use polyknee_common::rt::{self, WaitStrategy, Waiter, tick_due_ns};
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::{self, Domain};
+use polyknee_runtime::rt::{self, WaitStrategy, Waiter, tick_due_ns};
 
 use super::PerfError;
 use super::peer::{PeerResult, PeerSpec, Role, Transport, handshake};
@@ -200,7 +200,7 @@ fn encoder(
     let meter = Meter::start();
     let (mut k, mut misses, mut sent) = (0u64, 0u64, 0u64);
     let mut prev_woke: Option<u64> = None;
-    while k < total && !polyknee_common::signals::stop_requested() {
+    while k < total && !polyknee_runtime::signals::stop_requested() {
         k += 1;
         let due = tick_due_ns(start, period, k);
         let woke = rt::sleep_until(strategy, due);

@@ -32,7 +32,7 @@ impl Scratch {
 
 impl Drop for Scratch {
     fn drop(&mut self) {
-        if let Ok(d) = polyknee_common::ipc::Domain::new(&self.domain) {
+        if let Ok(d) = polyknee_runtime::ipc::Domain::new(&self.domain) {
             d.remove_files();
         }
         if std::env::var_os("POLYKNEE_BENCH_KEEP").is_none() {

@@ -3,7 +3,7 @@
 //! placement, in one run; the rounds interleave the transports so that background load
 //! spreads over all of them alike.
 
-use polyknee_common::rt::RtConfig;
+use polyknee_runtime::rt::RtConfig;
 use serde::Serialize;
 
 use super::PerfError;

@@ -7,10 +7,10 @@ use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::{self as pk_ipc, Domain, Pub, Sub};
 use polyknee_common::msg::{EncoderSample, HasHeader, MotorCommand};
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::{self as pk_ipc, Domain, Pub, Sub};
 
 use super::peer::{PeerResult, PeerSpec, Role, Transport, handshake};
 use super::raw::{self, Iox, RawRx, RawTx};

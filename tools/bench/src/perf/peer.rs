@@ -14,7 +14,7 @@ use std::process::{Child, ChildStdin, Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
-use polyknee_common::rt::{RtConfig, WaitStats};
+use polyknee_runtime::rt::{RtConfig, WaitStats};
 use serde::{Deserialize, Serialize};
 
 use super::{PerfError, file_err, json_err};
@@ -42,7 +42,7 @@ pub enum Role {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Transport {
-    /// Our topic helpers (`polyknee_common::ipc`, the real topic contracts).
+    /// Our topic helpers (`polyknee_runtime::ipc`, the real topic contracts).
     Ours,
     /// iceoryx2 used directly (loan, write, send; a bare listener), default QoS.
     Raw,
@@ -89,7 +89,7 @@ pub struct PeerSpec {
 /// What a peer reports.
 #[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct PeerResult {
-    /// Warnings of [`polyknee_common::rt::apply`].
+    /// Warnings of [`polyknee_runtime::rt::apply`].
     pub warnings: Vec<String>,
     /// Wall time of the measured loop, ns.
     pub wall_ns: u64,
@@ -110,7 +110,7 @@ pub struct PeerResult {
 /// Finds `polyknee-bench-peer`: in `POLYKNEE_BIN_DIR`, next to the running executable, or one
 /// level up (a test executable lives in `target/<profile>/deps/`).
 pub fn peer_binary() -> Result<PathBuf, PerfError> {
-    polyknee_common::service::find_binary(PEER_BINARY).ok_or_else(|| {
+    polyknee_runtime::service::find_binary(PEER_BINARY).ok_or_else(|| {
         PerfError::NotBuilt(format!(
             "bench: cannot find `{PEER_BINARY}` next to this executable or in POLYKNEE_BIN_DIR; build it with `cargo build --release --workspace --bins`"
         ))
@@ -255,7 +255,7 @@ pub fn run_group(specs: &[PeerSpec], run_for: Duration) -> Result<Vec<PeerResult
     for p in &mut peers {
         p.expect_ready(until)?;
     }
-    let start_ns = polyknee_common::clock::now_ns() + 20_000_000;
+    let start_ns = polyknee_runtime::clock::now_ns() + 20_000_000;
     for p in &mut peers {
         p.start(start_ns)?;
     }
@@ -289,8 +289,8 @@ pub fn peer_main() -> std::process::ExitCode {
             }
         };
     }
-    polyknee_common::signals::install();
-    polyknee_common::ipc::init_iceoryx_logging();
+    polyknee_runtime::signals::install();
+    polyknee_runtime::ipc::init_iceoryx_logging();
     let spec: Result<PeerSpec, PerfError> = std::env::args()
         .nth(1)
         .ok_or_else(|| {

@@ -22,7 +22,8 @@ fn s(e: impl Debug) -> PerfError {
 
 /// A node of `domain` (signals left to us).
 pub(crate) fn node(domain: &str) -> Result<Node<Iox>, PerfError> {
-    let d = polyknee_common::ipc::Domain::new(domain).map_err(|e| PerfError::Ipc(e.to_string()))?;
+    let d =
+        polyknee_runtime::ipc::Domain::new(domain).map_err(|e| PerfError::Ipc(e.to_string()))?;
     NodeBuilder::new()
         .config(&d.config)
         .signal_handling_mode(SignalHandlingMode::Disabled)

@@ -1,7 +1,7 @@
 //! Inside a helper process: apply the real-time options, then play the role of its spec.
 
-use polyknee_common::clock::now_ns;
-use polyknee_common::rt;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::rt;
 
 use super::PerfError;
 use super::peer::{PeerResult, PeerSpec, Role};

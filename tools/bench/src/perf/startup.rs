@@ -8,10 +8,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use polyknee_common::clock::now_ns;
-use polyknee_common::ipc::Domain;
 use polyknee_common::msg::{ServiceId, drive_state};
 use polyknee_common::topics;
+use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::Domain;
 use serde::Serialize;
 
 use super::group::Scratch;
@@ -69,7 +69,7 @@ pub struct StartupReport {
 
 /// Finds `polyknee`: in `POLYKNEE_BIN_DIR`, next to the running executable, or one level up.
 fn polyknee_binary() -> Result<PathBuf, PerfError> {
-    polyknee_common::service::find_binary("polyknee").ok_or_else(|| {
+    polyknee_runtime::service::find_binary("polyknee").ok_or_else(|| {
         PerfError::NotBuilt("bench startup: cannot find `polyknee`; build it and the services with `cargo build --release --workspace --bins` (looked next to this executable and in POLYKNEE_BIN_DIR)".into())
     })
 }
@@ -94,7 +94,7 @@ pub fn startup_once(a: &StartupArgs) -> Result<StartupRun, PerfError> {
         .arg(&scratch.domain)
         .arg("--work-dir")
         .arg(&work)
-        .env(polyknee_common::ipc::DOMAIN_ENV, &scratch.domain)
+        .env(polyknee_runtime::ipc::DOMAIN_ENV, &scratch.domain)
         .env("RUST_LOG", "warn");
     if a.no_record {
         cmd.arg("--no-record");
@@ -169,7 +169,7 @@ fn observe(
         std::thread::sleep(Duration::from_millis(1));
     }
     {
-        let ipc = |e: polyknee_common::ipc::IpcError| PerfError::Ipc(e.to_string());
+        let ipc = |e: polyknee_runtime::ipc::IpcError| PerfError::Ipc(e.to_string());
         let domain = Domain::new(domain).map_err(ipc)?;
         let node = domain.node("bench-startup").map_err(ipc)?;
         let state = domain

@@ -1,4 +1,4 @@
-//! The supervisor's live recorder: joins the samples of each tick into a [`Row`] (also used to
+//! The row join: joins the samples of each tick into a [`Row`] (also used to
 //! turn an MCAP recording back into rows). It keeps the last 64 ticks of samples; the live run
 //! takes the joined rows out after each [`Recorder::finalize`] (`rows` stays short), replay
 //! leaves them in.
@@ -9,22 +9,29 @@ use polyknee_common::msg::{
     ControllerStatus, EncoderSample, MotorState, PlantState, ReferenceSample,
 };
 
-use crate::record::Row;
+use crate::Row;
 
 /// Joins the samples of each tick into a [`Row`] (the supervisor's live recorder; also used to
 /// turn an MCAP recording back into rows).
-pub(crate) struct Recorder {
-    pub(crate) enc: BTreeMap<u64, EncoderSample>,
-    pub(crate) reference: BTreeMap<u64, ReferenceSample>,
-    pub(crate) status: BTreeMap<u64, ControllerStatus>,
-    pub(crate) motor: BTreeMap<u64, MotorState>,
-    pub(crate) plant: BTreeMap<u64, PlantState>,
+pub struct Recorder {
+    /// Encoder samples by tick.
+    pub enc: BTreeMap<u64, EncoderSample>,
+    /// References by tick.
+    pub reference: BTreeMap<u64, ReferenceSample>,
+    /// Controller status by tick.
+    pub status: BTreeMap<u64, ControllerStatus>,
+    /// Motor states by tick.
+    pub motor: BTreeMap<u64, MotorState>,
+    /// Plant states by tick.
+    pub plant: BTreeMap<u64, PlantState>,
     /// Rows joined since they were last taken out.
-    pub(crate) rows: Vec<Row>,
-    pub(crate) next_tick: u64,
+    pub rows: Vec<Row>,
+    /// The next tick to join.
+    pub next_tick: u64,
     /// Time of the last row joined, s (0 before the first).
     last_t_s: f64,
-    pub(crate) period_s: f64,
+    /// Control period, s.
+    pub period_s: f64,
 }
 
 fn latest_le<T: Copy>(m: &BTreeMap<u64, T>, k: u64) -> Option<T> {
@@ -33,7 +40,7 @@ fn latest_le<T: Copy>(m: &BTreeMap<u64, T>, k: u64) -> Option<T> {
 
 impl Recorder {
     /// An empty recorder for a control period of `period_s`.
-    pub(crate) fn new(period_s: f64) -> Self {
+    pub fn new(period_s: f64) -> Self {
         Self {
             enc: BTreeMap::new(),
             reference: BTreeMap::new(),
@@ -53,7 +60,7 @@ impl Recorder {
     /// Only the ticks that have an encoder sample are visited, not every tick since the last
     /// call: a damaged recording's encoder tick of 10^18 must not make replay walk 10^18
     /// ticks (found by the fuzz target `mcap_replay`).
-    pub(crate) fn finalize(&mut self, upto: u64) {
+    pub fn finalize(&mut self, upto: u64) {
         if self.next_tick <= upto {
             let ticks: Vec<u64> = self
                 .enc
@@ -94,12 +101,12 @@ impl Recorder {
 
 impl Recorder {
     /// Time of the last row, s (0 before the first).
-    pub(crate) fn last_t_s(&self) -> f64 {
+    pub fn last_t_s(&self) -> f64 {
         self.last_t_s
     }
 
     /// The newest motor state (by stamp).
-    pub(crate) fn last_motor(&self) -> Option<MotorState> {
+    pub fn last_motor(&self) -> Option<MotorState> {
         self.motor
             .values()
             .max_by_key(|m| m.header.stamp_ns)
@@ -107,7 +114,7 @@ impl Recorder {
     }
 
     /// The newest plant state (by stamp).
-    pub(crate) fn last_plant(&self) -> Option<PlantState> {
+    pub fn last_plant(&self) -> Option<PlantState> {
         self.plant
             .values()
             .max_by_key(|p| p.header.stamp_ns)

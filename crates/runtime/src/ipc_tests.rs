@@ -4,8 +4,8 @@
 use std::time::{Duration, Instant};
 
 use super::*;
-use crate::msg::EncoderSample;
-use crate::topics;
+use polyknee_common::msg::EncoderSample;
+use polyknee_common::topics;
 
 /// A domain of its own per test (parallel tests never share shared memory), removed on drop.
 struct TestDomain(Domain);
@@ -123,4 +123,30 @@ fn a_sample_published_while_the_reader_blocks_wakes_it() {
         "no sample within {timeout:?}"
     );
     let _ = writer.join();
+}
+
+/// The pure `TypeName` of every message equals the iceoryx2 type name the derive gives it
+/// (recordings name their types with the first, shared memory checks the second).
+#[test]
+fn pure_type_names_agree_with_the_zero_copy_ones() {
+    use iceoryx2::prelude::ZeroCopySend;
+    use polyknee_common::msg::*;
+    use polyknee_common::timing::InputHealth;
+    fn same<T: ZeroCopySend + TypeName>() {
+        // SAFETY: reading the name has no precondition.
+        assert_eq!(unsafe { <T as ZeroCopySend>::type_name() }, T::TYPE_NAME);
+    }
+    same::<Header>();
+    same::<EncoderSample>();
+    same::<ReferenceSample>();
+    same::<MotorCommand>();
+    same::<MotorState>();
+    same::<PlantState>();
+    same::<ControllerStatus>();
+    same::<Health>();
+    same::<RunControl>();
+    same::<ArmRequest>();
+    same::<StopRequest>();
+    same::<EventLog>();
+    same::<InputHealth>();
 }

@@ -85,9 +85,7 @@ macro_rules! recorded {
             const SCHEMA_NAME: &'static str = concat!("polyknee.", stringify!($t));
             const ROS2_NAME: &'static str = concat!("polyknee/msg/", stringify!($t));
             fn type_name() -> &'static str {
-                // SAFETY: reading the name has no precondition (`unsafe` is on implementing
-                // it: the name must identify the layout, which msg.rs's `type_name` does)
-                unsafe { <$t as iceoryx2::prelude::ZeroCopySend>::type_name() }
+                <$t as polyknee_common::msg::TypeName>::TYPE_NAME
             }
         }
     )*};

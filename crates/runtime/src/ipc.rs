@@ -24,8 +24,8 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 
 use crate::clock::now_ns;
-use crate::msg::HasHeader;
-use crate::topics::Topic;
+use polyknee_common::msg::HasHeader;
+use polyknee_common::topics::Topic;
 
 /// Environment variable that selects the domain (overrides the profile's `run.domain`).
 pub const DOMAIN_ENV: &str = "POLYKNEE_DOMAIN";
@@ -84,12 +84,7 @@ impl Domain {
     /// A domain named `prefix`; its files live in `/dev/shm/<prefix>*` and
     /// `$TMPDIR/polyknee-iox2/<prefix>/`.
     pub fn new(prefix: &str) -> Result<Self, IpcError> {
-        let ok = !prefix.is_empty()
-            && prefix.len() <= 64
-            && prefix
-                .bytes()
-                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
-        if !ok {
+        if !polyknee_common::topics::is_valid_domain(prefix) {
             return Err(IpcError::BadDomain(prefix.to_string()));
         }
         let root = format!("{}/polyknee-iox2/{prefix}/", std::env::temp_dir().display());
@@ -440,7 +435,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
     /// Like [`Sub::drain`], and records each sample's age and arrival in `clock`.
     pub fn drain_timed(
         &self,
-        clock: &mut crate::timing::InputClock,
+        clock: &mut polyknee_common::timing::InputClock,
         mut f: impl FnMut(T),
     ) -> Result<usize, IpcError>
     where

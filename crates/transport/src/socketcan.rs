@@ -2,7 +2,7 @@
 //! [`CanTransport`]. Built on Linux with the cargo feature `socketcan` (default); elsewhere,
 //! or without the feature, [`SocketCanTransport::open`] returns an error that says so.
 //!
-//! On the onboard computer (notes §2):
+//! On the onboard computer (docs/HARDWARE.md):
 //! ```text
 //! ip link set can0 type can bitrate 1000000 restart-ms 100
 //! ip link set can0 txqueuelen 1000
@@ -21,7 +21,7 @@ pub use imp::{SocketCanTransport, frame_from_socketcan};
 pub use unsupported::SocketCanTransport;
 
 #[allow(unused_imports)]
-use polyknee_common::canopen::{CanError, CanFrame, CanTransport};
+use polyknee_canopen::{CanError, CanFrame, CanTransport};
 
 /// Why a frame read from SocketCAN is not handed to CANopen: the transport skips it and
 /// counts it in `skipped()` (a bus-off error frame is reported as [`CanError::BusOff`]
@@ -319,7 +319,7 @@ mod tests {
                 return;
             }
         };
-        if let Err(e) = polyknee_common::canopen::conformance::check_pair(&mut a, &mut b) {
+        if let Err(e) = polyknee_canopen::conformance::check_pair(&mut a, &mut b) {
             panic!("SocketCAN on {iface:?} breaks the transport contract: {e}");
         }
     }

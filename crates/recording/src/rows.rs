@@ -4,23 +4,23 @@
 //!
 //! A run directory's recording may be several files (`run.mcap`, `run-0001.mcap` …, and a
 //! restarted recorder's `run.restart1.mcap` …): they are read in recording order
-//! ([`polyknee_recorder::parts_of`]) and their rows concatenated. The files are streamed:
+//! ([`crate::parts_of`]) and their rows concatenated. The files are streamed:
 //! samples are decoded one at a time and joined into rows as they come, so memory holds the
 //! rows, not the messages.
 
 use std::path::{Path, PathBuf};
 
+use crate::schema::Recorded;
+use crate::{Cut, RawMessage, RecorderError, Recording};
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, MotorState, PlantState, ReferenceSample,
 };
 use polyknee_common::profile::Profile;
 use polyknee_common::topics;
-use polyknee_recorder::schema::Recorded;
-use polyknee_recorder::{Cut, RawMessage, RecorderError, Recording};
 use serde::de::DeserializeOwned;
 
-use crate::record::Row;
-use crate::run::Recorder;
+use polyknee_runlog::Recorder;
+use polyknee_runlog::Row;
 
 /// Name of the (first file of the) recording inside a run directory.
 pub const MCAP_NAME: &str = "run.mcap";
@@ -94,7 +94,7 @@ pub enum LoadError {
 pub fn recording_files(input: &Path) -> Result<(Vec<PathBuf>, Option<PathBuf>), NotARecording> {
     let (files, dir) = if input.is_dir() {
         let first = input.join(MCAP_NAME);
-        let files = polyknee_recorder::parts_of(&first);
+        let files = crate::parts_of(&first);
         if files.is_empty() {
             return Err(NotARecording { mcap: first });
         }
@@ -120,11 +120,11 @@ pub fn locate(input: &Path) -> Result<(PathBuf, Option<PathBuf>), NotARecording>
     Ok((first, profile))
 }
 
-/// Every file of the recording `input` in memory, as one ([`polyknee_recorder::read_recordings`]),
+/// Every file of the recording `input` in memory, as one ([`crate::read_recordings`]),
 /// with the first file's path and the profile beside it.
 pub fn read_all(input: &Path) -> Result<(Recording, PathBuf, Option<PathBuf>), LoadError> {
     let (files, profile) = recording_files(input)?;
-    let rec = polyknee_recorder::read_recordings(&files)?;
+    let rec = crate::read_recordings(&files)?;
     let first = files.into_iter().next().unwrap_or_default();
     Ok((rec, first, profile))
 }
@@ -142,7 +142,7 @@ struct Join {
 }
 
 fn take<T: Recorded + DeserializeOwned>(m: &RawMessage<'_>, bad: &mut usize) -> Option<T> {
-    match polyknee_recorder::decode::<T>(m) {
+    match crate::decode::<T>(m) {
         Ok(t) => Some(t),
         Err(_) => {
             *bad += 1;
@@ -231,7 +231,7 @@ pub fn load(input: &Path) -> Result<Replay, LoadError> {
     let mut cuts = Vec::new();
     let mut has_encoder_channel = false;
     for f in &files {
-        let outline = polyknee_recorder::visit_recording(f, |m| {
+        let outline = crate::visit_recording(f, |m| {
             j.message(&m);
             Ok(())
         })?;

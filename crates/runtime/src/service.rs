@@ -12,9 +12,9 @@ use iceoryx2::prelude::*;
 
 use crate::clock::now_ns;
 use crate::ipc::{Domain, IpcError, Pub, Sub};
-use crate::msg::{Header, Health, RunControl, ServiceId, run_command, service_state};
-use crate::profile::{Profile, ProfileError};
-use crate::topics;
+use polyknee_common::msg::{Header, Health, RunControl, ServiceId, run_command, service_state};
+use polyknee_common::profile::{Profile, ProfileError};
+use polyknee_common::topics;
 
 /// Command-line arguments every service binary takes.
 #[derive(Debug, Clone, clap::Args)]
@@ -50,8 +50,8 @@ pub struct Counters {
     pub published: u64,
     /// Rejected or faulty inputs.
     pub faults: u64,
-    /// Timing of up to two subscribed topics (see [`crate::timing`]).
-    pub inputs: [crate::timing::InputHealth; 2],
+    /// Timing of up to two subscribed topics (see [`polyknee_common::timing`]).
+    pub inputs: [polyknee_common::timing::InputHealth; 2],
 }
 
 /// Profile, domain, node and the health/run-control ports of one service process.

@@ -1,5 +1,5 @@
 //! [`VirtualSpi`]: a `SpiDevice` whose peer is the simulated AMT203 in plant-sim, over UDP.
-//! One request datagram per byte and one reply ([`polyknee_common::amt203::link`]).
+//! One request datagram per byte and one reply ([`polyknee_amt203::link`]).
 
 use std::fmt;
 use std::io;
@@ -7,8 +7,8 @@ use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
 use embedded_hal::spi::{self, ErrorType, Operation, SpiDevice};
-use polyknee_common::amt203::Amt203Config;
-use polyknee_common::amt203::link::{Reply, Request};
+use polyknee_amt203::Amt203Config;
+use polyknee_amt203::link::{Reply, Request};
 
 /// Counters of the virtual link.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -218,7 +218,7 @@ impl ErrorType for VirtualSpi {
 
 impl SpiDevice for VirtualSpi {
     fn transaction(&mut self, operations: &mut [Operation<'_, u8>]) -> Result<(), Self::Error> {
-        super::one_byte::transaction(
+        crate::spi_one_byte::transaction(
             operations,
             |bytes| VirtualSpiError::MultiByte { bytes },
             |b| self.exchange(b),

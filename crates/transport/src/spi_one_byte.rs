@@ -1,7 +1,7 @@
 //! The one-byte-per-transaction rule shared by the AMT203 links that implement `SpiDevice`.
 
 use embedded_hal::spi::Operation;
-use polyknee_common::amt203::NOP;
+use polyknee_amt203::NOP;
 
 fn op_bytes(op: &Operation<'_, u8>) -> usize {
     match op {
@@ -15,7 +15,7 @@ fn op_bytes(op: &Operation<'_, u8>) -> usize {
 
 /// Runs a transaction of at most one byte through `exchange` (MOSI → MISO; a read sends NOP).
 /// A transaction of more bytes exchanges nothing and returns `multi(bytes)`.
-pub(crate) fn transaction<E>(
+pub fn transaction<E>(
     operations: &mut [Operation<'_, u8>],
     multi: impl FnOnce(usize) -> E,
     mut exchange: impl FnMut(u8) -> Result<u8, E>,
