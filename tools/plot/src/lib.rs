@@ -13,6 +13,7 @@
 //! [`with_png`], [`header`] and [`font`] are the pieces `polyknee-sweep` draws its Bode plot with.
 #![warn(missing_docs)]
 
+pub mod bars;
 mod command;
 pub mod csv;
 mod decimate;

@@ -1,5 +1,5 @@
 //! Figures: valid PNGs of the requested size, NaN and empty input, the command on a CSV. A real
-//! batch run drawn is in the supervisor's tests (`services/supervisor/tests/tools.rs`).
+//! batch run drawn is in the supervisor's tests (`cli/tests/tools.rs`).
 
 use super::*;
 

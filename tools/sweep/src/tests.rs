@@ -1,6 +1,6 @@
 //! The fit, the −3 dB interpolation, a sweep over a synthetic first-order runner and the Bode
 //! figure. The sweep over the real batch runner is in the supervisor's tests
-//! (`services/supervisor/tests/tools.rs`).
+//! (`cli/tests/tools.rs`).
 
 use std::f64::consts::TAU;
 

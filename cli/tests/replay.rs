@@ -9,12 +9,12 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use polyknee_recorder::read_recording;
+use polyknee_recording::read_recording;
 use polyknee_supervisor::regress::{ReplayError, Service, replay_dir};
 
 /// The committed recording: `polyknee run --lockstep` of the sim profile, a few seconds.
 fn recording() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/data/replay/lockstep-sim")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/replay/lockstep-sim")
 }
 
 fn polyknee(args: &[&str]) -> (i32, String, String) {
