@@ -25,6 +25,9 @@ pub enum CliError {
     /// A command-line value or combination that cannot work (the message says what to give).
     #[error("{0}")]
     Usage(String),
+    /// The supervisor refused an operator command (exit 1).
+    #[error("{0}")]
+    Refused(String),
     /// A tool's or a library's own error (its message names the thing and the fix).
     #[error("{0}")]
     Tool(Box<dyn std::error::Error + Send + Sync>),

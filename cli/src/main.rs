@@ -18,7 +18,7 @@ use crate::args::{BatchArgs, RunArgs, SoakArgs, TuneArgs};
 use crate::batch_cmd::cmd_batch;
 use crate::error::CliError;
 use crate::long_cmd::{cmd_soak, cmd_tune};
-use crate::operator::{cmd_arm, cmd_clean, cmd_stop};
+use crate::operator::{cmd_arm, cmd_clean, cmd_domains, cmd_stop};
 use crate::run_cmd::cmd_run;
 use crate::tools_cmd::{bench_graph, cmd_plot, lockstep_rows};
 
@@ -87,6 +87,8 @@ enum Cmd {
     /// Write the systemd units that run a profile on the board (`polyknee.service` with the
     /// watchdog, the CAN bring-up, the user): see docs/DEPLOY.md.
     Units(polyknee_supervisor::units::UnitsArgs),
+    /// List the domains here and their live processes (where `polyknee run` graphs run).
+    Domains,
     /// Remove the shared memory and files a crashed run left in a domain.
     Clean {
         /// Domain (iceoryx2 prefix); default: the default profile's, or POLYKNEE_DOMAIN.
@@ -105,6 +107,7 @@ fn main() -> ExitCode {
         Some(Cmd::Tune(a)) => cmd_tune(&a),
         Some(Cmd::Soak(a)) => cmd_soak(&a),
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
+        Some(Cmd::Domains) => cmd_domains(),
         // its own exit status: 1 when outputs differ, 2 on bad input
         Some(Cmd::Replay(a)) => return polyknee_supervisor::regress::replay_main(&a),
         Some(Cmd::Units(a)) => polyknee_supervisor::units::units_main(&a).map_err(CliError::tool),
@@ -131,7 +134,12 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("polyknee: {e}");
-            ExitCode::from(2)
+            // a refusal is an answer (1); anything else is bad input or no answer (2)
+            ExitCode::from(if matches!(e, CliError::Refused(_)) {
+                1
+            } else {
+                2
+            })
         }
     }
 }

@@ -662,6 +662,87 @@ pub mod event_level {
 /// boundary).
 pub const EVENT_TEXT_BYTES: usize = 240;
 
+/// What an [`OperatorRequest`] asks.
+pub mod operator_command {
+    /// `polyknee arm`: arm the graph (manual-arming profiles).
+    pub const ARM: u32 = 1;
+    /// `polyknee disarm`: the motor holds.
+    pub const DISARM: u32 = 2;
+    /// `polyknee stop`: end the run as SIGTERM to `polyknee run` does.
+    pub const STOP: u32 = 3;
+}
+
+/// How the supervisor answered an [`OperatorRequest`] ([`OperatorReply::outcome`]).
+pub mod operator_outcome {
+    /// Done: armed, disarmed, or (the final answer to a stop) stopped.
+    pub const DONE: u32 = 0;
+    /// Accepted and under way (a stop): the final answer follows.
+    pub const ACCEPTED: u32 = 1;
+    /// Refused: the text says why and what to do.
+    pub const REFUSED: u32 = 2;
+}
+
+/// Bytes of [`OperatorReply::text`].
+pub const OPERATOR_TEXT_BYTES: usize = 200;
+
+/// `polyknee/operator` request: one operator command to the supervisor of a domain.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::OperatorRequest/v1")
+)]
+pub struct OperatorRequest {
+    /// One of [`operator_command`].
+    pub command: u32,
+    /// Process id of the asker (shown in the event log).
+    pub pid: u32,
+}
+
+/// `polyknee/operator` response: the supervisor's answer, UTF-8 text included.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(
+    feature = "zero-copy",
+    derive(ZeroCopySend),
+    type_name("polyknee::OperatorReply/v1")
+)]
+pub struct OperatorReply {
+    /// One of [`operator_outcome`].
+    pub outcome: u32,
+    /// Bytes of `text` in use.
+    pub len: u32,
+    /// The answer (`armed`, `refused: motor is down …`), UTF-8, `len` bytes.
+    pub text: [u8; OPERATOR_TEXT_BYTES],
+}
+
+impl OperatorReply {
+    /// A reply with `outcome` and `text` (cut at a character boundary to fit).
+    pub fn new(outcome: u32, text: &str) -> Self {
+        let mut end = text.len().min(OPERATOR_TEXT_BYTES);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        let mut buf = [0u8; OPERATOR_TEXT_BYTES];
+        buf[..end].copy_from_slice(&text.as_bytes()[..end]);
+        Self {
+            outcome,
+            len: end as u32,
+            text: buf,
+        }
+    }
+
+    /// The text; a damaged reply gives the longest valid UTF-8 prefix.
+    pub fn text(&self) -> &str {
+        let n = (self.len as usize).min(OPERATOR_TEXT_BYTES);
+        match std::str::from_utf8(&self.text[..n]) {
+            Ok(t) => t,
+            Err(e) => std::str::from_utf8(&self.text[..e.valid_up_to()]).unwrap_or_default(),
+        }
+    }
+}
+
 /// `polyknee/events`: one line of the supervisor's event log (start, ready, restart, stop ...).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -744,5 +825,37 @@ type_names! {
     ArmRequest => "polyknee::ArmRequest/v1";
     StopRequest => "polyknee::StopRequest/v1";
     EventLog => "polyknee::EventLog/v1";
+    OperatorRequest => "polyknee::OperatorRequest/v1";
+    OperatorReply => "polyknee::OperatorReply/v1";
     crate::timing::InputHealth => "polyknee::InputHealth/v1";
+}
+
+#[cfg(test)]
+mod operator_tests {
+    use super::*;
+
+    #[test]
+    fn a_reply_keeps_its_text_and_cuts_long_text_at_a_character_boundary() {
+        let r = OperatorReply::new(operator_outcome::DONE, "armed");
+        assert_eq!((r.outcome, r.text()), (operator_outcome::DONE, "armed"));
+        let long = "é".repeat(150); // 300 bytes, 2 per character
+        let r = OperatorReply::new(operator_outcome::REFUSED, &long);
+        assert_eq!(r.len as usize, OPERATOR_TEXT_BYTES);
+        assert_eq!(r.text(), "é".repeat(OPERATOR_TEXT_BYTES / 2));
+        let r = OperatorReply::new(operator_outcome::REFUSED, &format!("x{long}"));
+        assert_eq!(r.len as usize, OPERATOR_TEXT_BYTES - 1, "no half character");
+    }
+
+    #[test]
+    fn a_damaged_reply_gives_its_valid_prefix_not_a_panic() {
+        let mut r = OperatorReply::new(operator_outcome::DONE, "armed");
+        r.len = u32::MAX;
+        // the bytes past the text are zeros: valid UTF-8, read as NUL characters
+        assert_eq!(
+            r.text(),
+            format!("armed{}", "\0".repeat(OPERATOR_TEXT_BYTES - 5))
+        );
+        r.text[1] = 0xFF;
+        assert_eq!(r.text(), "a");
+    }
 }

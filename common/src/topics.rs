@@ -130,3 +130,8 @@ pub fn is_valid_domain(prefix: &str) -> bool {
             .bytes()
             .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-')
 }
+
+/// The request-response service of the operator's acknowledged commands (`polyknee arm`,
+/// `disarm`, `stop`): the supervisor serves it; `OPERATOR_SERVICE/request` and
+/// `OPERATOR_SERVICE/reply` are the events that wake the server and the asker.
+pub const OPERATOR_SERVICE: &str = "polyknee/operator";

@@ -70,6 +70,24 @@ pub enum IpcError {
     },
 }
 
+/// The directory under which every domain has its root (`$TMPDIR/polyknee-iox2`).
+pub fn domains_root() -> PathBuf {
+    std::env::temp_dir().join("polyknee-iox2")
+}
+
+/// The domains that have a root directory here (running, or left by a crashed run), sorted.
+pub fn known_domains() -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(domains_root())
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| e.file_name().into_string().ok())
+        .filter(|n| polyknee_common::topics::is_valid_domain(n))
+        .collect();
+    names.sort();
+    names
+}
+
 /// An iceoryx2 domain: prefix + private root path.
 #[derive(Debug, Clone)]
 pub struct Domain {
@@ -87,7 +105,7 @@ impl Domain {
         if !polyknee_common::topics::is_valid_domain(prefix) {
             return Err(IpcError::BadDomain(prefix.to_string()));
         }
-        let root = format!("{}/polyknee-iox2/{prefix}/", std::env::temp_dir().display());
+        let root = format!("{}/{prefix}/", domains_root().display());
         let mut config = Config::default();
         config.global.prefix =
             FileName::new(prefix.as_bytes()).map_err(|_| IpcError::BadDomain(prefix.into()))?;
@@ -108,13 +126,18 @@ impl Domain {
         }
     }
 
-    fn err(&self, what: &'static str, topic: &str, e: impl Debug) -> IpcError {
+    pub(crate) fn err(&self, what: &'static str, topic: &str, e: impl Debug) -> IpcError {
         IpcError::Iceoryx {
             what,
             topic: topic.to_string(),
             domain: self.prefix.clone(),
             detail: format!("{e:?}"),
         }
+    }
+
+    /// The domain's prefix (its name).
+    pub fn prefix(&self) -> &str {
+        &self.prefix
     }
 
     /// Creates a node named `name` (shown by the supervisor and in dead-node reports).

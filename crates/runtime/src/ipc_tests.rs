@@ -148,5 +148,7 @@ fn pure_type_names_agree_with_the_zero_copy_ones() {
     same::<ArmRequest>();
     same::<StopRequest>();
     same::<EventLog>();
+    same::<OperatorRequest>();
+    same::<OperatorReply>();
     same::<InputHealth>();
 }

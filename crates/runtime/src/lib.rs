@@ -10,6 +10,8 @@
 
 pub mod clock;
 pub mod ipc;
+pub mod operator;
+pub mod process;
 pub mod rt;
 pub mod service;
 pub mod signals;

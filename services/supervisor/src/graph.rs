@@ -175,15 +175,26 @@ impl ServiceProcess {
 /// then SIGTERM, then SIGKILL. Returns a line per process that needed force.
 pub fn stop_all(procs: &mut [ServiceProcess], grace: Duration) -> Vec<String> {
     let mut notes = Vec::new();
+    // woken by each exit (pidfds), never by a clock
     let wait_all = |procs: &mut [ServiceProcess], d: Duration| {
-        let t0 = Instant::now();
-        while t0.elapsed() < d {
-            if procs.iter_mut().all(|p| p.exited().is_some()) {
+        let end = Instant::now() + d;
+        loop {
+            let running: Vec<u32> = procs
+                .iter_mut()
+                .filter_map(|p| p.exited().is_none().then(|| p.child.id()))
+                .collect();
+            let now = Instant::now();
+            if running.is_empty() {
                 return true;
             }
-            std::thread::sleep(Duration::from_millis(10));
+            if now >= end {
+                return false;
+            }
+            if let Err(e) = polyknee_runtime::process::wait_any_exit(&running, end - now) {
+                tracing::warn!("{e}");
+                return false;
+            }
         }
-        false
     };
     if wait_all(procs, grace) {
         return notes;

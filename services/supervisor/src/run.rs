@@ -6,6 +6,7 @@
 //! they come ([`sink`]); they are kept in memory only when [`RunOptions::keep_rows`] asks, so a
 //! run until stopped (`run.duration_s = "forever"`) runs in constant memory.
 
+mod operator;
 mod shell;
 mod sink;
 

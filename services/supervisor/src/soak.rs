@@ -179,9 +179,11 @@ pub fn soak(opts: &SoakOptions) -> Result<SoakReport, SoakError> {
             std::thread::spawn(move || hog(&stop))
         })
         .collect();
+    // the sampler paces itself on this channel: it wakes at once when the run ends
+    let (end_tx, end_rx) = std::sync::mpsc::channel::<()>();
     let sampler = {
-        let (stop, work) = (Arc::clone(&stop), work.clone());
-        std::thread::spawn(move || sample_memory(&work, &stop))
+        let work = work.clone();
+        std::thread::spawn(move || sample_memory(&work, &end_rx))
     };
     let run = crate::run::run(&crate::run::RunOptions {
         profile: opts.profile.clone(),
@@ -192,6 +194,7 @@ pub fn soak(opts: &SoakOptions) -> Result<SoakReport, SoakError> {
         keep_rows: false,
     });
     stop.store(true, Ordering::SeqCst);
+    drop(end_tx);
     for h in hogs {
         let _ = h.join();
     }
@@ -273,7 +276,14 @@ pub fn rss_kib(pid: u32) -> Option<u64> {
 
 /// Samples every process's memory every [`RSS_EVERY_S`] until `stop` (the first sample once
 /// every service's pid file is there, or after 20 s); the bridge too when the profile runs it.
-fn sample_memory(work: &Path, stop: &AtomicBool) -> Vec<ProcessMemory> {
+fn sample_memory(work: &Path, end: &std::sync::mpsc::Receiver<()>) -> Vec<ProcessMemory> {
+    // `true` once the run has ended (the sender dropped); otherwise waits `d` first
+    let ended = |d: Duration| {
+        matches!(
+            end.recv_timeout(d),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) | Ok(())
+        )
+    };
     use polyknee_common::msg::ServiceId;
     let names: Vec<&str> = ServiceId::ALL.iter().map(|s| s.name()).collect();
     let optional: Vec<&str> = ServiceId::OPTIONAL.iter().map(|s| s.name()).collect();
@@ -288,15 +298,18 @@ fn sample_memory(work: &Path, stop: &AtomicBool) -> Vec<ProcessMemory> {
             .ok()
     };
     let t0 = Instant::now();
-    while !stop.load(Ordering::SeqCst)
-        && names.iter().any(|n| pid_of(n).and_then(rss_kib).is_none())
+    let mut over = false;
+    while names.iter().any(|n| pid_of(n).and_then(rss_kib).is_none())
         && t0.elapsed() < Duration::from_secs(20)
     {
-        std::thread::sleep(Duration::from_millis(100));
+        if ended(Duration::from_millis(100)) {
+            over = true;
+            break;
+        }
     }
     let mut mem: BTreeMap<String, ProcessMemory> = BTreeMap::new();
     let mut next = Instant::now();
-    while !stop.load(Ordering::SeqCst) {
+    while !over {
         if Instant::now() >= next {
             next += Duration::from_secs_f64(RSS_EVERY_S);
             for name in names.iter().chain(&optional).copied().chain(["supervisor"]) {
@@ -317,7 +330,7 @@ fn sample_memory(work: &Path, stop: &AtomicBool) -> Vec<ProcessMemory> {
                 e.samples += 1;
             }
         }
-        std::thread::sleep(Duration::from_millis(100));
+        over = ended(Duration::from_millis(100));
     }
     mem.into_values().collect()
 }

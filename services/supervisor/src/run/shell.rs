@@ -14,6 +14,7 @@ use polyknee_common::msg::{
 use polyknee_common::topics;
 use polyknee_runtime::clock::now_ns;
 use polyknee_runtime::ipc::{Domain, IpcError, Pub, Sub};
+use polyknee_runtime::operator::OperatorServer;
 
 use super::sink::RowSink;
 use super::{CsvReport, RunError, RunOptions, spawn};
@@ -80,6 +81,8 @@ pub(super) struct Shell<'a> {
     taps: Taps,
     arm: Sub<ArmRequest>,
     stop: Sub<StopRequest>,
+    /// `polyknee arm`/`disarm`/`stop`, acknowledged; its request event is the pass's wait.
+    operator: OperatorServer,
     run_ctl: Pub<RunControl>,
     event_pub: Pub<EventLog>,
     events_sent: usize,
@@ -115,6 +118,7 @@ impl<'a> Shell<'a> {
             taps: Taps::open(domain, &node)?,
             arm: domain.subscriber(&node, &topics::ARM, 16)?,
             stop: domain.subscriber(&node, &topics::STOP, 16)?,
+            operator: OperatorServer::open(domain, &node)?,
             run_ctl: domain.publisher(&node, &topics::RUN_CONTROL)?,
             event_pub: domain.publisher(&node, &topics::EVENTS)?,
             events_sent: 0,
@@ -257,7 +261,8 @@ impl<'a> Shell<'a> {
         if let Some(due) = core.poll_timeout() {
             wait_ns = wait_ns.min(due.saturating_sub(now_ns()));
         }
-        std::thread::sleep(Duration::from_nanos(wait_ns));
+        // an operator's request ends the wait at once
+        self.operator.wait(Duration::from_nanos(wait_ns));
         let mut health = Vec::new();
         self.taps.drain(&mut self.rec, &mut health)?;
         let now = now_ns();
@@ -269,6 +274,8 @@ impl<'a> Shell<'a> {
             .drain(|r| core.handle_event(now, Event::ArmRequest(r.arm == 1)))?;
         self.stop
             .drain(|r| core.handle_event(now, Event::StopCommand { pid: r.pid }))?;
+        self.operator
+            .serve(|r| super::operator::answer(core, now, r));
         if core.phase() == Phase::Running {
             self.join_rows();
             let (next_tick, t_s) = (self.rec.next_tick, self.rec.last_t_s());
@@ -406,6 +413,8 @@ impl<'a> Shell<'a> {
             ));
         }
         let (stats, rows, csv) = self.sink.finish();
+        // every `polyknee stop` waiting: the graph has stopped and the summary is taken
+        self.operator.finish();
         let summary = Summary::from_stats(profile, &stats, done.facts);
         (rows, summary, csv)
     }

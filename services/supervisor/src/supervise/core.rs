@@ -12,7 +12,7 @@ use super::flow::{self, Flow};
 use super::health::{HealthBook, Unhealthy};
 use super::policy::RestartBook;
 use super::stop::{self, StopStage, StopStep};
-use super::{Action, Config, Event, Failure};
+use super::{Action, Config, Event, Failure, OperatorAnswer, OperatorCommand};
 use crate::record::RunFacts;
 
 /// Where the run is.
@@ -347,12 +347,17 @@ impl SupervisorCore {
         }
     }
 
-    /// `polyknee arm` / `polyknee disarm`. Before START nothing is listened to (arming follows
-    /// the graph being up); on a manual profile an arm while a service is down is refused.
+    /// `polyknee arm` / `polyknee disarm` on the unacknowledged topic (the bridge's disarm).
     fn on_arm_request(&mut self, arm: bool) {
         if self.phase != Phase::Running {
             return;
         }
+        let _ = self.arm_request(arm);
+    }
+
+    /// An arm (true) or disarm request while running. On a manual profile an arm while a
+    /// service is down is refused: `Err` names the service, and the refusal is logged.
+    fn arm_request(&mut self, arm: bool) -> Result<(), &'static str> {
         let down = self
             .cfg
             .graph
@@ -367,6 +372,54 @@ impl SupervisorCore {
             );
             self.log(line.clone());
             self.out.push_back(Action::Warn(line));
+            return Err(name);
+        }
+        Ok(())
+    }
+
+    /// An acknowledged operator command (`polyknee arm`, `disarm`, `stop`) at `now_ns`: does
+    /// what the topic's request would, and says what came of it. Before START and after the
+    /// stop, arm and disarm are refused (a new supervisor never arms by itself); an arm on an
+    /// `auto` profile is refused (it arms itself).
+    pub fn handle_operator(&mut self, now_ns: u64, cmd: OperatorCommand) -> OperatorAnswer {
+        let phase = match self.phase {
+            Phase::Idle | Phase::Starting { .. } => "starting",
+            Phase::Running => "running",
+            Phase::Stopping(_) | Phase::Done | Phase::Failed => "stopping",
+        };
+        match cmd {
+            OperatorCommand::Arm if !self.arm.manual() => OperatorAnswer::Refused(format!(
+                "not a manual-arming profile: run.arming = \"auto\" arms the graph itself ({})",
+                if self.arm.armed() {
+                    "armed now"
+                } else {
+                    "it arms once every service is up"
+                }
+            )),
+            OperatorCommand::Arm | OperatorCommand::Disarm if phase != "running" => {
+                OperatorAnswer::Refused(format!(
+                    "the graph is {phase}: arming follows the graph being up"
+                ))
+            }
+            OperatorCommand::Arm => match self.arm_request(true) {
+                Ok(()) => OperatorAnswer::Done("armed".into()),
+                Err(name) => OperatorAnswer::Refused(format!(
+                    "{name} is down (restarting); arm again once it runs"
+                )),
+            },
+            OperatorCommand::Disarm => match self.arm_request(false) {
+                Ok(()) => OperatorAnswer::Done("disarmed: the motor holds".into()),
+                Err(name) => OperatorAnswer::Refused(format!("{name} is down")),
+            },
+            OperatorCommand::Stop { pid } => {
+                let already = phase == "stopping";
+                self.handle_event(now_ns, Event::StopCommand { pid });
+                OperatorAnswer::Stopping(if already {
+                    "already stopping".into()
+                } else {
+                    "stop accepted: the motor holds, the services stop".into()
+                })
+            }
         }
     }
 

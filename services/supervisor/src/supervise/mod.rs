@@ -76,6 +76,31 @@ pub enum Event {
     },
 }
 
+/// An acknowledged operator command ([`SupervisorCore::handle_operator`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OperatorCommand {
+    /// `polyknee arm`.
+    Arm,
+    /// `polyknee disarm`.
+    Disarm,
+    /// `polyknee stop` by process `pid`.
+    Stop {
+        /// Process id of the asker.
+        pid: u32,
+    },
+}
+
+/// The core's answer to an [`OperatorCommand`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum OperatorAnswer {
+    /// Done (`armed`, `disarmed: the motor holds`).
+    Done(String),
+    /// A stop under way; the final answer comes when the run has ended.
+    Stopping(String),
+    /// Refused: why, and what to do.
+    Refused(String),
+}
+
 /// What the core asks the shell to do, in order.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Action {

@@ -1114,3 +1114,80 @@ fn in_lockstep_no_deadline_is_supervised_and_inputs_are_not_judged() {
     }
     assert_eq!(h.core.health_report(h.now), Ok(()));
 }
+
+/// `polyknee arm`/`disarm`/`stop`, acknowledged: each answer says what came of the request.
+#[test]
+fn operator_commands_are_answered_with_what_came_of_them() {
+    use OperatorAnswer::{Done, Refused, Stopping};
+    let mut h = Harness::with(|p| p.run.arming = Arming::Manual);
+    h.core.start(h.now);
+    h.actions();
+    let early = h.core.handle_operator(h.now, OperatorCommand::Arm);
+    assert_eq!(
+        early,
+        Refused("the graph is starting: arming follows the graph being up".into())
+    );
+    h.start_all();
+    h.all_running();
+    assert_eq!(
+        h.core.handle_operator(h.now, OperatorCommand::Arm),
+        Done("armed".into())
+    );
+    let a = h.advance(MS);
+    assert!(h.core.armed());
+    assert_eq!(sends(&a), [(run_command::START, true, 0)]);
+    assert_eq!(
+        h.core.handle_operator(h.now, OperatorCommand::Disarm),
+        Done("disarmed: the motor holds".into())
+    );
+    h.advance(MS);
+    assert!(!h.core.armed());
+    // the motor killed: the arm is refused naming it
+    h.exit(ServiceId::Motor, false);
+    h.actions();
+    assert_eq!(
+        h.core.handle_operator(h.now, OperatorCommand::Arm),
+        Refused("motor is down (restarting); arm again once it runs".into())
+    );
+    h.advance(MS);
+    assert!(!h.core.armed(), "a refused arm arms nothing");
+    // stop: accepted, then the stop sequence runs as for `polyknee stop` on the topic
+    assert_eq!(
+        h.core
+            .handle_operator(h.now, OperatorCommand::Stop { pid: 42 }),
+        Stopping("stop accepted: the motor holds, the services stop".into())
+    );
+    assert!(matches!(h.core.phase(), Phase::Stopping(_)));
+    assert!(
+        logs(&h.actions())
+            .iter()
+            .any(|l| l.contains("stop requested by `polyknee stop` (pid 42)"))
+    );
+    assert_eq!(
+        h.core
+            .handle_operator(h.now, OperatorCommand::Stop { pid: 43 }),
+        Stopping("already stopping".into())
+    );
+    assert!(matches!(
+        h.core.handle_operator(h.now, OperatorCommand::Disarm),
+        Refused(t) if t.starts_with("the graph is stopping")
+    ));
+}
+
+#[test]
+fn an_arm_on_an_auto_profile_is_refused_as_not_manual() {
+    let mut h = Harness::with(|_| {});
+    h.start_all();
+    assert_eq!(
+        h.core.handle_operator(h.now, OperatorCommand::Arm),
+        OperatorAnswer::Refused(
+            "not a manual-arming profile: run.arming = \"auto\" arms the graph itself (armed now)"
+                .into()
+        )
+    );
+    assert_eq!(
+        h.core.handle_operator(h.now, OperatorCommand::Disarm),
+        OperatorAnswer::Done("disarmed: the motor holds".into()),
+        "a disarm is always taken"
+    );
+}
