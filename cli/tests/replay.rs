@@ -113,6 +113,45 @@ fn each_core_names_the_first_tick_a_change_of_its_own_acts_on() {
     );
     let (_, d) = first(Service::Encoder, "encoder.noise_counts=1");
     assert!(d[0].fields.iter().any(|f| f.field == "counts"), "{d:?}");
+    // more cylinder leakage: the plant's first integrated period already differs
+    let (tick, d) = first(
+        Service::PlantSim,
+        "hydraulics.cylinder_internal_leak_mm3_s_bar=0.5",
+    );
+    assert_eq!(tick, 1, "{d:?}");
+    assert!(
+        d[0].fields.iter().any(|f| f.field == "leakage_mm3_s"),
+        "{d:?}"
+    );
+    // a controller gain changes nothing the plant computes from its recorded inputs
+    let r = replay_dir(
+        Service::PlantSim,
+        &recording(),
+        &["controller.smc.lambda_per_s=31".to_string()],
+    )
+    .expect("replays");
+    assert_eq!(r.differing, 0);
+}
+
+#[test]
+fn plant_sim_on_a_simulated_drive_is_refused_naming_the_backend() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    for f in ["run.mcap", "profile.resolved.toml"] {
+        std::fs::copy(recording().join(f), dir.path().join(f)).expect("copy");
+    }
+    let profile = dir.path().join("profile.resolved.toml");
+    let text = std::fs::read_to_string(&profile).expect("read");
+    let edited = text.replace("sim_epos4 = false", "sim_epos4 = true");
+    assert_ne!(
+        text, edited,
+        "the resolved profile names services.sim_epos4"
+    );
+    std::fs::write(&profile, edited).expect("write");
+    let e = replay_dir(Service::PlantSim, dir.path(), &[]).expect_err("refused");
+    assert!(
+        e.to_string().contains("plant-sim backend is `sim-epos4"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -8,7 +8,8 @@
 //!
 //! - [`tape::RecordedRun`]: the recording and the run's resolved profile, channels decoded
 //!   after a check of their message version (`type_name` channel metadata).
-//! - `services`: the four replay loops (controller, planner, motor, model-level encoder).
+//! - `services`: the five replay loops (controller, planner, motor, model-level encoder,
+//!   plant-sim).
 //! - [`compare::Comparer`]: tick-by-tick, field-by-field comparison.
 //!
 //! Replay reproduces lockstep recordings: in real time the shells' timing (deadline holds, the
@@ -39,15 +40,18 @@ pub enum Service {
     Motor,
     /// Plant state → encoder sample (model-level encoder).
     Encoder,
+    /// Motor state k → plant state k+1 (the EHA and leg; model-level motor, no simulated drive).
+    PlantSim,
 }
 
 impl Service {
     /// All of them, in chain order.
-    pub const ALL: [Service; 4] = [
+    pub const ALL: [Service; 5] = [
         Service::Encoder,
         Service::Planner,
         Service::Controller,
         Service::Motor,
+        Service::PlantSim,
     ];
 
     /// The service's name (`controller` …).
@@ -57,6 +61,7 @@ impl Service {
             Service::Planner => "planner",
             Service::Motor => "motor",
             Service::Encoder => "encoder",
+            Service::PlantSim => "plant-sim",
         }
     }
 }
@@ -81,7 +86,7 @@ impl std::str::FromStr for Service {
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
     /// Not one of the four services.
-    #[error("unknown service `{0}`: replay one of controller, planner, motor, encoder")]
+    #[error("unknown service `{0}`: replay one of controller, planner, motor, encoder, plant-sim")]
     UnknownService(String),
     /// The path is neither a run directory nor an MCAP file.
     #[error(transparent)]
@@ -214,6 +219,7 @@ pub fn replay(service: Service, run: &RecordedRun) -> Result<Report, ReplayError
         Service::Planner => services::planner(run, &mut cmp)?,
         Service::Motor => services::motor(run, &mut cmp)?,
         Service::Encoder => services::encoder(run, &mut cmp)?,
+        Service::PlantSim => services::plant_sim(run, &mut cmp)?,
     }
     if cmp.ticks() == 0 {
         return Err(ReplayError::Empty {

@@ -18,6 +18,7 @@ use polyknee_encoder::core::EncoderCore;
 use polyknee_motor::backend::SimMotor;
 use polyknee_motor::core::MotorCore;
 use polyknee_planner::core::PlannerCore;
+use polyknee_plant_sim::core::PlantSimCore;
 
 use super::compare::Comparer;
 use super::tape::RecordedRun;
@@ -221,5 +222,52 @@ pub fn encoder(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError>
         cmp.check(topics::ENCODER.name, tick, &recorded, &out);
     }
     cmp.unmatched(topics::ENCODER.name, &recorded);
+    Ok(())
+}
+
+/// Plant-sim (model-level motor, no simulated drive): its initial state twice (before START,
+/// for late subscribers, and at START), then for motor state k of the current tick k the
+/// period integrated from the state's start speed to its end speed → plant state k+1, up to
+/// the run's end tick, as the shell's lockstep loop does.
+pub fn plant_sim(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
+    let p = &run.profile;
+    if p.services.sim_epos4 {
+        return Err(ReplayError::Backend {
+            service: Service::PlantSim,
+            backend: "sim-epos4 (the drive's set point crosses CAN, not the recording)".into(),
+        });
+    }
+    let motor = run.inputs::<MotorState>()?;
+    let recorded = run.outputs::<PlantState>()?;
+    let topic = topics::PLANT_STATE.name;
+    let mut core = PlantSimCore::new(p).map_err(|e| core_err(Service::PlantSim)(e.to_string()))?;
+    let end_tick = run.start().map_or(u64::MAX, |s| s.end_tick);
+    let period_s = p.run.period_s();
+    // the first state of tick 0 recorded is the one before START (seq 0) when the recorder
+    // was up in time, else the one at START (seq 1)
+    let mut seq = 0u64;
+    let before_start = with_seq(core.state(0), &mut seq);
+    let at_start = with_seq(core.state(0), &mut seq);
+    let first_seq = recorded
+        .get(&0)
+        .and_then(|v| v["header"]["seq"].as_u64())
+        .unwrap_or(0);
+    let s0 = if first_seq == 0 {
+        before_start
+    } else {
+        at_start
+    };
+    cmp.check(topic, 0, &recorded, &s0);
+    let mut tick = 0u64;
+    for m in fresh_ticks(&motor) {
+        if m.header.tick != tick || tick >= end_tick {
+            continue;
+        }
+        core.advance(period_s, m.speed_start_rpm, m.speed_rpm);
+        tick += 1;
+        let s = with_seq(core.state(tick), &mut seq);
+        cmp.check(topic, tick, &recorded, &s);
+    }
+    cmp.unmatched(topic, &recorded);
     Ok(())
 }
