@@ -1,4 +1,4 @@
-//! Per-topic timing of one subscriber (DESIGN §5): sample age, deadline slack and misses.
+//! Per-topic timing of one subscriber (docs/PERFORMANCE.md, timing contract): sample age, deadline slack and misses.
 //!
 //! Each service keeps one [`InputClock`] per subscribed topic and reports its [`InputHealth`] in
 //! its heartbeat (`polyknee/health`), so the supervisor, the recorder and `polyknee top` see, per

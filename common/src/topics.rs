@@ -24,7 +24,7 @@ pub struct Topic<T> {
     pub max_buffer: usize,
     /// Nominal period in control periods (1 = every tick).
     pub period_ticks: u32,
-    /// Deadline in control periods: a subscriber that waits longer reacts (DESIGN §5).
+    /// Deadline in control periods: a subscriber that waits longer reacts (docs/PERFORMANCE.md, timing contract).
     pub deadline_ticks: u32,
     _payload: PhantomData<fn() -> T>,
 }

@@ -1,4 +1,4 @@
-//! The AMT203-V byte vocabulary (CUI AMT20 datasheet rev 1.14; notes §10.2) and the 12-bit
+//! The AMT203-V byte vocabulary (CUI AMT20 datasheet rev 1.14) and the 12-bit
 //! position newtype. Every byte value of the protocol is defined here once, for the host
 //! ([`super::PositionRead`]) and the simulated device ([`super::Amt203Device`]) alike.
 

@@ -10,10 +10,10 @@ use polyknee_validate::{ConfigError, check_range_u64, relation_error};
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Amt203Config {
-    /// Chip-select-high gap after each byte, µs. At least 20 (notes §10.1: CUI sample 10 µs,
+    /// Chip-select-high gap after each byte, µs. At least 20 (CUI AMT20 datasheet: CUI sample 10 µs,
     /// drivers 20–30 µs; the datasheet's timing figure could not be read).
     pub gap_us: u32,
-    /// Most NOPs sent waiting for the echo of `rd_pos` (1..=255; notes §10.2: "≤ 10…100").
+    /// Most NOPs sent waiting for the echo of `rd_pos` (1..=255; CUI AMT20 datasheet: "≤ 10…100").
     pub max_polls: u32,
     /// Repeats of a whole read after a protocol error (drain again, command again), 0..=10.
     /// Bus errors are not retried.

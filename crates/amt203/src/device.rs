@@ -2,7 +2,7 @@
 //! angle set by the plant model. No I/O: the caller moves each byte ([`Amt203Device::exchange`]),
 //! in-process (`SimSpi` in the encoder crate) or across the UDP link (plant-sim's server).
 //!
-//! Model (notes §10.2–10.3, §11.4):
+//! Model (CUI AMT20 datasheet):
 //! - full duplex: the MISO byte of an exchange is what was queued *before* its MOSI byte arrived
 //!   (the head of the 16-byte output FIFO, or 0xA5 when it is empty);
 //! - a command (`rd_pos`, `set_zero_point`) is answered after [`Amt203DeviceConfig::wait_bytes`]
@@ -17,7 +17,7 @@ use std::collections::VecDeque;
 use super::codec::{COUNTS_PER_TURN, Command, Counts, FIFO_LEN, RD_POS, WAIT, ZERO_DONE};
 use super::config::Amt203DeviceConfig;
 
-/// Injected faults (notes §10.3).
+/// Injected faults (CUI AMT20 datasheet).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Fault {
     /// Healthy.

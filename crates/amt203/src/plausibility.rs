@@ -1,5 +1,5 @@
 //! Plausibility filter for absolute encoder positions, the one every encoder path uses. The
-//! AMT203 has no checksum (notes §10.3), so a corrupted byte reads as a valid position: a step
+//! AMT203 has no checksum (CUI AMT20 datasheet), so a corrupted byte reads as a valid position: a step
 //! larger than the shaft can physically turn in the elapsed sample periods is rejected and
 //! counted. The filter works at any resolution (the AMT203's 4096 counts, or the finer
 //! model-level encoder of a simulation profile).

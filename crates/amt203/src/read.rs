@@ -7,7 +7,7 @@
 //! [`DRAIN_POLLS`]` + 1 + max_polls + 2` bytes, so a dead or busy encoder can never hang a loop.
 //!
 //! Both sequences first **drain** the output FIFO with [`NOP`]s until the encoder answers idle
-//! ([`WAIT`]), so that a stale MSB/LSB is never mistaken for an echo (notes §10.2–10.3).
+//! ([`WAIT`]), so that a stale MSB/LSB is never mistaken for an echo (CUI AMT20 datasheet).
 
 use std::fmt;
 

@@ -1,4 +1,4 @@
-//! CAN frames over UDP in the cannelloni v2 wire format (notes §9.2; mguentner/cannelloni
+//! CAN frames over UDP in the cannelloni v2 wire format (cannelloni doc/udp_format.md; mguentner/cannelloni
 //! `doc/udp_format.md` and `parser.cpp`), so the real `cannelloni` daemon can bridge our
 //! processes to a SocketCAN bus: `cannelloni -I can0 -R 127.0.0.1 -r <bind port> -l <peer port>`.
 //!

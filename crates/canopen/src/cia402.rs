@@ -1,4 +1,4 @@
-//! CiA 402 drive state machine (notes §4.1–4.3): controlword commands, statusword decoding
+//! CiA 402 drive state machine (CiA 402, EPOS4 Firmware Specification): controlword commands, statusword decoding
 //! with the standard masks, the device-side transition table and the host-side "next
 //! controlword towards Operation enabled".
 //!
@@ -117,7 +117,7 @@ impl fmt::Display for Cia402State {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub struct Statusword(pub u16);
 
-/// (mask, value, state) in CiA 402 order (python-canopen `SW_MASK`, notes §4.2).
+/// (mask, value, state) in CiA 402 order (python-canopen `SW_MASK`, CiA 402, EPOS4 Firmware Specification).
 const STATE_PATTERNS: [(u16, u16, Cia402State); 8] = [
     (0x4F, 0x00, Cia402State::NotReadyToSwitchOn),
     (0x4F, 0x40, Cia402State::SwitchOnDisabled),
@@ -182,7 +182,7 @@ impl Statusword {
     }
 }
 
-/// Where the device goes when the quick stop ends (0x605A, notes §4.3): option 5–8 stay in
+/// Where the device goes when the quick stop ends (0x605A, CiA 402, EPOS4 Firmware Specification): option 5–8 stay in
 /// Quick stop active, 0–4 go to Switch on disabled.
 pub const fn quick_stop_holds(quick_stop_option: i16) -> bool {
     matches!(quick_stop_option, 5..=8)
@@ -227,7 +227,7 @@ pub fn device_next_state(
 }
 
 /// Host side: the controlword that moves a drive in `state` one step towards Operation
-/// enabled (notes §5 step 10: 0x0006 until Ready to switch on, 0x0007 until Switched on,
+/// enabled (docs/HARDWARE.md, drive start-up step 10: 0x0006 until Ready to switch on, 0x0007 until Switched on,
 /// 0x000F). Quick stop active goes back through Switch on disabled (0x0000) rather than
 /// resuming directly (transition 16), so that an enable always starts from a known state.
 /// Fault and Fault reaction active give 0x0000: a fault reset is an explicit procedure

@@ -1,4 +1,4 @@
-//! [`DriveDevice`]: the simulated Maxon EPOS4 node (notes §7), sans-IO. It speaks the same
+//! [`DriveDevice`]: the simulated Maxon EPOS4 node (EPOS4 Firmware Specification), sans-IO. It speaks the same
 //! frames as the real drive, starts from the real factory defaults (no heartbeat consumer, no
 //! RPDO timeout, all four RPDOs valid) and models: NMT slave with boot-up, heartbeat producer
 //! (0x1017) and consumer (0x1016, armed by the first heartbeat, reaction 0x6007 + 0x1029),
@@ -28,7 +28,7 @@ pub struct DriveDeviceConfig {
     pub node_id: u8,
     /// RPDO timeout tolerance: 0x8250 is raised when no RPDO arrived for this many
     /// interpolation periods (0x60C2) in CSV with Operation enabled (default 3; the real
-    /// drive's tolerance is an open point, notes §12.2 [V]).
+    /// drive's tolerance is an open point, docs/HARDWARE.md, open points [V]).
     pub rpdo_timeout_periods: u32,
 }
 

@@ -2,7 +2,7 @@
 //! fault-reaction ramps, device errors with their reactions, CSV velocity following and the
 //! RPDO timeout (0x8250).
 //!
-//! Modelled choices ([I], to check on hardware, notes §12):
+//! Modelled choices ([I], to check on hardware, docs/HARDWARE.md, open points):
 //! - A device error ends in Fault after its reaction (the EPOS4 error table's "recovery: fault
 //!   reset"); for communication errors the reaction is 0x6007: 0 = EMCY only, 1 = the 0x605E
 //!   reaction, 2 = power off at once, 3 = quick-stop ramp (0x6085). The 0x605E reaction is

@@ -1,4 +1,4 @@
-//! The simulated EPOS4's object dictionary: the subset of notes §4.5 with the maxon DCF's
+//! The simulated EPOS4's object dictionary: the subset of CiA 402, EPOS4 Firmware Specification with the maxon DCF's
 //! types, access and factory defaults (EPOS4 fw 0x0170), and the storage checks an SDO server
 //! makes (existence, access, size, range). Object-specific rules and side effects live in
 //! `device_sdo.rs`.
@@ -63,7 +63,7 @@ pub(crate) enum Access {
 
 /// Entry flags.
 pub(crate) const MAP: u8 = 0x01;
-/// Writable only with the power stage disabled (notes §4.5, EposLib).
+/// Writable only with the power stage disabled (CiA 402, EPOS4 Firmware Specification, EposLib).
 pub(crate) const POFF: u8 = 0x02;
 
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -105,7 +105,7 @@ pub(crate) const COB_INVALID: u32 = 1 << 31;
 pub(crate) const COB_NO_RTR: u32 = 1 << 30;
 
 impl ObjectDictionary {
-    /// The EPOS4 factory state for node `node` (maxon DCF default values, notes §3.7, §4.3,
+    /// The EPOS4 factory state for node `node` (maxon DCF default values, CiA 301,
     /// §4.5): no heartbeat producer or consumer, no RPDO timeout, mode 1 (PPM), all four
     /// RPDOs valid, TPDO1 only.
     pub(crate) fn factory(node: NodeId) -> Self {

@@ -1,6 +1,6 @@
 //! The simulated drive's PDO runtime, driven by the mapping in its object dictionary
 //! (0x1400/0x1600 RPDO, 0x1800/0x1A00 TPDO), so the host's start-up script is what makes the
-//! PDOs of notes §5 exist:
+//! PDOs of docs/HARDWARE.md, drive start-up exist:
 //! - PDOs only in NMT Operational; only valid PDOs (COB-ID bit 31 clear), found by COB-ID;
 //! - an RPDO whose length differs from its mapping is ignored and raises 0x8210 (PDO length
 //!   error; the EPOS4 names "too short", a longer one is treated alike here [I]);
@@ -8,7 +8,7 @@
 //!   whole RPDO is written before the controlword is evaluated (EposLib's simulator fix);
 //! - at SYNC the TPDOs of type 1–240 (every n-th SYNC) and 0 (if changed) are sampled and
 //!   sent *before* the latched RPDOs are applied, so a handshake step shows in the TPDO of the
-//!   next SYNC (notes §5, timing caveat);
+//!   next SYNC (docs/HARDWARE.md, drive start-up, timing caveat);
 //! - TPDOs of type 254/255 are sent on change, no faster than their inhibit time (100 µs units).
 
 use super::cia402::Controlword;

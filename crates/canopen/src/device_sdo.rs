@@ -1,5 +1,5 @@
 //! The simulated drive's expedited SDO server: generic checks in `device_od.rs`, then the
-//! object-specific rules (notes §7) and side effects:
+//! object-specific rules (EPOS4 Firmware Specification) and side effects:
 //! - PDO communication and mapping objects only in Pre-operational, mapping only while the PDO
 //!   is not valid, mapping entries only with sub 0 = 0; sub 0 = N checks every entry
 //!   (0x06040041 not mappable, 0x06040043 wrong bit length, 0x06040042 longer than 8 bytes);

@@ -1,4 +1,4 @@
-//! EMCY messages and the EPOS4 device error codes (notes §3.5; EPOS4 Firmware Specification
+//! EMCY messages and the EPOS4 device error codes (CiA 301; EPOS4 Firmware Specification
 //! ch. 7 as transcribed by Imcab/EposLib `Errors.cpp`).
 
 use super::frame::{CanFrame, CobFunction, DecodeError, NodeId, classify, expect};
@@ -108,7 +108,7 @@ impl Emcy {
     }
 }
 
-/// Readable text for an EPOS4 device error code (notes §3.5 table).
+/// Readable text for an EPOS4 device error code (EPOS4 Firmware Specification, device errors).
 pub fn describe(code: u16) -> &'static str {
     match code {
         0x0000 => "no error (error reset)",
@@ -145,7 +145,7 @@ pub fn describe(code: u16) -> &'static str {
     }
 }
 
-/// How the drive reacts to a device error (the "Reaction" column of notes §3.5).
+/// How the drive reacts to a device error (the "Reaction" column of the EPOS4 Firmware Specification's device errors).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ErrorReaction {
     /// Power stage off at once ("device disabled"), then Fault.
@@ -169,7 +169,7 @@ pub fn reaction(code: u16) -> ErrorReaction {
 }
 
 /// True for the errors whose fault reset is ignored until an NMT Reset Communication
-/// (0x8120 CAN passive, 0x8130 heartbeat; notes §3.5, [S, V]).
+/// (0x8120 CAN passive, 0x8130 heartbeat; CiA 301, [S, V]).
 pub fn needs_reset_communication(code: u16) -> bool {
     matches!(code, 0x8120 | 0x8130)
 }

@@ -1,5 +1,5 @@
 //! CAN 2.0A frames (11-bit identifier, 0–8 data bytes) and the COB-IDs of the CANopen
-//! predefined connection set (notes §3.1, EPOS4 Communication Guide Table 3-13).
+//! predefined connection set (CiA 301, EPOS4 Communication Guide Table 3-13).
 
 use std::fmt;
 

@@ -1,5 +1,5 @@
 //! [`DriveHost`]: the motor service's CANopen core for one EPOS4 in Cyclic Synchronous
-//! Velocity mode (notes §5, §6). Sans-IO: it turns calls and received frames into frames to
+//! Velocity mode (docs/HARDWARE.md, drive start-up). Sans-IO: it turns calls and received frames into frames to
 //! send, timers and events.
 //!
 //! Life cycle (each arrow is driven by frames, timers or `cycle`):
@@ -303,7 +303,7 @@ impl DriveHost {
         }
     }
 
-    /// The documented fault-reset procedure (notes §5 step 13), allowed when Faulted or
+    /// The documented fault-reset procedure (docs/HARDWARE.md, drive start-up step 13), allowed when Faulted or
     /// QuickStopping; never called automatically:
     /// 1. after 0x8130/0x8120, a lost or rebooted drive, or a drive that left Operational:
     ///    NMT Reset Communication and the whole start-up script again (the reset restores the

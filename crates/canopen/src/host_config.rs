@@ -2,7 +2,7 @@
 
 use polyknee_validate::{ConfigError, check_range_u64, relation_error};
 
-/// How the host talks to the EPOS4 and what it writes to it at start-up (notes §5, §6).
+/// How the host talks to the EPOS4 and what it writes to it at start-up (docs/HARDWARE.md, drive start-up).
 #[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -19,7 +19,7 @@ pub struct DriveHostConfig {
     /// Host-side timeout on the drive's heartbeat, ms (default 100 = 5 periods).
     pub drive_heartbeat_timeout_ms: u32,
     /// Drive-side timeout on the host's heartbeat, written to 0x1016:01, ms (default 100 =
-    /// 5 host periods; notes §3.3: ≥ 2–3 × the producer period).
+    /// 5 host periods; CiA 301: ≥ 2–3 × the producer period).
     pub consumer_heartbeat_ms: u32,
     /// Time to wait for each SDO response, ms (default 100).
     pub sdo_timeout_ms: u32,
@@ -30,7 +30,7 @@ pub struct DriveHostConfig {
     /// Time allowed for Shutdown to reach Ready to switch on, ms (default 200).
     pub shutdown_timeout_ms: u32,
     /// Motor speed limit written to 0x6080 (max motor speed) and 0x607F, motor rpm (default
-    /// 5000, Table 3; the 6:1 gear is between motor and pump, not in the drive, notes §4.6).
+    /// 5000, Table 3; the 6:1 gear is between motor and pump, not in the drive, CiA 402, EPOS4 Firmware Specification).
     pub max_velocity_rpm: u32,
     /// Quick-stop deceleration 0x6085, rpm/s (default 60,000: 5000 → 0 rpm in 83 ms, the
     /// foundation's motor acceleration limit).
@@ -41,7 +41,7 @@ pub struct DriveHostConfig {
     /// 0x8250 when RPDOs stop (default 2 for 500 Hz; 1 for 1 kHz; 0 disables the check).
     pub interpolation_period_ms: u8,
     /// Abort connection option 0x6007 (default 3 = quick stop; 2 = disable voltage, joint
-    /// free: an application decision, notes §6.1.3).
+    /// free: an application decision, docs/SAFETY.md).
     pub abort_connection_option: i16,
     /// Quick stop option 0x605A (default 6 = quick-stop ramp, stay in Quick stop active).
     pub quick_stop_option: i16,
@@ -246,7 +246,7 @@ impl DriveHostConfig {
                 prefix,
                 "consumer_heartbeat_ms",
                 format!("{} ms", self.consumer_heartbeat_ms),
-                "at least 2 × host_heartbeat_period_ms (notes §3.3)",
+                "at least 2 × host_heartbeat_period_ms (CiA 301)",
             ));
         }
         if self.drive_heartbeat_timeout_ms < 2 * self.drive_heartbeat_period_ms {

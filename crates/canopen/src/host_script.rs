@@ -1,4 +1,4 @@
-//! The start-up script of notes §5 as data: the SDO writes and read-back checks the host runs
+//! The start-up script of docs/HARDWARE.md, drive start-up as data: the SDO writes and read-back checks the host runs
 //! in Pre-operational after NMT Reset Communication, each with a hint for the error message.
 
 use super::frame::{NodeId, PdoNum};
@@ -102,7 +102,7 @@ fn remap(steps: &mut Vec<Step>, comm: u16, cob: u32, tx: bool, map: &[MapEntry])
     ));
 }
 
-/// The script for `cfg` (notes §5 steps 2–6; step 1, NMT Reset Communication, and steps 8–9,
+/// The script for `cfg` (docs/HARDWARE.md, drive start-up steps 2–6; step 1, NMT Reset Communication, and steps 8–9,
 /// heartbeat and NMT start, are the host's).
 pub(crate) fn startup_script(cfg: &DriveHostConfig, node: NodeId) -> Vec<Step> {
     let mut s = vec![

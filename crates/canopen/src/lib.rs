@@ -16,7 +16,7 @@
 //! [`pdo`], [`cia402`]. Every `parse` checks the identifier and length first and never panics;
 //! every `emit` writes all bytes, padding zero.
 //!
-//! ## Bus load (notes §2)
+//! ## Bus load (docs/HARDWARE.md, bus schedule)
 //! A standard frame with n data bytes is 47 + 8n bits plus at most ⌊(34 + 8n − 1)/4⌋ stuff bits
 //! ([`frame_bits_worst_case`]). One control cycle is 4 frames: RPDO1 (6 B, 115 bit), SYNC
 //! (0 B, 55 bit), TPDO1 (6 B, 115 bit), TPDO2 (8 B, 135 bit) = 420 bit; at 1 Mbit/s that is

@@ -1,4 +1,4 @@
-//! NMT commands, heartbeat / boot-up and SYNC (notes §3.2–3.4).
+//! NMT commands, heartbeat / boot-up and SYNC (CiA 301).
 
 use super::frame::CobFunction;
 use super::frame::{CanFrame, DecodeError, NMT_COB_ID, NodeId, SYNC_COB_ID, classify, expect};

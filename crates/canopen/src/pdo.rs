@@ -1,4 +1,4 @@
-//! PDO mapping and the three PDOs of the recommended schedule (notes §3.7, §5):
+//! PDO mapping and the three PDOs of the recommended schedule (CiA 301):
 //!
 //! | PDO | COB-ID | mapping | bytes |
 //! |---|---|---|---|

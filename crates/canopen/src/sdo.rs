@@ -1,4 +1,4 @@
-//! Expedited SDO (notes §3.6): download (write) and upload (read) of up to 4 bytes, and abort.
+//! Expedited SDO (CiA 301): download (write) and upload (read) of up to 4 bytes, and abort.
 //! Requests go client → server on 0x600 + n, responses server → client on 0x580 + n; always
 //! DLC 8 with zero padding. Layout: byte 0 command specifier, 1–2 index LE, 3 sub-index,
 //! 4–7 data LE. Segmented and block transfers are decoded as [`DecodeError::Unsupported`].

@@ -9,7 +9,7 @@ const BITRATE: f64 = 1.0e6;
 
 #[test]
 fn frame_lengths_match_the_notes() {
-    // notes §2: 0 B ≈ 55 µs, 2 B ≈ 75 µs, 6 B ≈ 115 µs, 8 B ≈ 135 µs at 1 Mbit/s
+    // docs/HARDWARE.md, bus schedule: 0 B ≈ 55 µs, 2 B ≈ 75 µs, 6 B ≈ 115 µs, 8 B ≈ 135 µs at 1 Mbit/s
     assert_eq!(
         [bits(0), bits(1), bits(2), bits(6), bits(8)],
         [55, 65, 75, 115, 135]

@@ -1,5 +1,5 @@
 //! The simulated EPOS4 on its own: factory defaults, NMT, the SDO server's abort codes and
-//! the object rules of notes §7, PDO length errors.
+//! the object rules of EPOS4 Firmware Specification, PDO length errors.
 
 use super::Cia402State;
 use super::device::{DriveDevice, DriveDeviceConfig};
@@ -159,7 +159,7 @@ fn sdo_server_abort_codes() {
         (r.node, r.reply),
         (node, SdoReply::Abort(SdoAbortCode::UNKNOWN_COMMAND))
     );
-    // DLC 7: ignored, no answer (as the real drive, notes §7 [V])
+    // DLC 7: ignored, no answer (as the real drive, EPOS4 Firmware Specification [V])
     d.handle_frame(
         MS,
         &CanFrame::new(0x601, &[0x40, 0x41, 0x60, 0, 0, 0, 0]).unwrap(),

@@ -1,4 +1,4 @@
-//! Golden byte vectors, both directions: every frame kind against the hex of notes §3.2–3.6
+//! Golden byte vectors, both directions: every frame kind against the hex of CiA 301
 //! and §5 (node 1, host heartbeat id 0x7F). `emit` is compared byte for byte (padding
 //! included: `raw_data` must be zero past the DLC), then `parse` must give the value back.
 
@@ -243,7 +243,7 @@ fn sdo_abort_both_directions() {
 
 #[test]
 fn startup_script_writes_the_rpdo1_remap_of_the_notes() {
-    // notes §5 step 6, byte for byte, in order
+    // docs/HARDWARE.md, drive start-up step 6, byte for byte, in order
     let expected = [
         "601#23 00 14 01 01 02 00 80",
         "601#2F 00 16 00 00 00 00 00",
@@ -275,7 +275,7 @@ fn startup_script_writes_the_rpdo1_remap_of_the_notes() {
 
 #[test]
 fn pdos_of_the_cycle() {
-    // notes §5: 201#0F 00 E8 03 00 00 commands +1000 rpm
+    // docs/HARDWARE.md, drive start-up: 201#0F 00 E8 03 00 00 commands +1000 rpm
     let r = Rpdo1 {
         node: node1(),
         controlword: Controlword::ENABLE_OPERATION,
@@ -319,7 +319,7 @@ fn pdos_of_the_cycle() {
 
 #[test]
 fn emcy_heartbeat_error_decodes_to_text() {
-    // notes §3.5: heartbeat lost on node 1 → 081#30 81 11 00 00 00 00 00
+    // CiA 301: heartbeat lost on node 1 → 081#30 81 11 00 00 00 00 00
     let e = Emcy {
         node: node1(),
         error_code: 0x8130,

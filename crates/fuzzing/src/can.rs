@@ -27,7 +27,7 @@ const IDS: [u16; 13] = [
     0x000, 0x080, 0x081, 0x181, 0x201, 0x281, 0x301, 0x401, 0x501, 0x581, 0x601, 0x701, 0x77F,
 ];
 
-/// A frame the host may act on: the shapes of the drive's frames (notes §3.1–3.5, §5):
+/// A frame the host may act on: the shapes of the drive's frames (CiA 301):
 /// SDO response 581#8 bytes, EMCY 081#8, TPDO1 181#6, TPDO2 281#8, heartbeat 701#ss with a
 /// known NMT state. Anything else must leave the host exactly as it was.
 pub fn host_may_act_on(f: &CanFrame) -> bool {

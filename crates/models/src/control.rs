@@ -26,7 +26,7 @@
 //! as in eq. 26 gives β = √(1.8/1.4) and b̂ = √(b_min·b_max). The choice is dimensionally
 //! consistent; it belongs in the project notes as a stated departure from the paper.
 //!
-//! Corrections of the printed equations (DESIGN §7): û = −f̂ + x_d‴ − 2λë − λ²ė (one
+//! Corrections of the printed equations (docs/MODELS.md, where it departs from the printed text): û = −f̂ + x_d‴ − 2λë − λ²ė (one
 //! derivative higher than printed), β = √(b_max/b_min) ≥ 1. One addition: f̂ uses the
 //! motor-driven rod speed ẋ − d̂ (d̂ the observer's leakage bias, [`SmcConfig::bias_compensation`]).
 //!

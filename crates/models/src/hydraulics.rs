@@ -56,7 +56,7 @@
 //! - Eq. 12 (pump), `q = D·n_m/(60·i)`: `Q1 = q + C_im(p2 − p1) − C_em(p1 − p_R)` into line 1,
 //!   `Q2 = q + C_im(p2 − p1) + C_em(p2 − p_R)` out of line 2 (the paper's `C_em·P` with the
 //!   case at reservoir pressure).
-//! - Eq. 14 with V2 and its flow signs corrected (DESIGN §7): `V1 = V1⁰ + A1·x`,
+//! - Eq. 14 with V2 and its flow signs corrected (docs/MODELS.md, where it departs from the printed text): `V1 = V1⁰ + A1·x`,
 //!   `V2 = V2⁰ + A2·(S − x)`, `V1/β·ṗ1 = Q1 − A1ẋ − C_im'(p1 − p2) − C_em1'(p1 − p_R) + q_v1`,
 //!   `V2/β·ṗ2 = −Q2 + A2ẋ + C_im'(p1 − p2) − C_em2'(p2 − p_R) + q_v2` (valve flows `q_v`).
 //!   The paper also prints `−C_im'(p1 − p2)` in the second line: the leak across the piston

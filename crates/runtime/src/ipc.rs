@@ -70,6 +70,17 @@ pub enum IpcError {
     },
 }
 
+/// Waits on `listener` for a notification for at most `timeout`, never longer: iceoryx2's
+/// timed wait sets the socket's receive timeout in whole µs, where 0 means "until an event
+/// comes", so a timeout under 1 µs only looks.
+pub fn wait_event(listener: &Listener<ipc::Service>, timeout: std::time::Duration) {
+    if timeout.as_micros() == 0 {
+        let _ = listener.try_wait(|_| {});
+    } else {
+        let _ = listener.timed_wait(|_| {}, timeout);
+    }
+}
+
 /// The directory under which every domain has its root (`$TMPDIR/polyknee-iox2`).
 pub fn domains_root() -> PathBuf {
     std::env::temp_dir().join("polyknee-iox2")
@@ -438,7 +449,7 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Sub<T> {
 
     /// Blocks until a notification arrives or `timeout` passes (and consumes it).
     pub fn wait_timeout(&self, timeout: std::time::Duration) {
-        let _ = self.listener.timed_wait(|_| {}, timeout);
+        wait_event(&self.listener, timeout);
     }
 
     /// Takes every queued sample, oldest first.
@@ -508,6 +519,21 @@ pub fn waitset() -> Result<WaitSet<ipc::Service>, IpcError> {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| ipc_err("create waitset", "-", e))
+}
+
+/// Attaches every listener of `listeners` to `ws`; the guards keep them attached (the loops'
+/// one way to build their waitset).
+pub fn attach_all<'ws, 'l>(
+    ws: &'ws WaitSet<ipc::Service>,
+    listeners: &[&'l Listener<ipc::Service>],
+) -> Result<Vec<iceoryx2::waitset::WaitSetGuard<'ws, 'l, ipc::Service>>, IpcError> {
+    listeners
+        .iter()
+        .map(|l| {
+            ws.attach_notification(*l)
+                .map_err(|e| ipc_err("attach to the waitset", "-", e))
+        })
+        .collect()
 }
 
 /// An input a loop waits on: a queue in shared memory plus the listener that announces it.

@@ -22,7 +22,7 @@ use iceoryx2::service::port_factory::request_response::PortFactory;
 use polyknee_common::msg::{OperatorReply, OperatorRequest, operator_outcome};
 use polyknee_common::topics;
 
-use crate::ipc::{Domain, IpcError};
+use crate::ipc::{Domain, IpcError, wait_event};
 
 type Factory = PortFactory<ipc::Service, OperatorRequest, (), OperatorReply, ()>;
 type Active = ActiveRequest<ipc::Service, OperatorRequest, (), OperatorReply, ()>;
@@ -122,8 +122,10 @@ impl OperatorServer {
 
     /// Waits until an operator request is announced or `timeout` passes: the supervisor's
     /// pass waits here instead of sleeping, so an answer never waits for the pass period.
+    /// A timeout under 1 µs only looks (the socket's receive timeout counts whole µs, and 0
+    /// there means "forever").
     pub fn wait(&self, timeout: Duration) {
-        let _ = self.requests.timed_wait(|_| {}, timeout);
+        wait_event(&self.requests, timeout);
     }
 
     /// Answers every request that arrived with `decide`'s answer; returns how many.
@@ -266,6 +268,10 @@ pub fn ask(
         }
         // woken by the supervisor's reply event; at most 1 s, to see a supervisor that died
         let left = (deadline - now).min(Duration::from_secs(1));
-        let _ = replies.timed_wait(|_| {}, left);
+        wait_event(&replies, left);
     }
 }
+
+#[cfg(test)]
+#[path = "operator_tests.rs"]
+mod tests;

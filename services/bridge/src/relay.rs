@@ -161,12 +161,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     };
     let run = ctx.run_control();
     let ws = ipc::waitset()?;
-    let _e = ws
-        .attach_notification(encoder.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
-    let _r = ws
-        .attach_notification(run.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let _guards = ipc::attach_all(&ws, &[encoder.listener(), run.listener()])?;
     let lockstep = start.lockstep == 1;
     let reply = if lockstep {
         LOCKSTEP_REPLY

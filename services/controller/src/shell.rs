@@ -135,13 +135,14 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let lockstep = start.lockstep == 1;
     let run = ctx.run_control();
     let ws = ipc::waitset()?;
-    let attach = |l| {
-        ws.attach_notification(l)
-            .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))
-    };
-    let _g1 = attach(inputs.encoder.listener())?;
-    let _g2 = attach(inputs.reference.listener())?;
-    let _g3 = attach(run.listener())?;
+    let _guards = ipc::attach_all(
+        &ws,
+        &[
+            inputs.encoder.listener(),
+            inputs.reference.listener(),
+            run.listener(),
+        ],
+    )?;
     let period_ns = ctx.profile.run.period_ns();
     let deadline = topics::ENCODER.deadline(Duration::from_nanos(period_ns));
     let mut faults = armed_faults(&ctx.profile);

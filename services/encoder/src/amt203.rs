@@ -31,7 +31,7 @@ pub use sim::{SimSpi, SimSpiError};
 #[cfg(feature = "spidev")]
 pub use spidev::{SpidevOpenError, open_spidev};
 
-/// Shortest chip-select-high gap the driver uses, µs (notes §10.1).
+/// Shortest chip-select-high gap the driver uses, µs (CUI AMT20 datasheet).
 pub const MIN_GAP_US: u32 = 20;
 
 /// Why a read or set-zero failed.

@@ -183,12 +183,7 @@ fn lockstep(
     let run = ctx.run_control();
     let mut faults = injector(&ctx.profile);
     let ws = ipc::waitset()?;
-    let _g = ws
-        .attach_notification(plant.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
-    let _r = ws
-        .attach_notification(run.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let _guards = ipc::attach_all(&ws, &[plant.listener(), run.listener()])?;
     let mut last_tick = None;
     let mut pending = Vec::new();
     let mut plant_clock = plant_clock(ctx);

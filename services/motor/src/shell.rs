@@ -112,12 +112,7 @@ fn run_with<B: MotorBackend>(
     core.start_run(start.start_ns);
     let run = ctx.run_control();
     let ws = ipc::waitset()?;
-    let _g1 = ws
-        .attach_notification(commands.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
-    let _g2 = ws
-        .attach_notification(run.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let _guards = ipc::attach_all(&ws, &[commands.listener(), run.listener()])?;
     let mut m = MotorRun::new(&ctx, core, state, start);
     let mut waiter = polyknee_runtime::rt::Waiter::new(
         ctx.profile

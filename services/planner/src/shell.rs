@@ -24,12 +24,7 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     };
     let run = ctx.run_control();
     let ws = ipc::waitset()?;
-    let _g = ws
-        .attach_notification(encoder.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
-    let _r = ws
-        .attach_notification(run.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let _guards = ipc::attach_all(&ws, &[encoder.listener(), run.listener()])?;
     let deadline = topics::ENCODER.deadline(Duration::from_nanos(ctx.profile.run.period_ns()));
     let mut last_tick: Option<u64> = None;
     let mut ticks = Vec::new();

@@ -146,12 +146,7 @@ fn lockstep(
 ) -> Result<(), ServiceError> {
     let run = ctx.run_control();
     let ws = ipc::waitset()?;
-    let _g1 = ws
-        .attach_notification(motor.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
-    let _g2 = ws
-        .attach_notification(run.listener())
-        .map_err(|e| ServiceError::Model(format!("attach: {e:?}")))?;
+    let _guards = ipc::attach_all(&ws, &[motor.listener(), run.listener()])?;
     let period_s = ctx.profile.run.period_s();
     let end_tick = start.end_tick;
     let mut tick = 0u64;

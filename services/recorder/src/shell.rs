@@ -341,11 +341,7 @@ fn record(
         taps.run.listener(),
         ctl.listener(),
     ];
-    let _guards = listeners
-        .iter()
-        .map(|l| ws.attach_notification(*l))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(|e| ServiceError::Model(format!("recorder: attach to the waitset: {e:?}")))?;
+    let _guards = ipc::attach_all(&ws, &listeners)?;
     let mut acked = 0u64;
     let (mut flushes, mut flushed_ns) = (rec.flushes(), now_ns());
     let max_chunk_age_ns = (ctx.profile.recorder.chunk_s * 1e9) as u64;

@@ -1,6 +1,6 @@
 //! # polyknee-top
 //!
-//! `polyknee top`: a live terminal view of a running graph (DESIGN §8). The only crate of the
+//! `polyknee top`: a live terminal view of a running graph (docs/TELEMETRY.md). The only crate of the
 //! workspace that links ratatui.
 //!
 //! Per data topic: rate over the last interval, samples, age of the newest sample, this

@@ -204,7 +204,7 @@ impl ControlModel {
         (lo * hi).sqrt()
     }
 
-    /// β = √(b_max/b_min) ≥ 1 (DESIGN §7: the paper prints the inverse); the same for both
+    /// β = √(b_max/b_min) ≥ 1 (docs/MODELS.md, where it departs from the printed text: the paper prints the inverse); the same for both
     /// directions.
     pub fn beta(&self, gain_uncertainty: f64) -> f64 {
         let (lo, hi) = self.b_range(Direction::Extend, gain_uncertainty);

@@ -1,5 +1,5 @@
 //! Rod state observer: x, ẋ, ẍ from the quantised rod length and the known speed command
-//! (DESIGN §7: the SMC needs ẋ and ẍ, which a 12-bit encoder does not give).
+//! (docs/MODELS.md, where it departs from the printed text: the SMC needs ẋ and ẍ, which a 12-bit encoder does not give).
 //!
 //! Structure: a model-based predictor plus a measurement correction.
 //! - Prediction: the drive model of [`ControlModel`] (ω̈ = ω_m²(u − ω) − 2ζω_m·ω̇, with the

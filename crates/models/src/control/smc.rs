@@ -6,9 +6,9 @@
 //!   deliver, so the motor speed that keeps the rod moving is G⁻¹(ẋ − d), not G⁻¹ẋ. Without it
 //!   (the paper's literal form) a 3 % leakage needs a 4 % correction from k·sat(s/Φ), i.e. a
 //!   steady s ≠ 0 and a tracking error ∝ Φ/λ².
-//! - û = −f̂ + x_d‴ − 2λë − λ²ė, mm/s³ (DESIGN §7: one derivative higher than printed, so
+//! - û = −f̂ + x_d‴ − 2λë − λ²ė, mm/s³ (docs/MODELS.md, where it departs from the printed text: one derivative higher than printed, so
 //!   that ṡ = f + b·u − x_d‴ + 2λë + λ²ė vanishes for u = û/b̂ on the model).
-//! - k = β(F + η) + |β − 1|·|û| (eq. 25), β = √(b_max/b_min) ≥ 1 (DESIGN §7), mm/s³.
+//! - k = β(F + η) + |β − 1|·|û| (eq. 25), β = √(b_max/b_min) ≥ 1 (docs/MODELS.md, where it departs from the printed text), mm/s³.
 //! - F = `disturbance_mm_s3` + `a1_uncertainty`·a1·|ẋ| + `a2_uncertainty`·a2·|ẍ| bounds
 //!   |f − f̂| (the paper's ΔK_max·ẋ + ΔB_max·ẍ + ΔḞ_L,max of eq. 27).
 //! - u = b̂⁻¹(û − k·sat(s/Φ)) (eq. 27), rpm, b̂ = √(b_min·b_max) for the direction of u, then

@@ -384,7 +384,7 @@ impl EhaPlant {
         let o2 = pilot_flow(p.g_pilot, s2, p.p_r, p2);
         let r1 = relief_flow(p.g_relief, p1, p.p_relief, p.band);
         let r2 = relief_flow(p.g_relief, p2, p.p_relief, p.band);
-        // eq. 14, V2 = V2⁰ + A2·(S − x) (DESIGN §7); floors keep volumes positive in a stop
+        // eq. 14, V2 = V2⁰ + A2·(S − x) (docs/MODELS.md, where it departs from the printed text); floors keep volumes positive in a stop
         let v1 = (p.v10 + p.a1 * x).max(0.5 * p.v10);
         let v2 = (p.v20 + p.a2 * (p.stroke - x)).max(0.5 * p.v20);
         let n1 = q1 - p.a1 * v - q_ci - q_e1 + m1 + o1 - r1;

@@ -3,7 +3,7 @@
 use embedded_hal::delay::DelayNs;
 
 /// `std::thread::sleep`: on Linux a 20 µs sleep lasts about 20 µs plus ~50 µs of timer slack
-/// (notes §11.2), acceptable for a 5-byte read at 500 Hz. `linux_embedded_hal::Delay` is the
+/// (embedded-hal 1.0 docs), acceptable for a 5-byte read at 500 Hz. `linux_embedded_hal::Delay` is the
 /// same with the `spidev` feature.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StdDelay;
