@@ -103,6 +103,8 @@ pub struct DriveHost {
     pub(super) enable_cycles: u32,
     pub(super) outbox: VecDeque<CanFrame>,
     pub(super) events: VecDeque<DriveEvent>,
+    /// The automatic recovery from a link fault during the run.
+    pub(super) recovery: crate::host_recovery::LinkRecovery,
 }
 
 impl DriveHost {
@@ -152,6 +154,7 @@ impl DriveHost {
             enable_cycles: 0,
             outbox: VecDeque::new(),
             events: VecDeque::new(),
+            recovery: crate::host_recovery::LinkRecovery::default(),
         })
     }
 
@@ -384,6 +387,10 @@ impl DriveHost {
     /// Processes one received frame (frames of other nodes and malformed frames are ignored).
     pub fn handle_frame(&mut self, now_ns: u64, frame: &CanFrame) {
         self.handle_timeout(now_ns);
+        // any frame of the drive's node (TPDO, heartbeat, EMCY, SDO): the link is back
+        if frame.id() & 0x7F == u16::from(self.node.get()) && frame.id() > 0x80 {
+            self.recovery.on_drive_frame();
+        }
         match classify(frame.id()) {
             CobFunction::SdoTx(n) if n == self.node => {
                 if let Ok(r) = SdoResponse::parse(frame) {
@@ -441,6 +448,27 @@ impl DriveHost {
         if self.phase_deadline_ns.is_some_and(|t| now >= t) {
             self.phase_deadline_ns = None;
             self.on_phase_deadline();
+        }
+        self.recover_link(now);
+    }
+
+    /// A link fault during the run, the drive heard again: the reset that ends it (see
+    /// [`crate::host_recovery`]).
+    fn recover_link(&mut self, now_ns: u64) {
+        let allowed = if self.cfg.reset_fault_at_start {
+            self.cfg.link_recovery_attempts
+        } else {
+            0
+        };
+        if !self.recovery.due(self.phase == Phase::Faulted, allowed) {
+            return;
+        }
+        if self.fault_reset(now_ns).is_ok() {
+            let attempt = self.recovery.on_reset();
+            self.events.push_back(DriveEvent::LinkRecovering {
+                attempt,
+                of: allowed,
+            });
         }
     }
 

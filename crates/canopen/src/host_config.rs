@@ -60,6 +60,11 @@ pub struct DriveHostConfig {
     pub reset_fault_at_start: bool,
     /// Fault-reset edges tried at start-up, each within `enable_timeout_ms` (default 3).
     pub fault_reset_attempts: u32,
+    /// Resets the host tries by itself after a link fault during the run (the drive's RPDO
+    /// timeout or heartbeat consumer, the host's feedback or heartbeat watch), each once the
+    /// drive is heard again, with `reset_fault_at_start` on; 0..=20 (default 5; 0: off, the
+    /// drive stays in Fault until the end).
+    pub link_recovery_attempts: u32,
 }
 
 impl Default for DriveHostConfig {
@@ -86,6 +91,7 @@ impl Default for DriveHostConfig {
             feedback_timeout_cycles: 5,
             reset_fault_at_start: true,
             fault_reset_attempts: 3,
+            link_recovery_attempts: 5,
         }
     }
 }
@@ -93,7 +99,7 @@ impl Default for DriveHostConfig {
 impl DriveHostConfig {
     /// Every integer field with its allowed range and unit (a table; an `i16` option below 0
     /// reads as out of range).
-    fn ranges(&self) -> [(&'static str, u64, u64, u64, &'static str); 20] {
+    fn ranges(&self) -> [(&'static str, u64, u64, u64, &'static str); 21] {
         let opt = |v: i16| u64::try_from(v).unwrap_or(u64::MAX);
         let max32 = u64::from(u32::MAX);
         [
@@ -223,6 +229,13 @@ impl DriveHostConfig {
                 self.fault_reset_attempts.into(),
                 1,
                 100,
+                "",
+            ),
+            (
+                "link_recovery_attempts",
+                self.link_recovery_attempts.into(),
+                0,
+                20,
                 "",
             ),
         ]

@@ -98,6 +98,19 @@ pub enum DriveEvent {
         /// Readable message naming the node, the code and its meaning.
         text: String,
     },
+    /// A link fault during the run, the drive heard again: the host resets it by itself and
+    /// enables it at 0 rpm (see [`crate::host_recovery`]).
+    LinkRecovering {
+        /// Which attempt this is, 1..=`link_recovery_attempts`.
+        attempt: u32,
+        /// `link_recovery_attempts`.
+        of: u32,
+    },
+    /// Operation enabled again after a link fault (reported beside `Enabled`).
+    LinkRecovered {
+        /// Resets it took.
+        attempts: u32,
+    },
     /// `shutdown` ended without the drive confirming the disable: quick stop and NMT Enter
     /// Pre-operational were sent and its heartbeat consumer left armed (phase Stopped).
     ShutdownUnconfirmed {

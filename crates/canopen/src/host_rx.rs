@@ -16,6 +16,7 @@ impl DriveHost {
     pub(super) fn fault(&mut self, kind: FaultKind, code: u32, text: String) {
         self.last_fault = Some((kind, code));
         self.fault_reported = true;
+        self.recovery.on_fault(kind, code);
         self.events
             .push_back(DriveEvent::Fault { kind, code, text });
         self.target_rpm = 0;
@@ -188,6 +189,8 @@ impl DriveHost {
         ) {
             // report, but let the script finish: enabling then finds the drive in Fault
             self.last_fault = Some((FaultKind::Emcy, u32::from(e.error_code)));
+            self.recovery
+                .on_fault(FaultKind::Emcy, u32::from(e.error_code));
             self.events.push_back(DriveEvent::Fault {
                 kind: FaultKind::Emcy,
                 code: u32::from(e.error_code),
@@ -244,6 +247,10 @@ impl DriveHost {
                 self.starting = false;
                 self.set_phase(Phase::Running, None);
                 self.events.push_back(DriveEvent::Enabled);
+                if let Some(attempts) = self.recovery.on_enabled() {
+                    self.events
+                        .push_back(DriveEvent::LinkRecovered { attempts });
+                }
             }
             Phase::Running if state != Some(Cia402State::OperationEnabled) => {
                 let now = state.map_or("an undecodable state".to_string(), |s| s.to_string());

@@ -38,6 +38,7 @@ pub mod frame;
 pub mod host;
 pub mod host_config;
 mod host_events;
+pub mod host_recovery;
 mod host_rx;
 mod host_script;
 pub mod nmt;

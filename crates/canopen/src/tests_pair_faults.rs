@@ -158,7 +158,11 @@ fn emcy_becomes_a_host_fault_then_fault_reset_makes_it_operational_again() {
 
 #[test]
 fn heartbeat_fault_recovers_through_reset_communication() {
-    let mut p = Pair::enabled(&cfg_without_rpdo_timeout());
+    // the documented manual procedure: the host's own recovery off
+    let mut p = Pair::enabled(&DriveHostConfig {
+        link_recovery_attempts: 0,
+        ..cfg_without_rpdo_timeout()
+    });
     p.host.set_target_rpm(800.0);
     p.run_ms(100);
     p.host_alive = false; // a stall of 150 ms
@@ -605,4 +609,82 @@ fn a_clock_switch_restarts_the_drives_watches_instead_of_tripping_them() {
     let (codes, state) = jumped(true);
     assert!(codes.is_empty(), "EMCY after a rebase: {codes:x?}");
     assert_eq!(state, Cia402State::OperationEnabled);
+}
+
+/// The events of `p` since `from_ns` that match `pred`.
+fn events_since(p: &Pair, from_ns: u64, pred: impl Fn(&DriveEvent) -> bool) -> Vec<DriveEvent> {
+    p.host_events
+        .iter()
+        .filter(|(t, e)| *t >= from_ns && pred(e))
+        .map(|(_, e)| e.clone())
+        .collect()
+}
+
+#[test]
+fn a_link_fault_during_the_run_is_reset_by_the_host_once_the_drive_answers_again() {
+    // docs/SAFETY.md: a lost link quick-stops the drive; the host resets it by itself once the
+    // drive is heard again and enables it at 0 rpm
+    let mut p = Pair::enabled(&DriveHostConfig::default());
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(100);
+    let t0 = p.now_ns;
+    p.dev_connected = false; // the drive's frames lost for 60 ms
+    p.run_ms(60);
+    assert_eq!(p.host.phase(), HostPhase::Faulted, "feedback lost");
+    assert!(
+        events_since(&p, t0, |e| matches!(e, DriveEvent::LinkRecovering { .. })).is_empty(),
+        "no reset while the drive is silent"
+    );
+    p.dev_connected = true;
+    let t1 = p.now_ns;
+    p.run_until_event(2000 * MS, |e| matches!(e, DriveEvent::LinkRecovered { .. }));
+    let tries = events_since(&p, t1, |e| matches!(e, DriveEvent::LinkRecovering { .. }));
+    assert_eq!(tries[0], DriveEvent::LinkRecovering { attempt: 1, of: 5 });
+    assert_eq!(p.host.phase(), HostPhase::Running);
+    assert_eq!(p.dev.state(), Cia402State::OperationEnabled);
+    assert!(p.host.status().velocity_rpm.abs() <= 5, "enabled at 0 rpm");
+    p.host.set_target_rpm(500.0);
+    p.run_ms(300);
+    assert!((p.host.status().velocity_rpm - 500).abs() <= 5);
+}
+
+#[test]
+fn a_drive_fault_is_never_reset_by_the_host_and_recovery_can_be_turned_off() {
+    let mut p = Pair::enabled(&DriveHostConfig::default());
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(100);
+    p.dev.inject_fault(p.now_ns, 0x2310); // overcurrent: not the link's
+    p.run_ms(500);
+    assert_eq!(p.host.phase(), HostPhase::Faulted);
+    assert!(events_since(&p, 0, |e| matches!(e, DriveEvent::LinkRecovering { .. })).is_empty());
+
+    let mut p = Pair::enabled(&DriveHostConfig {
+        link_recovery_attempts: 0,
+        ..DriveHostConfig::default()
+    });
+    p.host.set_target_rpm(1000.0);
+    p.run_ms(100);
+    p.dev_connected = false;
+    p.run_ms(60);
+    p.dev_connected = true;
+    p.run_ms(500);
+    assert_eq!(p.host.phase(), HostPhase::Faulted, "off: left in Fault");
+    assert!(events_since(&p, 0, |e| matches!(e, DriveEvent::LinkRecovering { .. })).is_empty());
+}
+
+#[test]
+fn a_fault_during_the_start_up_is_the_start_ups_not_a_recovery() {
+    let mut p = Pair::new(&DriveHostConfig::default());
+    p.dev_connected = false; // no boot-up: BootTimeout, a link fault
+    p.host.start(p.now_ns).unwrap();
+    p.run_ms(2500);
+    assert_eq!(p.host.phase(), HostPhase::Faulted);
+    p.dev_connected = true;
+    p.run_ms(500);
+    assert_eq!(
+        p.host.phase(),
+        HostPhase::Faulted,
+        "never ran: no reset by itself"
+    );
+    assert!(events_since(&p, 0, |e| matches!(e, DriveEvent::LinkRecovering { .. })).is_empty());
 }

@@ -10,7 +10,7 @@
 
 use std::time::{Duration, Instant};
 
-use polyknee_common::canopen::host::{DriveEvent, DriveHost, DriveHostError, FaultKind, HostPhase};
+use polyknee_common::canopen::host::{DriveEvent, DriveHost, DriveHostError, HostPhase};
 use polyknee_common::canopen::host_config::DriveHostConfig;
 use polyknee_common::canopen::{CanError, CanFrame, CanTransport, Cia402State};
 use polyknee_common::msg::drive_state;
@@ -37,44 +37,12 @@ impl CanLink for polyknee_transport::cannelloni::UdpCannelloni {
 /// Fault texts kept in [`Epos4::faults`]; older ones are only counted.
 pub const MAX_FAULTS_KEPT: usize = 16;
 
-/// Fault resets tried after one communication fault before the drive is left in Fault until
-/// the end of the run (each waits for a frame from the drive first).
+/// Fault resets the host tries by itself after one link fault (`drive.link_recovery_attempts`,
+/// its default), each once the drive is heard again.
 pub const LINK_RECOVERY_ATTEMPTS: u32 = 5;
 
-/// True for the faults a lost or late CAN link causes (and nothing else): the host's own
-/// feedback and heartbeat watches, a boot-up, SDO or enable timeout, the drive leaving
-/// Operation enabled by itself, and the drive's communication EMCYs (0x81xx, 0x82xx: RPDO
-/// timeout 0x8250, heartbeat 0x8130, …), also as the code of a refused reset. A drive fault of
-/// any other kind (overcurrent, …) is never reset automatically.
-pub fn is_link_fault(kind: FaultKind, code: u32) -> bool {
-    match kind {
-        FaultKind::FeedbackLost
-        | FaultKind::HeartbeatLost
-        | FaultKind::DriveRebooted
-        | FaultKind::BootTimeout
-        | FaultKind::SdoTimeout
-        | FaultKind::EnableTimeout
-        | FaultKind::UnexpectedState => true,
-        // a reset the drive refused because the link fault came back (0x8250 again) too
-        FaultKind::Emcy | FaultKind::DriveFault | FaultKind::FaultResetRefused => {
-            (0x8100..0x8300).contains(&code)
-        }
-        FaultKind::SdoAbort | FaultKind::Identity => false,
-    }
-}
-
-/// The automatic recovery from a lost link (see [`Epos4`]): the state of one episode.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-struct LinkRecovery {
-    /// A fault since the last Running that is not a link fault: no automatic reset.
-    other_fault: bool,
-    /// A link fault since the last Running.
-    link_fault: bool,
-    /// A frame from the drive came since the fault (or the last reset attempt).
-    heard: bool,
-    /// Resets tried in this episode.
-    attempts: u32,
-}
+/// The faults a lost or late CAN link causes: `polyknee_canopen::host_recovery`.
+pub use polyknee_common::canopen::host_recovery::is_link_fault;
 
 /// A `drive.interpolation_period_ms` that does not fit `run.rate_hz` (both keys named).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -199,13 +167,10 @@ pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, DriveConfigError> {
 
 /// The EPOS4 over CANopen.
 ///
-/// During a run a fault the link caused ([`is_link_fault`]: the drive's RPDO timeout or
-/// heartbeat consumer, the host's feedback or heartbeat watch) is recovered by itself when
-/// `drive.reset_fault_at_start` is on (the default; the same policy as at start-up): once a
-/// frame from the drive arrives again, [`DriveHost::fault_reset`] (NMT Reset Communication, the
-/// start-up script, the fault-reset edge) and the enable sequence at 0 rpm, up to
-/// [`LINK_RECOVERY_ATTEMPTS`] times per episode. Any other fault in the episode leaves the
-/// drive in Fault (power stage off, the rod held by the hydraulic lock) until the end.
+/// During a run a fault the link caused ([`is_link_fault`]) is recovered by the host itself
+/// (`polyknee_canopen::host_recovery`: once the drive answers again, fault reset and enable at
+/// 0 rpm, up to `drive.link_recovery_attempts` times with `drive.reset_fault_at_start`); this
+/// driver logs it and counts the recoveries.
 pub struct Epos4<T> {
     host: DriveHost,
     bus: T,
@@ -213,7 +178,6 @@ pub struct Epos4<T> {
     lockstep: bool,
     tpdo1_seen: u64,
     last_now_ns: u64,
-    recovery: LinkRecovery,
     /// Times the drive was re-enabled after a link fault.
     pub link_recoveries: u64,
     /// The last [`MAX_FAULTS_KEPT`] faults the host reported (EMCY, lost heartbeat, SDO
@@ -241,7 +205,6 @@ impl<T: CanLink> Epos4<T> {
             lockstep: false,
             tpdo1_seen: 0,
             last_now_ns: 0,
-            recovery: LinkRecovery::default(),
             link_recoveries: 0,
             faults: Vec::new(),
             faults_dropped: 0,
@@ -319,39 +282,7 @@ impl<T: CanLink> Epos4<T> {
         if f.id() == 0x180 + u16::from(self.node_id) {
             self.tpdo1_seen += 1;
         }
-        // any frame of the drive's node (TPDO, heartbeat, EMCY, SDO): the link is back
-        if f.id() & 0x7F == u16::from(self.node_id) && f.id() > 0x80 {
-            self.recovery.heard = true;
-        }
         self.host.handle_frame(now, f);
-    }
-
-    /// A run-time link fault, once the drive is heard again: fault reset and re-enable at 0 rpm
-    /// (see [`Epos4`]).
-    fn recover_link(&mut self, now: u64) {
-        let r = self.recovery;
-        if self.host.phase() != HostPhase::Faulted
-            || !self.host.config().reset_fault_at_start
-            || !r.link_fault
-            || r.other_fault
-            || !r.heard
-            || r.attempts >= LINK_RECOVERY_ATTEMPTS
-        {
-            return;
-        }
-        if self.host.fault_reset(now).is_ok() {
-            self.recovery.attempts += 1;
-            self.recovery.heard = false;
-            tracing::warn!(
-                "motor: node {} faulted on the CAN link ({}); the drive answers again: fault reset and re-enable at 0 rpm (attempt {} of {LINK_RECOVERY_ATTEMPTS})",
-                self.node_id,
-                self.faults.last().map_or("", String::as_str),
-                self.recovery.attempts
-            );
-            if let Err(e) = self.flush() {
-                tracing::error!("{e}");
-            }
-        }
     }
 
     /// Feeds every received frame and the timers to the host, sends what it wants to send.
@@ -363,26 +294,22 @@ impl<T: CanLink> Epos4<T> {
         self.flush()?;
         while let Some(ev) = self.host.poll_event() {
             match ev {
-                DriveEvent::Fault { kind, code, text } => {
+                DriveEvent::Fault { text, .. } => {
                     tracing::error!("motor: drive fault: {text}");
-                    if is_link_fault(kind, code) {
-                        self.recovery.link_fault = true;
-                    } else {
-                        self.recovery.other_fault = true;
-                    }
                     self.record_fault(text);
                 }
-                DriveEvent::Enabled => {
-                    if self.recovery.link_fault {
-                        self.link_recoveries += 1;
-                        tracing::warn!(
-                            "motor: node {} re-enabled after a CAN link fault (at 0 rpm; the guard ramps from 0)",
-                            self.node_id
-                        );
-                    } else {
-                        tracing::info!("motor: drive Enabled");
-                    }
-                    self.recovery = LinkRecovery::default();
+                DriveEvent::Enabled => tracing::info!("motor: drive Enabled"),
+                DriveEvent::LinkRecovering { attempt, of } => tracing::warn!(
+                    "motor: node {} faulted on the CAN link ({}); the drive answers again: fault reset and re-enable at 0 rpm (attempt {attempt} of {of})",
+                    self.node_id,
+                    self.faults.last().map_or("", String::as_str),
+                ),
+                DriveEvent::LinkRecovered { .. } => {
+                    self.link_recoveries += 1;
+                    tracing::warn!(
+                        "motor: node {} re-enabled after a CAN link fault (at 0 rpm; the guard ramps from 0)",
+                        self.node_id
+                    );
                 }
                 DriveEvent::HeartbeatLost { silent_ms } => {
                     let text = format!("node {} heartbeat silent for {silent_ms} ms", self.node_id);
@@ -448,7 +375,6 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
         if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
             tracing::error!("{e}");
         }
-        self.recover_link(now);
         if self.lockstep {
             // wait for the TPDO of this SYNC (virtual time stays `now`)
             let t0 = Instant::now();
@@ -488,7 +414,6 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
         if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
             tracing::error!("{e}");
         }
-        self.recover_link(now);
     }
 }
 
@@ -526,6 +451,7 @@ fn reported_state(phase: HostPhase, state: Option<Cia402State>) -> u32 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use polyknee_common::canopen::host::FaultKind;
 
     fn profile(rate_hz: u64, period_ms: u8, sim: bool) -> Profile {
         let mut p = Profile::default();
