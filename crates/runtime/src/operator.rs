@@ -49,6 +49,49 @@ fn event(
         .map_err(|e| domain.err("open event", &name, e))
 }
 
+/// The two event services of the exchange: `…/request` (wakes the server), `…/reply` (wakes
+/// the asker).
+struct Events {
+    listen: EventFactory<ipc::Service>,
+    notify: EventFactory<ipc::Service>,
+}
+
+impl Events {
+    /// The server's view: it listens on `…/request` and notifies `…/reply`.
+    fn open(domain: &Domain, node: &Node<ipc::Service>) -> Result<Self, IpcError> {
+        Ok(Self {
+            listen: event(domain, node, "request")?,
+            notify: event(domain, node, "reply")?,
+        })
+    }
+
+    /// The asker's view: listens on `…/reply`, notifies `…/request`.
+    fn swapped(self) -> Self {
+        Self {
+            listen: self.notify,
+            notify: self.listen,
+        }
+    }
+
+    /// A listener on the one and a notifier of the other.
+    fn ports(
+        &self,
+        domain: &Domain,
+    ) -> Result<(Listener<ipc::Service>, Notifier<ipc::Service>), IpcError> {
+        let listener = self
+            .listen
+            .listener_builder()
+            .create()
+            .map_err(|e| domain.err("create listener", topics::OPERATOR_SERVICE, e))?;
+        let notifier = self
+            .notify
+            .notifier_builder()
+            .create()
+            .map_err(|e| domain.err("create notifier", topics::OPERATOR_SERVICE, e))?;
+        Ok((listener, notifier))
+    }
+}
+
 fn service_name(domain: &Domain) -> Result<ServiceName, IpcError> {
     topics::OPERATOR_SERVICE
         .try_into()
@@ -61,7 +104,7 @@ pub struct OperatorServer {
     requests: Listener<ipc::Service>,
     replies: Notifier<ipc::Service>,
     held: Vec<(Active, Instant)>,
-    _events: (EventFactory<ipc::Service>, EventFactory<ipc::Service>),
+    _events: Events,
     _service: Factory,
 }
 
@@ -100,22 +143,14 @@ impl OperatorServer {
             .server_builder()
             .create()
             .map_err(|e| domain.err("create server", topics::OPERATOR_SERVICE, e))?;
-        let req_events = event(domain, node, "request")?;
-        let reply_events = event(domain, node, "reply")?;
-        let requests = req_events
-            .listener_builder()
-            .create()
-            .map_err(|e| domain.err("create listener", topics::OPERATOR_SERVICE, e))?;
-        let replies = reply_events
-            .notifier_builder()
-            .create()
-            .map_err(|e| domain.err("create notifier", topics::OPERATOR_SERVICE, e))?;
+        let events = Events::open(domain, node)?;
+        let (requests, replies) = events.ports(domain)?;
         Ok(Self {
             server,
             requests,
             replies,
             held: Vec::new(),
-            _events: (req_events, reply_events),
+            _events: events,
             _service: service,
         })
     }
@@ -221,16 +256,9 @@ pub fn ask(
         .client_builder()
         .create()
         .map_err(|e| domain.err("create client", topics::OPERATOR_SERVICE, e))?;
-    let req_events = event(domain, node, "request")?;
-    let reply_events = event(domain, node, "reply")?;
-    let wake = req_events
-        .notifier_builder()
-        .create()
-        .map_err(|e| domain.err("create notifier", topics::OPERATOR_SERVICE, e))?;
-    let replies = reply_events
-        .listener_builder()
-        .create()
-        .map_err(|e| domain.err("create listener", topics::OPERATOR_SERVICE, e))?;
+    // the asker's side: it wakes the supervisor and listens for its replies
+    let events = Events::open(domain, node)?.swapped();
+    let (replies, wake) = events.ports(domain)?;
     let pending = client
         .send_copy(request)
         .map_err(|e| domain.err("send request", topics::OPERATOR_SERVICE, e))?;
