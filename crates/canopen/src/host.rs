@@ -384,36 +384,38 @@ impl DriveHost {
         self.events.push_back(DriveEvent::ShutdownComplete);
     }
 
-    /// Processes one received frame (frames of other nodes and malformed frames are ignored).
+    /// Processes one received frame (frames of other nodes and malformed frames are ignored;
+    /// a valid frame of the drive's node tells the link recovery the drive answers).
     pub fn handle_frame(&mut self, now_ns: u64, frame: &CanFrame) {
         self.handle_timeout(now_ns);
-        // any frame of the drive's node (TPDO, heartbeat, EMCY, SDO): the link is back
-        if frame.id() & 0x7F == u16::from(self.node.get()) && frame.id() > 0x80 {
-            self.recovery.on_drive_frame();
-        }
         match classify(frame.id()) {
             CobFunction::SdoTx(n) if n == self.node => {
                 if let Ok(r) = SdoResponse::parse(frame) {
+                    self.recovery.on_drive_frame();
                     self.on_sdo_response(r);
                 }
             }
             CobFunction::Heartbeat(n) if n == self.node => {
                 if let Ok(hb) = Heartbeat::parse(frame) {
+                    self.recovery.on_drive_frame();
                     self.on_drive_heartbeat(hb.state);
                 }
             }
             CobFunction::Emcy(n) if n == self.node => {
                 if let Ok(e) = Emcy::parse(frame) {
+                    self.recovery.on_drive_frame();
                     self.on_emcy(e);
                 }
             }
             CobFunction::Tpdo(PdoNum::P1, n) if n == self.node => {
                 if let Ok(t) = Tpdo1::parse(frame, self.node) {
+                    self.recovery.on_drive_frame();
                     self.on_tpdo1(t);
                 }
             }
             CobFunction::Tpdo(PdoNum::P2, n) if n == self.node => {
                 if let Ok(t) = Tpdo2::parse(frame, self.node) {
+                    self.recovery.on_drive_frame();
                     self.status.position_inc = t.position_actual_inc;
                     self.status.torque_permille = t.torque_actual_permille;
                     self.status.error_code = t.error_code;
