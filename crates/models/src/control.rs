@@ -49,6 +49,7 @@
 //! observer then skips its correction but still predicts with the 0 rpm actually sent, the PID
 //! does not integrate; nothing non-finite enters any state.
 
+mod drive_step;
 mod eso;
 mod eso_smc;
 mod model;

@@ -15,6 +15,7 @@
 //! l2·count (≈ 0.3 mm/s at 5 Hz, 500 Hz, 0.15 mm) instead of count/period (75 mm/s).
 //! No I/O; the period is fixed at construction.
 
+use super::drive_step::{DriveState, drive_substep};
 use super::model::ControlModel;
 use crate::validate::{ConfigError, check_range};
 
@@ -200,29 +201,14 @@ impl RodObserver {
 
     /// One RK4 substep of (x, ω, ω̇) with the command held, then the drive limits.
     fn substep(&mut self, u: f64) {
-        let w2 = self.model.a1_per_s2();
-        let c = self.model.a2_per_s();
         let m = &self.model;
-        let deriv = |w: f64, wd: f64| -> (f64, f64, f64) {
-            (m.gain_for_speed(w) * w, wd, w2 * (u - w) - c * wd)
+        let s = DriveState {
+            x_mm: self.x_mm,
+            w_rpm: self.w_rpm,
+            wd_rpm_s: self.wd_rpm_s,
         };
-        let h = self.h_s;
-        let (w0, wd0) = (self.w_rpm, self.wd_rpm_s);
-        let k1 = deriv(w0, wd0);
-        let k2 = deriv(w0 + 0.5 * h * k1.1, wd0 + 0.5 * h * k1.2);
-        let k3 = deriv(w0 + 0.5 * h * k2.1, wd0 + 0.5 * h * k2.2);
-        let k4 = deriv(w0 + h * k3.1, wd0 + h * k3.2);
-        let x = self.x_mm + h / 6.0 * (k1.0 + 2.0 * k2.0 + 2.0 * k3.0 + k4.0);
-        let w = w0 + h / 6.0 * (k1.1 + 2.0 * k2.1 + 2.0 * k3.1 + k4.1);
-        let wd = wd0 + h / 6.0 * (k1.2 + 2.0 * k2.2 + 2.0 * k3.2 + k4.2);
-        let amax = self.model.max_accel_rpm_s;
-        let wmax = self.model.max_speed_rpm;
-        self.x_mm = x;
-        self.w_rpm = w.clamp(-wmax, wmax);
-        self.wd_rpm_s = wd.clamp(-amax, amax);
-        if w.abs() > wmax && w * self.wd_rpm_s > 0.0 {
-            self.wd_rpm_s = 0.0;
-        }
+        let s = drive_substep(m, s, self.h_s, u, |w| m.gain_for_speed(w));
+        (self.x_mm, self.w_rpm, self.wd_rpm_s) = (s.x_mm, s.w_rpm, s.wd_rpm_s);
     }
 }
 
