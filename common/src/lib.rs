@@ -23,6 +23,7 @@
 
 pub mod inject;
 pub mod msg;
+pub mod node;
 pub mod profile;
 pub mod rt;
 pub mod stats;

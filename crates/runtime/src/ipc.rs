@@ -536,6 +536,9 @@ pub fn attach_all<'ws, 'l>(
         .collect()
 }
 
+/// A listener of a port in a polyknee domain (what a waitset attaches).
+pub type PortListener = Listener<ipc::Service>;
+
 /// An input a loop waits on: a queue in shared memory plus the listener that announces it.
 pub trait Awaited {
     /// Whether a sample is queued (a shared-memory check, no system call).

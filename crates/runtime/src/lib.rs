@@ -13,5 +13,6 @@ pub mod ipc;
 pub mod operator;
 pub mod process;
 pub mod rt;
+pub mod runner;
 pub mod service;
 pub mod signals;

@@ -52,6 +52,8 @@ pub struct Counters {
     pub faults: u64,
     /// Timing of up to two subscribed topics (see [`polyknee_common::timing`]).
     pub inputs: [polyknee_common::timing::InputHealth; 2],
+    /// The `service_state` of the last heartbeat's pass (the runner announces DONE at once).
+    pub last_state: u32,
 }
 
 /// Profile, domain, node and the health/run-control ports of one service process.

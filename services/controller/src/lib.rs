@@ -13,5 +13,6 @@
 #![warn(missing_docs)]
 
 pub mod core;
+pub mod node;
 pub mod pairing;
 pub mod shell;

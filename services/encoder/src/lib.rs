@@ -14,4 +14,5 @@
 pub mod amt203;
 pub mod backend;
 pub mod core;
+pub mod node;
 pub mod shell;

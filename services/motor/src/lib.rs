@@ -21,6 +21,7 @@ pub mod can_fault;
 pub mod core;
 pub mod epos4;
 pub mod guard;
+pub mod node;
 pub mod shell;
 pub use polyknee_transport::socketcan;
 pub mod watch;

@@ -1,16 +1,15 @@
-//! Wiring: `polyknee/motor/command` → guard → drive → `polyknee/motor/state`, with a watchdog
-//! on the command's deadline.
+//! Wiring: `polyknee/motor/command` → [`MotorNode`] (guard, drive, the command's watchdog) →
+//! `polyknee/motor/state`.
 
 use std::time::Duration;
 
-use polyknee_common::msg::{
-    EncoderSample, MotorCommand, MotorState, RunControl, ServiceId, service_state,
-};
+use polyknee_common::msg::{EncoderSample, MotorCommand, MotorState, ServiceId};
+use polyknee_common::node::Node;
 use polyknee_common::profile::{CanTransportKind, MotorBackend as Backend};
-use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 use polyknee_runtime::clock::now_ns;
-use polyknee_runtime::ipc;
+use polyknee_runtime::ipc::{self, IpcError, PortListener};
+use polyknee_runtime::runner::{self, Inputs, Outputs};
 use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use polyknee_common::inject::can::CanFaultGate;
@@ -19,7 +18,7 @@ use crate::backend::{MotorBackend, SimMotor};
 use crate::can_fault::FaultyLink;
 use crate::core::MotorCore;
 use crate::epos4::CanLink;
-use crate::watch::CommandWatch;
+use crate::node::{MotorInput, MotorNode};
 
 /// Runs the motor service until STOP or a signal; leaves the drive holding.
 pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
@@ -33,7 +32,11 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let encoder = ctx
         .domain
         .subscriber(&ctx.node, &topics::ENCODER, topics::CONTROL_BUFFER)?;
-    let ports = (commands, state, encoder);
+    let ports = Ports {
+        commands,
+        encoder,
+        state,
+    };
     let p = &ctx.profile;
     match p.services.motor {
         Backend::Sim => {
@@ -91,213 +94,63 @@ fn epos4_on<T: CanLink>(
     run_with(ctx, ports, drive)
 }
 
-type Ports = (
-    ipc::Sub<MotorCommand>,
-    ipc::Pub<polyknee_common::msg::MotorState>,
-    ipc::Sub<polyknee_common::msg::EncoderSample>,
-);
+/// The motor's ports: commands and the encoder in, its state out.
+pub struct Ports {
+    commands: ipc::Sub<MotorCommand>,
+    /// The freshest knee angle, for the range-of-motion guard (it does not wake the loop).
+    encoder: ipc::Sub<EncoderSample>,
+    state: ipc::Pub<MotorState>,
+}
+
+/// The motor's subscribers.
+struct Subs {
+    commands: ipc::Sub<MotorCommand>,
+    encoder: ipc::Sub<EncoderSample>,
+}
+
+impl<B: MotorBackend> Inputs<MotorNode<B>> for Subs {
+    fn take(&self, node: &mut MotorNode<B>) -> Result<(), IpcError> {
+        self.commands
+            .drain(|c| node.handle_input(MotorInput::Command(c), now_ns()))?;
+        self.encoder
+            .drain(|e| node.handle_input(MotorInput::Encoder(e), now_ns()))?;
+        Ok(())
+    }
+    fn awaited(&self) -> Vec<&dyn ipc::Awaited> {
+        vec![&self.commands]
+    }
+    fn listeners(&self) -> Vec<&PortListener> {
+        vec![self.commands.listener()]
+    }
+}
+
+/// The motor's publisher.
+struct Pubs {
+    state: ipc::Pub<MotorState>,
+}
+
+impl<B: MotorBackend> Outputs<MotorNode<B>> for Pubs {
+    fn put(&mut self, s: MotorState) -> Result<(), IpcError> {
+        self.state.publish(s)
+    }
+}
 
 fn run_with<B: MotorBackend>(
     mut ctx: ServiceContext,
     ports: Ports,
     backend: B,
 ) -> Result<(), ServiceError> {
-    let mut core = MotorCore::new(backend, &ctx.profile.safety);
-    let (commands, state, encoder) = ports;
-    let Some(start) = wait_for_start_idling(&mut ctx, &mut core)? else {
-        core.shutdown_backend();
+    let mut node = MotorNode::new(&ctx.profile, backend);
+    let Some(start) = wait_for_start_idling(&mut ctx, &mut node.core)? else {
+        node.core.shutdown_backend();
         return Ok(());
     };
-    core.set_lockstep(start.lockstep == 1);
-    core.start_run(start.start_ns);
-    let run = ctx.run_control();
-    let ws = ipc::waitset()?;
-    let _guards = ipc::attach_all(&ws, &[commands.listener(), run.listener()])?;
-    let mut m = MotorRun::new(&ctx, core, state, start);
-    let mut waiter = polyknee_runtime::rt::Waiter::new(
-        ctx.profile
-            .rt
-            .for_service(polyknee_common::msg::ServiceId::Motor)
-            .strategy(),
-    );
-    let awaited: [&dyn ipc::Awaited; 2] = [&commands, &run];
-    let spin = ctx.profile.run.lockstep_spin();
-    loop {
-        m.take_inputs(&mut ctx, &commands, &encoder)?;
-        if m.lockstep {
-            m.lockstep_periods(&mut ctx)?;
-        } else {
-            m.rt_period(&mut ctx)?;
-        }
-        m.report(&mut ctx);
-        if ctx.should_stop() {
-            break;
-        }
-        let go_on = if m.lockstep {
-            ipc::handoff(&ws, &awaited, spin, Duration::from_millis(100))?
-        } else {
-            // the next command follows the next encoder tick (rt.motor.wait)
-            waiter.wait(
-                Some(m.next_expected_ns()),
-                Duration::from_nanos(m.period_ns),
-                || commands.has_samples(),
-                |t| ipc::block_on(&ws, &awaited, t),
-            )?
-        };
-        if !go_on {
-            break;
-        }
-    }
-    m.stop(&mut ctx);
-    Ok(())
-}
-
-/// One run of the motor service after START: the core, its latest inputs and their clocks.
-struct MotorRun<B: MotorBackend> {
-    core: MotorCore<B>,
-    state: ipc::Pub<MotorState>,
-    start: RunControl,
-    lockstep: bool,
-    period_ns: u64,
-    period_s: f64,
-    /// Lockstep time: the wall time of the start plus tick × period (monotonic for the drive).
-    t0_ns: u64,
-    /// The freshest valid knee angle: (tick, deg).
-    knee: Option<(u64, f64)>,
-    last_tick: Option<u64>,
-    /// Commands taken this pass, with the time they were taken, ns.
-    pending: Vec<(MotorCommand, u64)>,
-    watch: CommandWatch,
-    enc_clock: InputClock,
-}
-
-impl<B: MotorBackend> MotorRun<B> {
-    fn new(
-        ctx: &ServiceContext,
-        core: MotorCore<B>,
-        state: ipc::Pub<MotorState>,
-        start: RunControl,
-    ) -> Self {
-        let t0_ns = now_ns();
-        let (watch, enc_clock) = input_clocks(ctx, &start);
-        Self {
-            core,
-            state,
-            lockstep: start.lockstep == 1,
-            start,
-            period_ns: ctx.profile.run.period_ns(),
-            period_s: ctx.profile.run.period_s(),
-            t0_ns,
-            knee: None,
-            last_tick: None,
-            pending: Vec::new(),
-            watch,
-            enc_clock,
-        }
-    }
-
-    /// Takes the waiting commands and encoder samples, and the arming state of the run.
-    fn take_inputs(
-        &mut self,
-        ctx: &mut ServiceContext,
-        commands: &ipc::Sub<MotorCommand>,
-        encoder: &ipc::Sub<EncoderSample>,
-    ) -> Result<(), ServiceError> {
-        commands.drain(|c| self.pending.push((c, now_ns())))?;
-        let knee = &mut self.knee;
-        encoder.drain_timed(&mut self.enc_clock, |e| {
-            if e.status == polyknee_common::msg::encoder_status::OK {
-                *knee = Some((e.header.tick, e.knee_deg));
-            }
-        })?;
-        self.core
-            .guard
-            .set_armed(ctx.poll_run().is_some_and(|r| r.armed == 1));
-        Ok(())
-    }
-
-    /// Lockstep: one period per new command, at its tick's time, with the knee angle of its
-    /// own tick.
-    fn lockstep_periods(&mut self, ctx: &mut ServiceContext) -> Result<(), ServiceError> {
-        for (c, at) in self.pending.drain(..) {
-            self.watch.on_command(c, at);
-            if self.last_tick.is_some_and(|t| c.header.tick <= t) {
-                continue;
-            }
-            self.last_tick = Some(c.header.tick);
-            let now = self.t0_ns + c.header.tick * self.period_ns;
-            let k = self
-                .knee
-                .filter(|(t, _)| *t <= c.header.tick)
-                .map(|(_, k)| k);
-            let s = self
-                .core
-                .period(c.header.tick, now, Some(&c), k, self.period_s);
-            self.state.publish(s)?;
-            ctx.counters.published += 1;
-        }
-        Ok(())
-    }
-
-    /// Real time: one period now, on the watchdog's choice (the latest command while fresh,
-    /// else a hold).
-    fn rt_period(&mut self, ctx: &mut ServiceContext) -> Result<(), ServiceError> {
-        for (c, at) in self.pending.drain(..) {
-            self.watch.on_command(c, at);
-            self.last_tick = Some(c.header.tick);
-        }
-        let now = now_ns();
-        let p = self.watch.period(now);
-        let s = self.core.period(
-            p.tick,
-            now,
-            p.command.as_ref(),
-            self.knee.map(|(_, k)| k),
-            p.dt_s,
-        );
-        self.state.publish(s)?;
-        ctx.counters.published += 1;
-        self.enc_clock.check(now_ns());
-        Ok(())
-    }
-
-    /// The counters and the heartbeat.
-    fn report(&self, ctx: &mut ServiceContext) {
-        ctx.counters.inputs = [self.watch.clock().health(), self.enc_clock.health()];
-        ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
-        ctx.counters.faults = self.core.guard.rejected + self.core.guard.rom_holds;
-        ctx.heartbeat(self.last_tick.unwrap_or(0), service_state::RUNNING);
-    }
-
-    /// When the next command is expected in real time: a period after the last tick's.
-    fn next_expected_ns(&self) -> u64 {
-        self.start.start_ns + (self.last_tick.map_or(0, |t| t) + 1) * self.period_ns
-    }
-
-    /// Leaves the drive holding, then safe.
-    fn stop(mut self, ctx: &mut ServiceContext) {
-        let now = self
-            .lockstep
-            .then(|| self.t0_ns + self.last_tick.map_or(0, |t| t + 1) * self.period_ns);
-        leave_holding(ctx, &mut self.core, &mut self.state, self.last_tick, now);
-    }
-}
-
-/// The last period: a hold at `now_ns` (lockstep time, or the clock's now), then the drive
-/// left safe and the last heartbeat sent.
-fn leave_holding<B: MotorBackend>(
-    ctx: &mut ServiceContext,
-    core: &mut MotorCore<B>,
-    state: &mut ipc::Pub<polyknee_common::msg::MotorState>,
-    last_tick: Option<u64>,
-    now_ns: Option<u64>,
-) {
-    let now = now_ns.unwrap_or_else(polyknee_runtime::clock::now_ns);
-    let period_s = ctx.profile.run.period_s();
-    let s = core.period(last_tick.map_or(0, |t| t + 1), now, None, None, period_s);
-    let _ = state.publish(s);
-    core.shutdown_backend();
-    ctx.send_health(last_tick.unwrap_or(0), service_state::STOPPING);
+    let subs = Subs {
+        commands: ports.commands,
+        encoder: ports.encoder,
+    };
+    let mut pubs = Pubs { state: ports.state };
+    runner::run(&mut ctx, &mut node, &subs, &mut pubs, &start)
 }
 
 /// Waits for START while keeping the drive alive (its idle cycle once a period).
@@ -315,30 +168,4 @@ fn wait_for_start_idling<B: MotorBackend>(
         }
         Ok(())
     })
-}
-
-/// The command's watchdog and the encoder's clock for the run `start` began: deadlines from a
-/// period after the start in real time, figures only in lockstep.
-fn input_clocks(
-    ctx: &ServiceContext,
-    start: &polyknee_common::msg::RunControl,
-) -> (CommandWatch, InputClock) {
-    let period_ns = ctx.profile.run.period_ns();
-    let deadline_ns = ctx.profile.safety.command_deadline_periods * period_ns;
-    let mut watch = CommandWatch::new(
-        Duration::from_nanos(deadline_ns),
-        ctx.profile.run.period_s(),
-    );
-    let mut enc_clock = InputClock::new(&topics::ENCODER, Duration::from_nanos(period_ns));
-    let start_fig_ns = polyknee_common::timing::start_of(start);
-    if start.lockstep == 1 {
-        watch.start(start_fig_ns);
-        enc_clock.start(start_fig_ns);
-    } else {
-        // the first sample is due one period after the start time
-        let first_due_ns = now_ns().max(start.start_ns + period_ns);
-        watch.arm(start_fig_ns, first_due_ns);
-        enc_clock.arm(start_fig_ns, first_due_ns);
-    }
-    (watch, enc_clock)
 }

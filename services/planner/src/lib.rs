@@ -11,4 +11,5 @@
 #![warn(missing_docs)]
 
 pub mod core;
+pub mod node;
 pub mod shell;

@@ -241,6 +241,12 @@ impl DriveWatchdog {
         (start, end)
     }
 
+    /// Restarts the timer at `now_ns`, at rest (the start of a run).
+    pub fn restart(&mut self, now_ns: u64) {
+        self.last_state_ns = now_ns;
+        self.speed_rpm = 0.0;
+    }
+
     /// Whether the watchdog has fired at `now_ns` (no motor state for longer than its timeout).
     pub fn expired(&self, now_ns: u64) -> bool {
         now_ns.saturating_sub(self.last_state_ns) > self.timeout_ns

@@ -12,5 +12,6 @@
 
 pub mod amt203_server;
 pub mod core;
+pub mod node;
 pub mod shell;
 pub mod sim_drive;
