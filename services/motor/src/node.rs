@@ -72,7 +72,9 @@ impl<B: MotorBackend> MotorNode<B> {
     /// Lockstep: the commands taken so far, one period each (a tick not newer than the last
     /// one is skipped).
     fn lockstep_periods(&mut self) {
-        for (c, at) in std::mem::take(&mut self.pending) {
+        // (the buffer goes back with its capacity: no allocation per period)
+        let mut pending = std::mem::take(&mut self.pending);
+        for (c, at) in pending.drain(..) {
             self.watch.on_command(c, at);
             let tick = c.header.tick;
             if self.last_tick.is_some_and(|t| tick <= t) {
@@ -84,6 +86,7 @@ impl<B: MotorBackend> MotorNode<B> {
             let s = self.core.period(tick, now, Some(&c), knee, self.period_s);
             self.out.push_back(s);
         }
+        self.pending = pending;
     }
 }
 
@@ -129,7 +132,7 @@ impl<B: MotorBackend> Node for MotorNode<B> {
         if self.lockstep {
             return;
         }
-        for (c, at) in std::mem::take(&mut self.pending) {
+        for (c, at) in self.pending.drain(..) {
             self.watch.on_command(c, at);
             self.last_tick = Some(c.header.tick);
         }

@@ -181,7 +181,7 @@ impl<D: PlantDevices> Node for PlantNode<D> {
     fn handle_stop(&mut self, _now_ns: u64) {}
 
     fn poll_output(&mut self) -> Option<PlantState> {
-        let window_open = self.tick <= self.ack_tick + topics::LOCKSTEP_WINDOW_TICKS;
+        let window_open = self.tick <= self.ack_tick.saturating_add(topics::LOCKSTEP_WINDOW_TICKS);
         if self.lockstep && self.out.is_empty() && self.tick > self.published_tick && window_open {
             self.queue_state();
             self.published_tick = self.tick;

@@ -1,24 +1,21 @@
-//! One replay loop per service: the recorded inputs through the core's entry points, in the
-//! order and with the pairing the service's shell uses in lockstep, each output compared.
+//! One replay loop per service: the recorded inputs handed to the service's node
+//! ([`polyknee_common::node::Node`], the same rules its process runs) in the order the lockstep
+//! chain delivers them, each output compared.
 
-use std::collections::BTreeMap;
-
-use polyknee_common::inject::FaultInjector;
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, HasHeader, MotorCommand, MotorState, PlantState,
-    ReferenceSample, RunControl, ServiceId, controller_state, encoder_status,
+    ReferenceSample, RunControl, run_command,
 };
+use polyknee_common::node::Node;
 use polyknee_common::profile::{EncoderBackend, MotorBackend};
-use polyknee_common::timing;
 use polyknee_common::topics;
-use polyknee_controller::core::ControllerCore;
-use polyknee_controller::pairing::Decision;
-use polyknee_encoder::backend::{EncoderBackend as _, SimEncoder};
-use polyknee_encoder::core::EncoderCore;
+use polyknee_controller::node::{ControllerInput, ControllerNode, ControllerOutput};
+use polyknee_encoder::node::{EncoderNode, Source};
 use polyknee_motor::backend::SimMotor;
-use polyknee_motor::core::MotorCore;
-use polyknee_planner::core::PlannerCore;
+use polyknee_motor::node::{MotorInput, MotorNode};
+use polyknee_planner::node::PlannerNode;
 use polyknee_plant_sim::core::PlantSimCore;
+use polyknee_plant_sim::node::{NoDevices, PlantNode};
 
 use super::compare::Comparer;
 use super::tape::RecordedRun;
@@ -35,17 +32,14 @@ fn with_seq<T: HasHeader>(mut sample: T, n: &mut u64) -> T {
     sample
 }
 
-/// The ticks of `samples` the way every shell takes them: in order, each tick once, a tick
-/// not newer than the last one handled skipped.
-fn fresh_ticks<T: HasHeader>(samples: &[T]) -> impl Iterator<Item = &T> {
-    let mut last: Option<u64> = None;
-    samples.iter().filter(move |s| {
-        let t = s.header().tick;
-        let fresh = last.is_none_or(|l| t > l);
-        if fresh {
-            last = Some(t);
-        }
-        fresh
+/// The lockstep START the recording holds (a lockstep START of its profile when it holds
+/// none).
+fn start_of(run: &RecordedRun) -> RunControl {
+    run.start().unwrap_or(RunControl {
+        command: run_command::START,
+        lockstep: 1,
+        end_tick: run.profile.run.end_tick(),
+        ..RunControl::default()
     })
 }
 
@@ -55,7 +49,6 @@ fn fresh_ticks<T: HasHeader>(samples: &[T]) -> impl Iterator<Item = &T> {
 /// k, or a stale hold) as the shell takes it; at the end, the shell's leaving hold when the
 /// recording has it.
 pub fn controller(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
-    let p = &run.profile;
     let encoder = run.inputs::<EncoderSample>()?;
     let references = run.inputs::<ReferenceSample>()?;
     let motor = run.inputs::<MotorState>()?;
@@ -63,46 +56,46 @@ pub fn controller(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayErr
         run.outputs::<MotorCommand>()?,
         run.outputs::<ControllerStatus>()?,
     );
-    let mut core =
-        ControllerCore::new(p).map_err(|e| core_err(Service::Controller)(e.to_string()))?;
-    let mut faults = FaultInjector::for_service(p, ServiceId::Controller);
-    // lockstep: the pairing without deadlines, from the START the recording holds
-    core.inputs
-        .start(run.start().map_or(0, |s| timing::start_of(&s)));
+    let mut node = ControllerNode::new(&run.profile)
+        .map_err(|e| core_err(Service::Controller)(e.to_string()))?;
+    node.handle_start(&start_of(run), 0);
     let (mut next_motor, mut next_ref) = (0usize, 0usize);
     // two publishers, two sequences
     let (mut st_seq, mut cmd_seq) = (0u64, 0u64);
     let (cmd_topic, st_topic) = (topics::MOTOR_COMMAND.name, topics::CONTROLLER_STATUS.name);
+    let mut check = |node: &mut ControllerNode, cmp: &mut Comparer, only_recorded: bool| {
+        while let Some(o) = node.poll_output() {
+            match o {
+                ControllerOutput::Status(st) => {
+                    let st = with_seq(st, &mut st_seq);
+                    cmp.check(st_topic, st.header.tick, &rec_status, &st);
+                }
+                ControllerOutput::Command(c) => {
+                    let c = with_seq(c, &mut cmd_seq);
+                    if !only_recorded || rec_cmd.contains_key(&c.header.tick) {
+                        cmp.check(cmd_topic, c.header.tick, &rec_cmd, &c);
+                    }
+                }
+            }
+        }
+    };
     for enc in &encoder {
         let (tick, now) = (enc.header.tick, enc.header.stamp_ns);
-        core.inputs.on_encoder(*enc, now);
+        node.handle_input(ControllerInput::Encoder(*enc), now);
         // in lockstep motor state k-1 is out before encoder sample k
         while let Some(m) = motor.get(next_motor).filter(|m| m.header.tick < tick) {
-            core.on_motor_state(m);
+            node.handle_input(ControllerInput::Motor(*m), now);
             next_motor += 1;
         }
         while let Some(r) = references.get(next_ref).filter(|r| r.header.tick <= tick) {
-            core.inputs.on_reference(*r, r.header.stamp_ns.max(now));
+            node.handle_input(ControllerInput::Reference(*r), r.header.stamp_ns.max(now));
             next_ref += 1;
         }
-        let (cmd, st) = match core.inputs.poll(now) {
-            Some(Decision::Step(e, r)) => {
-                let (mut cmd, st) = core.step(&e, &r);
-                faults.command(e.header.tick, &mut cmd);
-                (cmd, st)
-            }
-            Some(Decision::Hold(t)) => core.stale_hold(t, controller_state::HOLD_STALE),
-            None => continue,
-        };
-        let (cmd, st) = (with_seq(cmd, &mut cmd_seq), with_seq(st, &mut st_seq));
-        cmp.check(st_topic, st.header.tick, &rec_status, &st);
-        cmp.check(cmd_topic, cmd.header.tick, &rec_cmd, &cmd);
+        check(&mut node, cmp, false);
     }
-    let stop = core.inputs.last_done().map_or(0, |t| t.saturating_add(1));
-    if rec_cmd.contains_key(&stop) {
-        let (cmd, _) = core.hold(stop, controller_state::HOLD_STALE);
-        cmp.check(cmd_topic, stop, &rec_cmd, &with_seq(cmd, &mut cmd_seq));
-    }
+    // the shell's leaving hold, when the recording has it
+    node.handle_stop(u64::MAX);
+    check(&mut node, cmp, true);
     cmp.unmatched(cmd_topic, &rec_cmd);
     cmp.unmatched(st_topic, &rec_status);
     Ok(())
@@ -112,13 +105,16 @@ pub fn controller(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayErr
 pub fn planner(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
     let encoder = run.inputs::<EncoderSample>()?;
     let recorded = run.outputs::<ReferenceSample>()?;
-    let core =
-        PlannerCore::new(&run.profile).map_err(|e| core_err(Service::Planner)(e.to_string()))?;
+    let mut node =
+        PlannerNode::new(&run.profile).map_err(|e| core_err(Service::Planner)(e.to_string()))?;
+    node.handle_start(&start_of(run), 0);
     let mut seq = 0;
-    for enc in fresh_ticks(&encoder) {
-        let tick = enc.header.tick;
-        let r = with_seq(core.reference(tick), &mut seq);
-        cmp.check(topics::REFERENCE.name, tick, &recorded, &r);
+    for enc in &encoder {
+        node.handle_input(*enc, enc.header.stamp_ns);
+        while let Some(r) = node.poll_output() {
+            let r = with_seq(r, &mut seq);
+            cmp.check(topics::REFERENCE.name, r.header.tick, &recorded, &r);
+        }
     }
     cmp.unmatched(topics::REFERENCE.name, &recorded);
     Ok(())
@@ -146,12 +142,7 @@ pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
         });
     }
     let commands = run.inputs::<MotorCommand>()?;
-    let knee: BTreeMap<u64, f64> = run
-        .inputs::<EncoderSample>()?
-        .into_iter()
-        .filter(|e| e.status == encoder_status::OK)
-        .map(|e| (e.header.tick, e.knee_deg))
-        .collect();
+    let encoder = run.inputs::<EncoderSample>()?;
     let mut runs = run.inputs::<RunControl>()?;
     runs.sort_by_key(|r| r.header.stamp_ns);
     let recorded = run.outputs::<MotorState>()?;
@@ -161,39 +152,41 @@ pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
             .and_then(|v| v["header"]["stamp_ns"].as_u64())
             .unwrap_or(or)
     };
-    let (period_ns, period_s) = (p.run.period_ns(), p.run.period_s());
+    let armed_then = |stamp_ns: u64| RunControl {
+        armed: u32::from(armed_at(&runs, stamp_ns)),
+        ..RunControl::default()
+    };
     let backend = SimMotor::new(&p.motor, p.hydraulics.step_us * 1e-6);
-    let mut core = MotorCore::new(backend, &p.safety);
-    core.set_lockstep(true);
-    let (mut last, mut seq) = (None, 0u64);
-    for c in fresh_ticks(&commands) {
+    let mut node = MotorNode::new(p, backend);
+    node.handle_start(&start_of(run), 0);
+    let (mut next_enc, mut seq) = (0usize, 0u64);
+    let topic = topics::MOTOR_STATE.name;
+    let mut last = None;
+    for c in &commands {
         let tick = c.header.tick;
-        core.guard
-            .set_armed(armed_at(&runs, stamp(tick, c.header.stamp_ns)));
-        let k = knee.range(..=tick).next_back().map(|(_, k)| *k);
-        let s = core.period(tick, tick.saturating_mul(period_ns), Some(c), k, period_s);
-        cmp.check(
-            topics::MOTOR_STATE.name,
-            tick,
-            &recorded,
-            &with_seq(s, &mut seq),
-        );
-        last = Some(tick);
+        while let Some(e) = encoder.get(next_enc).filter(|e| e.header.tick <= tick) {
+            node.handle_input(MotorInput::Encoder(*e), e.header.stamp_ns);
+            next_enc += 1;
+        }
+        node.handle_control(&armed_then(stamp(tick, c.header.stamp_ns)), 0);
+        node.handle_input(MotorInput::Command(*c), c.header.stamp_ns);
+        while let Some(s) = node.poll_output() {
+            last = Some(s.header.tick);
+            cmp.check(topic, s.header.tick, &recorded, &with_seq(s, &mut seq));
+        }
     }
+    // the shell's leaving hold, when the recording has it
     if let Some(stop) = last
         .and_then(|t| t.checked_add(1))
         .filter(|t| recorded.contains_key(t))
     {
-        core.guard.set_armed(armed_at(&runs, stamp(stop, u64::MAX)));
-        let s = core.period(stop, stop.saturating_mul(period_ns), None, None, period_s);
-        cmp.check(
-            topics::MOTOR_STATE.name,
-            stop,
-            &recorded,
-            &with_seq(s, &mut seq),
-        );
+        node.handle_control(&armed_then(stamp(stop, u64::MAX)), 0);
+        node.handle_stop(0);
+        while let Some(s) = node.poll_output() {
+            cmp.check(topic, stop, &recorded, &with_seq(s, &mut seq));
+        }
     }
-    cmp.unmatched(topics::MOTOR_STATE.name, &recorded);
+    cmp.unmatched(topic, &recorded);
     Ok(())
 }
 
@@ -209,17 +202,16 @@ pub fn encoder(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError>
     }
     let plant = run.inputs::<PlantState>()?;
     let recorded = run.outputs::<EncoderSample>()?;
-    let mut core = EncoderCore::new(p).map_err(|e| core_err(Service::Encoder)(e.to_string()))?;
-    let e = &p.encoder;
-    let mut sim = SimEncoder::new(e.counts_per_turn as u32, e.noise_counts, p.run.seed);
-    let mut faults = FaultInjector::for_service(p, ServiceId::Encoder);
+    let mut node = EncoderNode::new(p, Source::sim(p))
+        .map_err(|e| core_err(Service::Encoder)(e.to_string()))?;
+    node.handle_start(&start_of(run), 0);
     let mut seq = 0;
-    for s in fresh_ticks(&plant) {
-        let tick = s.header.tick;
-        sim.set_truth(s.encoder_deg);
-        let counts = sim.read_counts().ok().map(|c| faults.counts(tick, c).0);
-        let out = with_seq(core.convert(tick, counts), &mut seq);
-        cmp.check(topics::ENCODER.name, tick, &recorded, &out);
+    for s in &plant {
+        node.handle_input(*s, s.header.stamp_ns);
+        while let Some(out) = node.poll_output() {
+            let out = with_seq(out, &mut seq);
+            cmp.check(topics::ENCODER.name, out.header.tick, &recorded, &out);
+        }
     }
     cmp.unmatched(topics::ENCODER.name, &recorded);
     Ok(())
@@ -240,33 +232,35 @@ pub fn plant_sim(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayErro
     let motor = run.inputs::<MotorState>()?;
     let recorded = run.outputs::<PlantState>()?;
     let topic = topics::PLANT_STATE.name;
-    let mut core = PlantSimCore::new(p).map_err(|e| core_err(Service::PlantSim)(e.to_string()))?;
-    let end_tick = run.start().map_or(u64::MAX, |s| s.end_tick);
-    let period_s = p.run.period_s();
+    let core = PlantSimCore::new(p).map_err(|e| core_err(Service::PlantSim)(e.to_string()))?;
+    let mut node = PlantNode::new(p, core, NoDevices);
+    let mut start = start_of(run);
+    // every tick counts as recorded: the lockstep window never holds a replay back
+    start.ack_tick = u64::MAX;
     // the first state of tick 0 recorded is the one before START (seq 0) when the recorder
     // was up in time, else the one at START (seq 1)
     let mut seq = 0u64;
-    let before_start = with_seq(core.state(0), &mut seq);
-    let at_start = with_seq(core.state(0), &mut seq);
+    let before_start = with_seq(node.initial_state(), &mut seq);
+    node.handle_start(&start, 0);
+    node.handle_control(&start, 0);
     let first_seq = recorded
         .get(&0)
         .and_then(|v| v["header"]["seq"].as_u64())
         .unwrap_or(0);
-    let s0 = if first_seq == 0 {
-        before_start
-    } else {
-        at_start
-    };
-    cmp.check(topic, 0, &recorded, &s0);
-    let mut tick = 0u64;
-    for m in fresh_ticks(&motor) {
-        if m.header.tick != tick || tick >= end_tick {
-            continue;
+    let mut states: Vec<PlantState> = Vec::new();
+    while let Some(s) = node.poll_output() {
+        states.push(with_seq(s, &mut seq));
+    }
+    match states.first() {
+        Some(at_start) if first_seq != 0 => cmp.check(topic, 0, &recorded, at_start),
+        _ => cmp.check(topic, 0, &recorded, &before_start),
+    }
+    for m in &motor {
+        node.handle_input(*m, m.header.stamp_ns);
+        while let Some(s) = node.poll_output() {
+            let s = with_seq(s, &mut seq);
+            cmp.check(topic, s.header.tick, &recorded, &s);
         }
-        core.advance(period_s, m.speed_start_rpm, m.speed_rpm);
-        tick += 1;
-        let s = with_seq(core.state(tick), &mut seq);
-        cmp.check(topic, tick, &recorded, &s);
     }
     cmp.unmatched(topic, &recorded);
     Ok(())
