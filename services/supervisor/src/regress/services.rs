@@ -162,7 +162,10 @@ pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
     let (mut next_enc, mut seq) = (0usize, 0u64);
     let topic = topics::MOTOR_STATE.name;
     let mut last = None;
-    for c in &commands {
+    // a command after the last recorded state came as the run stopped (the controller's
+    // leaving hold): the motor had left its loop, as the recording shows
+    let last_recorded = recorded.keys().next_back().copied().unwrap_or(0);
+    for c in commands.iter().filter(|c| c.header.tick <= last_recorded) {
         let tick = c.header.tick;
         while let Some(e) = encoder.get(next_enc).filter(|e| e.header.tick <= tick) {
             node.handle_input(MotorInput::Encoder(*e), e.header.stamp_ns);
