@@ -31,6 +31,13 @@ pub enum Wake {
         /// The longest wait, ns.
         within_ns: u64,
     },
+    /// An answer from a device the node drives is awaited (in either mode: the drive's TPDO
+    /// of the SYNC a lockstep period sent): wait on the device's link for at most `within_ns`,
+    /// then pass again.
+    Device {
+        /// The longest wait, ns.
+        within_ns: u64,
+    },
 }
 
 /// What a node reports in its heartbeat.

@@ -20,6 +20,10 @@ use crate::service::{ServiceContext, ServiceError};
 /// The longest a lockstep hand-off blocks before the loop looks at its run control again.
 const LOCKSTEP_WAIT: Duration = Duration::from_millis(100);
 
+/// The longest the runner waits for a node's last outputs after STOP (the EPOS4 gives up on
+/// a drive's answer after 500 ms).
+const LEAVE_WAIT: Duration = Duration::from_secs(1);
+
 /// A node's subscribers.
 pub trait Inputs<N: Node> {
     /// Hands every queued sample to `node`, with the time it was taken, in the service's order.
@@ -28,6 +32,11 @@ pub trait Inputs<N: Node> {
     fn awaited(&self) -> Vec<&dyn Awaited>;
     /// Their listeners, to attach to the loop's waitset.
     fn listeners(&self) -> Vec<&PortListener>;
+    /// Waits up to `timeout` for the device `node` awaits an answer from ([`Wake::Device`]);
+    /// default: yields the CPU once (a node with no device never asks).
+    fn wait_device(&self, _node: &N, _timeout: Duration) {
+        std::thread::yield_now();
+    }
 }
 
 /// A node's publishers.
@@ -67,10 +76,14 @@ where
         if ctx.should_stop() {
             break;
         }
-        let go_on = if lockstep {
+        let wake = node.poll_timeout();
+        let go_on = if let Wake::Device { within_ns } = wake {
+            inputs.wait_device(node, Duration::from_nanos(within_ns));
+            !crate::signals::stop_requested()
+        } else if lockstep {
             ipc::handoff(&ws, &awaited, spin, LOCKSTEP_WAIT)?
         } else {
-            match node.poll_timeout() {
+            match wake {
                 Wake::At { at_ns } => {
                     crate::rt::sleep_until(strategy, at_ns);
                     !crate::signals::stop_requested()
@@ -84,6 +97,7 @@ where
                     || awaited[..input_count].iter().any(|a| a.ready()),
                     |t| ipc::block_on(&ws, &awaited, t),
                 )?,
+                Wake::Device { .. } => true,
             }
         };
         if !go_on {
@@ -91,12 +105,7 @@ where
         }
     }
     node.handle_stop(now_ns());
-    if let Err(e) = flush(ctx, node, outputs) {
-        tracing::warn!(
-            "{}: the final outputs were not all sent: {e}",
-            ctx.id.name()
-        );
-    }
+    leave(ctx, node, inputs, outputs);
     ctx.send_health(node.report().tick, service_state::STOPPING);
     Ok(())
 }
@@ -133,6 +142,32 @@ where
     ctx.counters.last_state = r.state;
     ctx.heartbeat(r.tick, r.state);
     Ok(())
+}
+
+/// After STOP: the node's last outputs, waiting on its device while it awaits an answer (the
+/// drive's to the final hold), for at most [`LEAVE_WAIT`].
+fn leave<N, I, O>(ctx: &mut ServiceContext, node: &mut N, inputs: &I, outputs: &mut O)
+where
+    N: Node,
+    I: Inputs<N>,
+    O: Outputs<N>,
+{
+    let until = now_ns().saturating_add(LEAVE_WAIT.as_nanos() as u64);
+    loop {
+        if let Err(e) = flush(ctx, node, outputs) {
+            tracing::warn!(
+                "{}: the final outputs were not all sent: {e}",
+                ctx.id.name()
+            );
+            return;
+        }
+        match node.poll_timeout() {
+            Wake::Device { within_ns } if now_ns() < until => {
+                inputs.wait_device(node, Duration::from_nanos(within_ns));
+            }
+            _ => return,
+        }
+    }
 }
 
 /// Publishes every queued output of `node`.

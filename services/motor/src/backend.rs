@@ -19,8 +19,25 @@ pub struct DriveReport {
 /// A motor drive that follows a speed command.
 pub trait MotorBackend {
     /// Applies `speed_rpm` (enabled) or switches the power stage off for the period of `dt_s`
-    /// seconds that starts at `now_ns` (virtual time in lockstep).
-    fn apply(&mut self, now_ns: u64, speed_rpm: f64, enabled: bool, dt_s: f64) -> DriveReport;
+    /// seconds that starts at `now_ns` (virtual time in lockstep). Returns at once: the report,
+    /// or `None` when the drive's answer is still to come (lockstep over CAN: the TPDO of the
+    /// SYNC just sent), to be taken with [`MotorBackend::poll_answer`].
+    fn apply(
+        &mut self,
+        now_ns: u64,
+        speed_rpm: f64,
+        enabled: bool,
+        dt_s: f64,
+    ) -> Option<DriveReport>;
+    /// The report of the period [`MotorBackend::apply`] left awaiting, once its answer came (or
+    /// the backend gave up waiting for it); takes what arrived, never blocks. Default: none is
+    /// ever awaited.
+    fn poll_answer(&mut self) -> Option<DriveReport> {
+        None
+    }
+    /// Waits up to `timeout` for the drive's link to have something to read (I/O: only a
+    /// runner calls it, while an answer is awaited). Default: returns at once.
+    fn wait_link(&self, _timeout: std::time::Duration) {}
     /// Keeps the drive alive while no run is going (hold cycles, heartbeat); default: nothing.
     fn idle(&mut self, _now_ns: u64) {}
     /// Lockstep: each period waits for the drive's answer; default: nothing to change.
@@ -51,16 +68,22 @@ impl SimMotor {
 }
 
 impl MotorBackend for SimMotor {
-    fn apply(&mut self, _now_ns: u64, speed_rpm: f64, enabled: bool, dt_s: f64) -> DriveReport {
+    fn apply(
+        &mut self,
+        _now_ns: u64,
+        speed_rpm: f64,
+        enabled: bool,
+        dt_s: f64,
+    ) -> Option<DriveReport> {
         let start = self.model.speed_rpm();
         // disabled: no torque; the EHA's hydraulic lock stops the pump, modelled as a zero command
         let cmd = if enabled { speed_rpm } else { 0.0 };
         self.model.advance(cmd, dt_s, self.substep_s);
-        DriveReport {
+        Some(DriveReport {
             speed_start_rpm: start,
             speed_rpm: self.model.speed_rpm(),
             fault_code: 0,
             drive_state: None,
-        }
+        })
     }
 }

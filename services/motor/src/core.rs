@@ -2,8 +2,8 @@
 
 use polyknee_common::msg::{Header, MotorCommand, MotorState};
 
-use crate::backend::MotorBackend;
-use crate::guard::MotorGuard;
+use crate::backend::{DriveReport, MotorBackend};
+use crate::guard::{Guarded, MotorGuard};
 
 /// The motor service's core.
 #[derive(Debug, Clone)]
@@ -11,6 +11,8 @@ pub struct MotorCore<B> {
     /// The guard (its counters are public).
     pub guard: MotorGuard,
     backend: B,
+    /// The period waiting for its drive's answer: its tick and the guard's decision.
+    awaiting: Option<(u64, Guarded)>,
 }
 
 /// The state `MotorState` reports: the drive's own when it has one (a fault, or a power stage
@@ -34,11 +36,14 @@ impl<B: MotorBackend> MotorCore<B> {
         Self {
             guard: MotorGuard::new(safety),
             backend,
+            awaiting: None,
         }
     }
 
     /// Applies `cmd` (or a hold if `None`: stale) for the `dt_s` starting at `now_ns`, with the
-    /// freshest measured `knee_deg` for the range-of-motion guard; stamped with `tick`.
+    /// freshest measured `knee_deg` for the range-of-motion guard; stamped with `tick`. Blocks
+    /// on nothing: with a drive whose answer is still to come this returns `None` and the
+    /// state comes from [`MotorCore::poll_period`].
     pub fn period(
         &mut self,
         tick: u64,
@@ -46,9 +51,48 @@ impl<B: MotorBackend> MotorCore<B> {
         cmd: Option<&MotorCommand>,
         knee_deg: Option<f64>,
         dt_s: f64,
-    ) -> MotorState {
+    ) -> Option<MotorState> {
         let g = self.guard.check(cmd, knee_deg, dt_s);
-        let r = self.backend.apply(now_ns, g.speed_rpm, g.enabled, dt_s);
+        match self.backend.apply(now_ns, g.speed_rpm, g.enabled, dt_s) {
+            Some(r) => Some(self.finish(tick, &g, &r)),
+            None => {
+                self.awaiting = Some((tick, g));
+                None
+            }
+        }
+    }
+
+    /// The state of the period [`MotorCore::period`] left awaiting its drive's answer, once it
+    /// came.
+    pub fn poll_period(&mut self) -> Option<MotorState> {
+        let (tick, g) = self.awaiting?;
+        let r = self.backend.poll_answer()?;
+        self.awaiting = None;
+        Some(self.finish(tick, &g, &r))
+    }
+
+    /// Whether a period waits for its drive's answer.
+    pub fn awaiting(&self) -> bool {
+        self.awaiting.is_some()
+    }
+
+    /// The drive.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// The drive, to change.
+    pub fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
+
+    /// Waits up to `timeout` for the drive's link (I/O, for a runner; see
+    /// [`MotorBackend::wait_link`]).
+    pub fn wait_link(&self, timeout: std::time::Duration) {
+        self.backend.wait_link(timeout);
+    }
+
+    fn finish(&mut self, tick: u64, g: &Guarded, r: &DriveReport) -> MotorState {
         // a drive that is not enabled (a fault, a re-enable in progress) stands: the guard's
         // ramp starts from 0 rpm again, not from the speed it would have applied meanwhile
         if r.drive_state

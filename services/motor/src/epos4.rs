@@ -1,7 +1,8 @@
 //! The EPOS4 backend: [`DriveHost`] (the sans-IO CANopen core in `polyknee_common::canopen`)
 //! on a CAN transport. Each period: RPDO1 (controlword + target velocity), SYNC, then the
-//! TPDOs are decoded into the drive report. In lockstep it waits for the TPDO answering the
-//! SYNC before returning, so the chain stays deterministic.
+//! TPDOs are decoded into the drive report. In lockstep a period's report is the TPDO answering
+//! its SYNC, so the chain stays deterministic: `apply` never blocks, the runner waits on the link
+//! ([`MotorBackend::wait_link`]) and takes the answer with [`MotorBackend::poll_answer`].
 //!
 //! Start-up ([`Epos4::connect`]) also recovers a drive that a previous instance left in
 //! Fault (its heartbeat consumer tripped when that instance died): the host sends the
@@ -165,6 +166,21 @@ pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, DriveConfigError> {
     })
 }
 
+/// How long a lockstep period waits for the TPDO answering its SYNC before it reports what the
+/// host has (and says so), wall time.
+pub const ANSWER_WAIT: Duration = Duration::from_millis(500);
+
+/// A lockstep period waiting for the TPDO of its SYNC.
+#[derive(Debug, Clone, Copy)]
+struct Awaiting {
+    /// TPDO1s seen when the SYNC went out.
+    seen: u64,
+    /// The period's (virtual) time, ns.
+    now_ns: u64,
+    /// When the wait began (wall).
+    since: Instant,
+}
+
 /// The EPOS4 over CANopen.
 ///
 /// During a run a fault the link caused ([`is_link_fault`]) is recovered by the host itself
@@ -178,6 +194,8 @@ pub struct Epos4<T> {
     lockstep: bool,
     tpdo1_seen: u64,
     last_now_ns: u64,
+    /// Lockstep: the period whose TPDO is awaited.
+    awaiting: Option<Awaiting>,
     /// Times the drive was re-enabled after a link fault.
     pub link_recoveries: u64,
     /// The last [`MAX_FAULTS_KEPT`] faults the host reported (EMCY, lost heartbeat, SDO
@@ -205,6 +223,7 @@ impl<T: CanLink> Epos4<T> {
             lockstep: false,
             tpdo1_seen: 0,
             last_now_ns: 0,
+            awaiting: None,
             link_recoveries: 0,
             faults: Vec::new(),
             faults_dropped: 0,
@@ -366,7 +385,13 @@ impl<T: CanLink> Epos4<T> {
 }
 
 impl<T: CanLink> MotorBackend for Epos4<T> {
-    fn apply(&mut self, now_ns_in: u64, speed_rpm: f64, enabled: bool, _dt_s: f64) -> DriveReport {
+    fn apply(
+        &mut self,
+        now_ns_in: u64,
+        speed_rpm: f64,
+        enabled: bool,
+        _dt_s: f64,
+    ) -> Option<DriveReport> {
         let now = self.now(now_ns_in);
         let seen = self.tpdo1_seen;
         self.host
@@ -375,24 +400,38 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
         if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
             tracing::error!("{e}");
         }
-        if self.lockstep {
-            // wait for the TPDO of this SYNC (virtual time stays `now`)
-            let t0 = Instant::now();
-            while self.tpdo1_seen == seen && t0.elapsed() < Duration::from_millis(500) {
-                self.bus.wait(Duration::from_millis(1));
-                if let Err(e) = self.pump(now) {
-                    tracing::error!("{e}");
-                    break;
-                }
-            }
-            if self.tpdo1_seen == seen {
-                tracing::warn!(
-                    "motor: no TPDO from node {} within 500 ms of SYNC",
-                    self.node_id
-                );
-            }
+        if !self.lockstep || self.tpdo1_seen != seen {
+            return Some(self.report());
         }
-        self.report()
+        // lockstep: the TPDO of this SYNC is awaited (virtual time stays `now`)
+        self.awaiting = Some(Awaiting {
+            seen,
+            now_ns: now,
+            since: Instant::now(),
+        });
+        None
+    }
+
+    fn poll_answer(&mut self) -> Option<DriveReport> {
+        let a = self.awaiting?;
+        if let Err(e) = self.pump(a.now_ns) {
+            tracing::error!("{e}");
+        } else if self.tpdo1_seen == a.seen {
+            if a.since.elapsed() < ANSWER_WAIT {
+                return None;
+            }
+            tracing::warn!(
+                "motor: no TPDO from node {} within {} ms of SYNC",
+                self.node_id,
+                ANSWER_WAIT.as_millis()
+            );
+        }
+        self.awaiting = None;
+        Some(self.report())
+    }
+
+    fn wait_link(&self, timeout: Duration) {
+        self.bus.wait(timeout);
     }
 
     fn set_lockstep(&mut self, on: bool) {

@@ -45,8 +45,12 @@ pub struct MotorNode<B> {
     pending: Vec<(MotorCommand, u64)>,
     watch: CommandWatch,
     enc_clock: InputClock,
+    stop: Stop,
     out: VecDeque<MotorState>,
 }
+
+/// The longest wait on the drive's link in one pass while its answer is awaited, ns.
+const LINK_WAIT_NS: u64 = 1_000_000;
 
 impl<B: MotorBackend> MotorNode<B> {
     /// The motor of `profile` on `backend`.
@@ -65,16 +69,22 @@ impl<B: MotorBackend> MotorNode<B> {
             pending: Vec::new(),
             watch: CommandWatch::new(Duration::from_nanos(deadline_ns), profile.run.period_s()),
             enc_clock: InputClock::new(&topics::ENCODER, Duration::from_nanos(period_ns)),
+            stop: Stop::Running,
             out: VecDeque::new(),
         }
     }
 
     /// Lockstep: the commands taken so far, one period each (a tick not newer than the last
-    /// one is skipped).
+    /// one is skipped); a period waiting for its drive's answer holds the next ones back.
     fn lockstep_periods(&mut self) {
         // (the buffer goes back with its capacity: no allocation per period)
         let mut pending = std::mem::take(&mut self.pending);
-        for (c, at) in pending.drain(..) {
+        let mut taken = 0;
+        for &(c, at) in &pending {
+            if self.core.awaiting() {
+                break;
+            }
+            taken += 1;
             self.watch.on_command(c, at);
             let tick = c.header.tick;
             if self.last_tick.is_some_and(|t| tick <= t) {
@@ -84,10 +94,44 @@ impl<B: MotorBackend> MotorNode<B> {
             let now = self.t0_ns + tick * self.period_ns;
             let knee = self.knee.filter(|(t, _)| *t <= tick).map(|(_, k)| k);
             let s = self.core.period(tick, now, Some(&c), knee, self.period_s);
-            self.out.push_back(s);
+            self.out.extend(s);
         }
+        pending.drain(..taken);
         self.pending = pending;
     }
+
+    /// After STOP: the awaited period, then one hold period at the next tick, then the drive
+    /// is left safe.
+    fn finish(&mut self) {
+        if self.core.awaiting() {
+            return;
+        }
+        match self.stop {
+            Stop::Running | Stop::Done => {}
+            Stop::HoldDue(now_ns) => {
+                let next = self.last_tick.map_or(0, |t| t + 1);
+                let s = self.core.period(next, now_ns, None, None, self.period_s);
+                self.out.extend(s);
+                self.stop = Stop::HoldSent;
+            }
+            Stop::HoldSent => {
+                self.core.shutdown_backend();
+                self.stop = Stop::Done;
+            }
+        }
+    }
+}
+
+/// Where the node is in its leaving.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Stop {
+    Running,
+    /// STOP came: the hold period is due at this time, ns.
+    HoldDue(u64),
+    /// The hold period was applied; the drive is left safe once its state is out.
+    HoldSent,
+    /// The drive was left safe.
+    Done,
 }
 
 impl<B: MotorBackend> Node for MotorNode<B> {
@@ -129,7 +173,7 @@ impl<B: MotorBackend> Node for MotorNode<B> {
     }
 
     fn handle_timeout(&mut self, now_ns: u64) {
-        if self.lockstep {
+        if self.lockstep || self.core.awaiting() || self.stop != Stop::Running {
             return;
         }
         for (c, at) in self.pending.drain(..) {
@@ -141,7 +185,7 @@ impl<B: MotorBackend> Node for MotorNode<B> {
         let s = self
             .core
             .period(p.tick, now_ns, p.command.as_ref(), knee, p.dt_s);
-        self.out.push_back(s);
+        self.out.extend(s);
         self.enc_clock.check(now_ns);
     }
 
@@ -149,24 +193,34 @@ impl<B: MotorBackend> Node for MotorNode<B> {
         // (a command still pending is not applied after STOP)
         self.pending.clear();
         let next = self.last_tick.map_or(0, |t| t + 1);
-        let now = if self.lockstep {
+        let at = if self.lockstep {
             self.t0_ns + next * self.period_ns
         } else {
             now_ns
         };
-        let s = self.core.period(next, now, None, None, self.period_s);
-        self.out.push_back(s);
-        self.core.shutdown_backend();
+        self.stop = Stop::HoldDue(at);
     }
 
     fn poll_output(&mut self) -> Option<MotorState> {
-        if self.lockstep && self.out.is_empty() {
-            self.lockstep_periods();
+        if self.out.is_empty() && self.core.awaiting() {
+            self.out.extend(self.core.poll_period());
+        }
+        if self.out.is_empty() {
+            if self.stop != Stop::Running {
+                self.finish();
+            } else if self.lockstep {
+                self.lockstep_periods();
+            }
         }
         self.out.pop_front()
     }
 
     fn poll_timeout(&self) -> Wake {
+        if self.core.awaiting() {
+            return Wake::Device {
+                within_ns: LINK_WAIT_NS,
+            };
+        }
         // the next command follows the next encoder tick (rt.motor.wait)
         let next = self.last_tick.map_or(0, |t| t) + 1;
         Wake::Input {

@@ -113,3 +113,83 @@ fn the_final_period_holds_after_the_last_command() {
     assert_eq!(s[0].applied_rpm, 0.0);
     assert_ne!(s[0].drive_state, drive_state::FAULT);
 }
+
+/// A drive whose answer comes only when the test says so (a TPDO over CAN in lockstep).
+#[derive(Default)]
+struct LateDrive {
+    applied: Vec<f64>,
+    answered: usize,
+    answers_due: usize,
+    shut_down_after: Option<usize>,
+}
+
+impl crate::backend::MotorBackend for LateDrive {
+    fn apply(
+        &mut self,
+        _now_ns: u64,
+        speed_rpm: f64,
+        _enabled: bool,
+        _dt_s: f64,
+    ) -> Option<crate::backend::DriveReport> {
+        self.applied.push(speed_rpm);
+        None
+    }
+    fn poll_answer(&mut self) -> Option<crate::backend::DriveReport> {
+        (self.answered < self.answers_due).then(|| {
+            self.answered += 1;
+            crate::backend::DriveReport {
+                speed_start_rpm: 0.0,
+                speed_rpm: 0.0,
+                fault_code: 0,
+                drive_state: Some(drive_state::RUNNING),
+            }
+        })
+    }
+    fn shutdown(&mut self) {
+        self.shut_down_after = Some(self.answered);
+    }
+}
+
+#[test]
+fn a_period_awaiting_its_drives_answer_holds_the_next_back_and_asks_for_the_device() {
+    let p = Profile::default();
+    let mut n = MotorNode::new(&p, LateDrive::default());
+    let start = RunControl {
+        lockstep: 1,
+        armed: 1,
+        ..RunControl::default()
+    };
+    n.handle_start(&start, 0);
+    n.handle_input(command(0, 100.0), 0);
+    n.handle_input(command(1, 100.0), 0);
+    assert!(
+        n.poll_output().is_none(),
+        "the answer of tick 0 is still to come"
+    );
+    assert!(matches!(n.poll_timeout(), Wake::Device { .. }));
+    assert_eq!(n.core.backend().applied.len(), 1, "tick 1 waits for tick 0");
+    n.core.backend_mut().answers_due = 1;
+    assert_eq!(n.poll_output().map(|s| s.header.tick), Some(0));
+    assert!(
+        n.poll_output().is_none(),
+        "tick 1 now awaits its own answer"
+    );
+    assert_eq!(n.core.backend().applied.len(), 2);
+    // STOP while tick 1 is awaited: its state, then the hold, then the drive is left safe
+    n.handle_stop(0);
+    n.core.backend_mut().answers_due = 2;
+    assert_eq!(n.poll_output().map(|s| s.header.tick), Some(1));
+    assert!(n.poll_output().is_none(), "the hold awaits its answer");
+    assert_eq!(n.core.backend().shut_down_after, None);
+    n.core.backend_mut().answers_due = 3;
+    let hold = n.poll_output().expect("the hold's state");
+    assert_eq!((hold.header.tick, hold.applied_rpm), (2, 0.0));
+    assert_eq!(
+        n.core.backend().shut_down_after,
+        None,
+        "not before the hold is out"
+    );
+    assert!(n.poll_output().is_none());
+    assert_eq!(n.core.backend().shut_down_after, Some(3));
+    assert!(!matches!(n.poll_timeout(), Wake::Device { .. }));
+}

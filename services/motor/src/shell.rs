@@ -122,6 +122,9 @@ impl<B: MotorBackend> Inputs<MotorNode<B>> for Subs {
     fn listeners(&self) -> Vec<&PortListener> {
         vec![self.commands.listener()]
     }
+    fn wait_device(&self, node: &MotorNode<B>, timeout: Duration) {
+        node.core.wait_link(timeout);
+    }
 }
 
 /// The motor's publisher.

@@ -130,7 +130,9 @@ mod tests {
             w.on_command(*c, *at);
         }
         let p = w.period(now_ns);
-        let s = core.period(p.tick, now_ns, p.command.as_ref(), None, p.dt_s);
+        let s = core
+            .period(p.tick, now_ns, p.command.as_ref(), None, p.dt_s)
+            .expect("the model-level motor answers at once");
         (s.drive_state, s.applied_rpm)
     }
 
