@@ -10,9 +10,7 @@
 //! feedback 50 cycles; heartbeat consumer 250 ms), and the window (400 ms) is longer than
 //! all of them, so each acts as with the default 6 ms / 100 ms watchdogs and a 150 ms window.
 
-use std::net::UdpSocket;
-
-use polyknee_tests::{TestRun, read_csv, text};
+use polyknee_tests::{TestRun, read_csv, text, wire_sets};
 
 /// Scheduling slack allowed on top of the promised bound, ms (as `tests/holds.rs`).
 const SLACK_MS: f64 = 40.0;
@@ -49,15 +47,6 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     LOCK.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// Three free UDP ports on 127.0.0.1 (bound, then released; as `tests/wire.rs`).
-fn free_ports() -> [u16; 3] {
-    let socks: Vec<UdpSocket> = (0..3)
-        .map(|_| UdpSocket::bind("127.0.0.1:0").expect("bind"))
-        .collect();
-    let port = |i: usize| socks[i].local_addr().expect("addr").port();
-    [port(0), port(1), port(2)]
-}
-
 /// What one run with `fault` showed.
 struct Seen {
     /// From the window's start to the drive standing, ms.
@@ -73,13 +62,8 @@ fn run_with(tag: &str, fault: &str) -> Seen {
     let work = t.dir.join("work");
     let summary = t.dir.join("summary.json");
     let csv = t.dir.join("run.csv");
-    let [motor, drive, spi] = free_ports();
-    let sets = [
-        format!("can.cannelloni.bind_addr=127.0.0.1:{motor}"),
-        format!("can.cannelloni.peer_addr=127.0.0.1:{drive}"),
-        format!("encoder.amt203.virtual_addr=127.0.0.1:{spi}"),
-        "run.settle_s=7.5".to_string(),
-    ];
+    let mut sets = wire_sets();
+    sets.push("run.settle_s=7.5".to_string());
     let mut cmd = t.polyknee();
     cmd.args(["run", "--quiet", "--profile", "profiles/sim-wire.toml"])
         .args(["--duration", "10", "--inject", fault])

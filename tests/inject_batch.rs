@@ -1,11 +1,12 @@
 //! `polyknee batch --inject X` injects exactly as `polyknee run --lockstep --inject X` does
 //! (issue #10, item 2): for every injection kind the two give identical CSV rows, and batch
 //! without the injection differs from batch with it. A malformed `--inject` is refused with a
-//! message that names the argument and the fix.
+//! message that names the argument and the fix. The same holds on the sim-wire profile (the
+//! EPOS4 and AMT203-V drivers against the simulated devices), with and without each fault.
 
 use std::path::Path;
 
-use polyknee_tests::{TestRun, text};
+use polyknee_tests::{TestRun, text, wire_sets};
 
 /// Short runs: the fault at 5 s, 3 s of its consequences.
 const DURATION: &str = "8";
@@ -57,8 +58,34 @@ fn first_difference(a: &str, b: &str) -> Option<(usize, String, String)> {
 
 /// Batch and lockstep with `inject` give the same rows; batch without it differs.
 fn batch_equals_lockstep(tag: &str, inject: &str) {
+    batch_equals_lockstep_on(tag, inject, &[]);
+}
+
+/// The sim-wire profile on links of its own: the EPOS4 and AMT203-V drivers against the
+/// simulated devices (batch: on in-process links; lockstep: over UDP, on free ports).
+fn wire_profile() -> Vec<String> {
+    let mut args = vec![
+        "--profile".to_string(),
+        "profiles/sim-wire.toml".to_string(),
+    ];
+    for s in wire_sets() {
+        args.push("--set".into());
+        args.push(s);
+    }
+    args
+}
+
+/// [`batch_equals_lockstep`] on [`wire_profile`].
+fn wire_batch_equals_lockstep(tag: &str, inject: &str) {
+    let profile = wire_profile();
+    let profile: Vec<&str> = profile.iter().map(String::as_str).collect();
+    batch_equals_lockstep_on(tag, inject, &profile);
+}
+
+fn batch_equals_lockstep_on(tag: &str, inject: &str, profile: &[&str]) {
     let t = TestRun::new(tag);
-    let args = ["--inject", inject];
+    let mut args = profile.to_vec();
+    args.extend(["--inject", inject]);
     let with = batch(&t, &t.dir.join("batch.csv"), &args);
     let ls = lockstep(&t, &t.dir.join("lockstep.csv"), &args);
     // 8 s at 500 Hz: ticks 0..=4000 and the header
@@ -68,7 +95,7 @@ fn batch_equals_lockstep(tag: &str, inject: &str) {
             "--inject {inject}: batch and lockstep differ first at row {i}:\nbatch    {b}\nlockstep {l}"
         );
     }
-    let without = batch(&t, &t.dir.join("clean.csv"), &[]);
+    let without = batch(&t, &t.dir.join("clean.csv"), profile);
     let (i, _, _) = first_difference(&with, &without)
         .unwrap_or_else(|| panic!("--inject {inject} changed nothing in the batch rows"));
     // row i is tick i - 1 (the header is row 0); nothing changes before the fault at 5 s
@@ -92,6 +119,35 @@ fn frozen_encoder_batch_equals_lockstep() {
 #[test]
 fn encoder_spike_batch_equals_lockstep() {
     batch_equals_lockstep("ispk", "encoder:spike@5");
+}
+
+#[test]
+fn sim_wire_batch_equals_lockstep_without_a_fault() {
+    let t = TestRun::new("wcln");
+    let args = wire_profile();
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let b = batch(&t, &t.dir.join("batch.csv"), &args);
+    let l = lockstep(&t, &t.dir.join("lockstep.csv"), &args);
+    assert_eq!(b.lines().count(), 4002, "rows of the batch run");
+    if let Some((i, b, l)) = first_difference(&b, &l) {
+        panic!("sim-wire: batch and lockstep differ first at row {i}:\nbatch    {b}\nlockstep {l}");
+    }
+    assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
+}
+
+#[test]
+fn sim_wire_nan_commands_batch_equals_lockstep() {
+    wire_batch_equals_lockstep("wnan", "controller:nan@5");
+}
+
+#[test]
+fn sim_wire_frozen_encoder_batch_equals_lockstep() {
+    wire_batch_equals_lockstep("wfrz", "encoder:freeze@5");
+}
+
+#[test]
+fn sim_wire_encoder_spike_batch_equals_lockstep() {
+    wire_batch_equals_lockstep("wspk", "encoder:spike@5");
 }
 
 #[test]

@@ -388,3 +388,36 @@ pub fn read_csv(path: &Path) -> Vec<Vec<f64>> {
         })
         .collect()
 }
+
+/// Free UDP ports on 127.0.0.1 so parallel tests never share a port: bound, then released,
+/// and never handed out twice by this process (another process may still take one between
+/// the release and the service's bind; the services then fail with the address in the error).
+pub fn free_ports<const N: usize>() -> [u16; N] {
+    static HANDED_OUT: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
+    let mut handed = HANDED_OUT.lock().unwrap_or_else(|p| p.into_inner());
+    let mut socks = Vec::new();
+    let mut out = [0u16; N];
+    let mut n = 0;
+    while n < N {
+        let s = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+        let port = s.local_addr().expect("addr").port();
+        socks.push(s); // held until all N are chosen, so the OS gives N different ports
+        if !handed.contains(&port) {
+            handed.push(port);
+            out[n] = port;
+            n += 1;
+        }
+    }
+    out
+}
+
+/// `--set` values giving a sim-wire run links of its own: the cannelloni pair of motor and
+/// simulated drive and the AMT203-V's virtual SPI link, on free ports.
+pub fn wire_sets() -> Vec<String> {
+    let [motor, drive, spi] = free_ports::<3>();
+    vec![
+        format!("can.cannelloni.bind_addr=127.0.0.1:{motor}"),
+        format!("can.cannelloni.peer_addr=127.0.0.1:{drive}"),
+        format!("encoder.amt203.virtual_addr=127.0.0.1:{spi}"),
+    ]
+}

@@ -1,7 +1,6 @@
 //! Multi-process tests of the hardware protocols (issue #3): the motor service's EPOS4 driver
 //! and the encoder's AMT203 driver against plant-sim's simulated devices, across processes.
 
-use std::net::UdpSocket;
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
@@ -11,7 +10,9 @@ use polyknee_common::msg::{
 };
 use polyknee_common::topics;
 use polyknee_runtime::ipc::Domain;
-use polyknee_tests::{TICKS_PER_S, TestRun, signal, text, try_wait_until, wait_exit, wait_for_pid};
+use polyknee_tests::{
+    TICKS_PER_S, TestRun, signal, text, try_wait_until, wait_exit, wait_for_pid, wire_sets,
+};
 
 /// The control period of the sim-wire profile (500 Hz), at which this test commands the motor.
 const PERIOD: Duration = Duration::from_millis(2);
@@ -19,41 +20,10 @@ const PERIOD: Duration = Duration::from_millis(2);
 /// Consecutive plant samples at the commanded speed that count as "the drive follows".
 const FOLLOWING_SAMPLES: u32 = 50;
 
-/// Free UDP ports on 127.0.0.1 so parallel tests never share a port: bound, then released,
-/// and never handed out twice by this process (another process may still take one between
-/// the release and the service's bind; the services then fail with the address in the error).
-fn free_ports<const N: usize>() -> [u16; N] {
-    static HANDED_OUT: std::sync::Mutex<Vec<u16>> = std::sync::Mutex::new(Vec::new());
-    let mut handed = HANDED_OUT.lock().unwrap_or_else(|p| p.into_inner());
-    let mut socks = Vec::new();
-    let mut out = [0u16; N];
-    let mut n = 0;
-    while n < N {
-        let s = UdpSocket::bind("127.0.0.1:0").expect("bind");
-        let port = s.local_addr().expect("addr").port();
-        socks.push(s); // held until all N are chosen, so the OS gives N different ports
-        if !handed.contains(&port) {
-            handed.push(port);
-            out[n] = port;
-            n += 1;
-        }
-    }
-    out
-}
-
 /// Real-time tests of this file take turns: five processes each on a 2-core machine.
 fn real_time() -> std::sync::MutexGuard<'static, ()> {
     static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
     LOCK.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-fn wire_sets() -> Vec<String> {
-    let [motor, drive, spi] = free_ports::<3>();
-    vec![
-        format!("can.cannelloni.bind_addr=127.0.0.1:{motor}"),
-        format!("can.cannelloni.peer_addr=127.0.0.1:{drive}"),
-        format!("encoder.amt203.virtual_addr=127.0.0.1:{spi}"),
-    ]
 }
 
 #[test]

@@ -27,7 +27,7 @@ mod spidev;
 
 pub use delay::{NoDelay, StdDelay};
 pub use polyknee_transport::amt203_udp::{LinkStats, VirtualSpi, VirtualSpiError};
-pub use sim::{SimSpi, SimSpiError};
+pub use sim::{SharedSimSpi, SimSpi, SimSpiError};
 #[cfg(feature = "spidev")]
 pub use spidev::{SpidevOpenError, open_spidev};
 

@@ -170,11 +170,14 @@ pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, DriveConfigError> {
 /// host has (and says so), wall time.
 pub const ANSWER_WAIT: Duration = Duration::from_millis(500);
 
+/// How long an idle cycle (before a run) waits for the TPDO answering its SYNC, wall time.
+const IDLE_ANSWER_WAIT: Duration = Duration::from_millis(1);
+
 /// A lockstep period waiting for the TPDO of its SYNC.
 #[derive(Debug, Clone, Copy)]
 struct Awaiting {
-    /// TPDO1s seen when the SYNC went out.
-    seen: u64,
+    /// The count of TPDO1s seen that answers the SYNC.
+    want: u64,
     /// The period's (virtual) time, ns.
     now_ns: u64,
     /// When the wait began (wall).
@@ -196,6 +199,8 @@ pub struct Epos4<T> {
     last_now_ns: u64,
     /// Lockstep: the period whose TPDO is awaited.
     awaiting: Option<Awaiting>,
+    /// A SYNC sent (idle, or a period given up on) whose TPDO may still come.
+    sync_unanswered: bool,
     /// Times the drive was re-enabled after a link fault.
     pub link_recoveries: u64,
     /// The last [`MAX_FAULTS_KEPT`] faults the host reported (EMCY, lost heartbeat, SDO
@@ -224,6 +229,7 @@ impl<T: CanLink> Epos4<T> {
             tpdo1_seen: 0,
             last_now_ns: 0,
             awaiting: None,
+            sync_unanswered: false,
             link_recoveries: 0,
             faults: Vec::new(),
             faults_dropped: 0,
@@ -400,12 +406,17 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
         if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
             tracing::error!("{e}");
         }
-        if !self.lockstep || self.tpdo1_seen != seen {
+        if !self.lockstep {
             return Some(self.report());
         }
-        // lockstep: the TPDO of this SYNC is awaited (virtual time stays `now`)
+        // lockstep: the TPDO of this SYNC is awaited (virtual time stays `now`), after the one
+        // of an earlier SYNC still in flight
+        let want = seen + 1 + u64::from(std::mem::take(&mut self.sync_unanswered));
+        if self.tpdo1_seen >= want {
+            return Some(self.report());
+        }
         self.awaiting = Some(Awaiting {
-            seen,
+            want,
             now_ns: now,
             since: Instant::now(),
         });
@@ -416,7 +427,7 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
         let a = self.awaiting?;
         if let Err(e) = self.pump(a.now_ns) {
             tracing::error!("{e}");
-        } else if self.tpdo1_seen == a.seen {
+        } else if self.tpdo1_seen < a.want {
             if a.since.elapsed() < ANSWER_WAIT {
                 return None;
             }
@@ -425,6 +436,8 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
                 self.node_id,
                 ANSWER_WAIT.as_millis()
             );
+            // if it comes after all, it is not the next SYNC's answer
+            self.sync_unanswered = true;
         }
         self.awaiting = None;
         Some(self.report())
@@ -448,11 +461,30 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
 
     fn idle(&mut self, now_ns_in: u64) {
         let now = self.now(now_ns_in);
+        let seen = self.tpdo1_seen;
         self.host.set_target_rpm(0.0);
         self.host.cycle(now);
         if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
             tracing::error!("{e}");
+            return;
         }
+        // take the answer to this SYNC here (briefly): a lockstep run's first period must not
+        // take it for the answer to its own SYNC (every period would then report the TPDO of
+        // the one before); one still in flight is remembered
+        self.sync_unanswered = self.host.status().phase == HostPhase::Running;
+        if !self.sync_unanswered {
+            return;
+        }
+        let t0 = Instant::now();
+        while self.tpdo1_seen == seen && t0.elapsed() < IDLE_ANSWER_WAIT {
+            self.bus.wait(IDLE_ANSWER_WAIT);
+            let now = self.now(now_ns());
+            if let Err(e) = self.pump(now) {
+                tracing::error!("{e}");
+                return;
+            }
+        }
+        self.sync_unanswered = self.tpdo1_seen == seen;
     }
 }
 

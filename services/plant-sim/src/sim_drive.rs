@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use polyknee_common::canopen::cannelloni::CannelloniConfig;
 use polyknee_common::canopen::device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
+use polyknee_common::canopen::transport::MemoryEndpoint;
 use polyknee_common::canopen::{CanError, CanTransport, Cia402State};
 use polyknee_common::msg::sim_drive;
 use polyknee_runtime::clock::now_ns;
@@ -80,36 +81,7 @@ impl SimDrive {
                     bus.wait_readable(Duration::from_millis(1));
                     let vt = v.load(Ordering::Acquire);
                     let now = if vt == 0 { now_ns() } else { vt };
-                    let mut dev = lock(&d);
-                    loop {
-                        match bus.recv() {
-                            Ok(Some(f)) => dev.handle_frame(now, &f),
-                            Ok(None) => break,
-                            Err(e) => {
-                                tracing::warn!("simulated EPOS4: {e}");
-                                break;
-                            }
-                        }
-                    }
-                    if lockstep && vt == 0 {
-                        dev.rebase_clock(now);
-                    }
-                    dev.handle_timeout(now);
-                    while let Some(f) = dev.poll_transmit() {
-                        if let Err(e) = bus.send(&f) {
-                            tracing::debug!("simulated EPOS4: send: {e}");
-                        }
-                    }
-                    while let Some(ev) = dev.poll_event() {
-                        match ev {
-                            // at warn, in hex: tests and people read the code from the log
-                            DeviceEvent::Emcy { code } => tracing::warn!(
-                                "simulated EPOS4: EMCY 0x{code:04X}: {}",
-                                polyknee_common::canopen::emcy::describe(code)
-                            ),
-                            other => tracing::info!("simulated EPOS4: {other:?}"),
-                        }
-                    }
+                    serve(&mut lock(&d), &mut bus, now, lockstep && vt == 0);
                 }
             })
             .map_err(SimDriveError::Thread)?;
@@ -155,13 +127,116 @@ impl SimDrive {
 
     /// The drive's state as a [`sim_drive`] code.
     pub fn state_code(&self) -> u32 {
-        match lock(&self.device).state() {
-            Cia402State::OperationEnabled => sim_drive::OPERATION_ENABLED,
-            Cia402State::QuickStopActive => sim_drive::QUICK_STOP,
-            Cia402State::Fault | Cia402State::FaultReactionActive => sim_drive::FAULT,
-            Cia402State::ReadyToSwitchOn | Cia402State::SwitchedOn => sim_drive::READY,
-            _ => sim_drive::DISABLED,
+        state_code(&lock(&self.device))
+    }
+}
+
+/// One pass of a simulated drive on `bus` at `now_ns`: every frame that arrived, the drive's
+/// timers, what it sends, its events logged. `hold_watches`: the run's clock has not started
+/// (lockstep), so the drive's watches are held at `now_ns`.
+pub fn serve<T: CanTransport>(dev: &mut DriveDevice, bus: &mut T, now_ns: u64, hold_watches: bool) {
+    loop {
+        match bus.recv() {
+            Ok(Some(f)) => dev.handle_frame(now_ns, &f),
+            Ok(None) => break,
+            Err(e) => {
+                tracing::warn!("simulated EPOS4: {e}");
+                break;
+            }
         }
+    }
+    if hold_watches {
+        dev.rebase_clock(now_ns);
+    }
+    dev.handle_timeout(now_ns);
+    while let Some(f) = dev.poll_transmit() {
+        if let Err(e) = bus.send(&f) {
+            tracing::debug!("simulated EPOS4: send: {e}");
+        }
+    }
+    while let Some(ev) = dev.poll_event() {
+        match ev {
+            // at warn, in hex: tests and people read the code from the log
+            DeviceEvent::Emcy { code } => tracing::warn!(
+                "simulated EPOS4: EMCY 0x{code:04X}: {}",
+                polyknee_common::canopen::emcy::describe(code)
+            ),
+            other => tracing::info!("simulated EPOS4: {other:?}"),
+        }
+    }
+}
+
+/// The state of a simulated drive as a [`sim_drive`] code.
+fn state_code(dev: &DriveDevice) -> u32 {
+    match dev.state() {
+        Cia402State::OperationEnabled => sim_drive::OPERATION_ENABLED,
+        Cia402State::QuickStopActive => sim_drive::QUICK_STOP,
+        Cia402State::Fault | Cia402State::FaultReactionActive => sim_drive::FAULT,
+        Cia402State::ReadyToSwitchOn | Cia402State::SwitchedOn => sim_drive::READY,
+        _ => sim_drive::DISABLED,
+    }
+}
+
+/// The simulated EPOS4 served in the caller's thread on an in-process bus (`polyknee batch`
+/// on a sim-wire profile): it serves whenever its host waits on the link
+/// ([`LoopDrive::serve`]), so one thread runs host and drive in the lockstep chain's order. Its
+/// clock is the one [`SimDrive`] has: the wall clock until the run's simulated time starts.
+pub struct LoopDrive {
+    device: DriveDevice,
+    bus: MemoryEndpoint,
+    virtual_ns: u64,
+}
+
+impl LoopDrive {
+    /// Powers the drive on at its end `bus` of the in-process link.
+    pub fn new(cfg: &DriveDeviceConfig, bus: MemoryEndpoint) -> Result<Self, SimDriveError> {
+        let mut device = DriveDevice::new(cfg)?;
+        device.power_on(now_ns());
+        Ok(Self {
+            device,
+            bus,
+            virtual_ns: 0,
+        })
+    }
+
+    /// One pass: what arrived, the timers, the answers (lockstep: watches held until the run's
+    /// clock starts).
+    pub fn serve(&mut self) {
+        let now = self.now_ns();
+        serve(&mut self.device, &mut self.bus, now, self.virtual_ns == 0);
+    }
+
+    /// The drive's clock now, ns (the wall clock until [`LoopDrive::set_virtual_time`]).
+    pub fn now_ns(&self) -> u64 {
+        match self.virtual_ns {
+            0 => now_ns(),
+            v => v,
+        }
+    }
+
+    /// From now on the drive's clock is `now_ns` (simulated time; never decreases): the first
+    /// call restarts its watches there, as [`SimDrive::set_virtual_time`].
+    pub fn set_virtual_time(&mut self, now_ns: u64) {
+        let now_ns = now_ns.max(1);
+        if self.virtual_ns == 0 {
+            self.device.rebase_clock(now_ns);
+        }
+        self.virtual_ns = self.virtual_ns.max(now_ns);
+    }
+
+    /// The motor speed the drive commands now, rpm.
+    pub fn velocity_command_rpm(&self) -> f64 {
+        self.device.velocity_command_rpm(self.now_ns())
+    }
+
+    /// Tells the drive the motor's actual speed (reported in its TPDO), rpm.
+    pub fn set_actual_velocity_rpm(&mut self, v: f64) {
+        self.device.set_actual_velocity_rpm(v);
+    }
+
+    /// The drive's state as a [`sim_drive`] code.
+    pub fn state_code(&self) -> u32 {
+        state_code(&self.device)
     }
 }
 

@@ -13,17 +13,20 @@ use polyknee_common::msg::{
     ControllerStatus, EncoderSample, MotorState, PlantState, ReferenceSample, RunControl,
     run_command,
 };
-use polyknee_common::node::Node;
+use polyknee_common::node::{Node, Wake};
 use polyknee_common::profile::Profile;
 use polyknee_controller::node::{ControllerInput, ControllerNode, ControllerOutput};
 use polyknee_encoder::node::{EncoderNode, Source};
-use polyknee_motor::backend::SimMotor;
+use polyknee_motor::backend::{MotorBackend, SimMotor};
 use polyknee_motor::node::{MotorInput, MotorNode};
 use polyknee_planner::node::PlannerNode;
 use polyknee_plant_sim::core::PlantSimCore;
-use polyknee_plant_sim::node::{NoDevices, PlantNode};
+use polyknee_plant_sim::node::{PlantDevices, PlantNode};
+use polyknee_runtime::clock::now_ns;
 
 use crate::record::Row;
+
+mod wire;
 
 /// A profile one of the five nodes cannot be built from.
 #[derive(Debug, thiserror::Error)]
@@ -40,6 +43,12 @@ pub enum BatchError {
     /// The controller core.
     #[error("controller: {0}")]
     Controller(#[source] polyknee_common::validate::ConfigError),
+    /// The simulated drive or the EPOS4 driver on it (sim-wire).
+    #[error("motor: {0}")]
+    Drive(String),
+    /// A profile with a real device: a batch run has simulated devices only.
+    #[error("{0}")]
+    Hardware(String),
 }
 
 /// One sample on one of the graph's data topics.
@@ -53,26 +62,42 @@ enum Sample {
     Motor(MotorState),
 }
 
-/// The five nodes of a model-level simulation profile.
-struct Graph {
-    plant: PlantNode<NoDevices>,
+/// The five nodes of a simulation profile: the motor on `B`, the plant with devices `D`.
+struct Graph<B, D> {
+    plant: PlantNode<D>,
     encoder: EncoderNode,
     planner: PlannerNode,
     controller: ControllerNode,
-    motor: MotorNode<SimMotor>,
+    motor: MotorNode<B>,
 }
 
-impl Graph {
-    fn new(profile: &Profile) -> Result<Self, BatchError> {
+/// The most passes a batch run waits on the drive for one answer (each pass lets it serve).
+const DEVICE_PASSES: usize = 1000;
+
+impl<B: MotorBackend, D: PlantDevices> Graph<B, D> {
+    fn new(profile: &Profile, motor: B, encoder: Source, devices: D) -> Result<Self, BatchError> {
         let core = PlantSimCore::new(profile)?;
-        let backend = SimMotor::new(&profile.motor, profile.hydraulics.step_us * 1e-6);
         Ok(Self {
-            plant: PlantNode::new(profile, core, NoDevices),
-            encoder: EncoderNode::new(profile, Source::sim(profile))?,
+            plant: PlantNode::new(profile, core, devices),
+            encoder: EncoderNode::new(profile, encoder)?,
             planner: PlannerNode::new(profile).map_err(BatchError::Planner)?,
             controller: ControllerNode::new(profile).map_err(BatchError::Controller)?,
-            motor: MotorNode::new(profile, backend),
+            motor: MotorNode::new(profile, motor),
         })
+    }
+
+    /// The motor's states, waiting on its drive while it awaits an answer (as its runner
+    /// does).
+    fn take_motor(&mut self, queue: &mut VecDeque<Sample>) {
+        for _ in 0..DEVICE_PASSES {
+            while let Some(m) = self.motor.poll_output() {
+                queue.push_back(Sample::Motor(m));
+            }
+            if !matches!(self.motor.poll_timeout(), Wake::Device { .. }) {
+                return;
+            }
+            self.motor.core.wait_link(std::time::Duration::ZERO);
+        }
     }
 
     /// START (and the run control every runner hands its node right after) at `now_ns`.
@@ -118,9 +143,7 @@ impl Graph {
             Sample::Status(_) => {}
             Sample::Command(c) => {
                 self.motor.handle_input(MotorInput::Command(c), now_ns);
-                while let Some(m) = self.motor.poll_output() {
-                    queue.push_back(Sample::Motor(m));
-                }
+                self.take_motor(queue);
             }
             Sample::Motor(m) => {
                 self.controller
@@ -148,11 +171,30 @@ struct Tick {
 }
 
 /// Runs `profile` for `profile.run.duration_s` in one process; one row per control period.
+/// The model-level motor, or (sim-wire) the EPOS4 driver on the simulated drive; the
+/// model-level encoder or the AMT203-V driver on the simulated encoder.
 pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, BatchError> {
+    let mut devices = wire::Devices::default();
+    let encoder = wire::encoder(profile, &mut devices)?;
+    match profile.services.motor {
+        polyknee_common::profile::MotorBackend::Sim => {
+            let motor = SimMotor::new(&profile.motor, profile.hydraulics.step_us * 1e-6);
+            run_graph(profile, Graph::new(profile, motor, encoder, devices)?)
+        }
+        polyknee_common::profile::MotorBackend::Epos4 => {
+            let motor = wire::epos4(profile, &mut devices)?;
+            run_graph(profile, Graph::new(profile, motor, encoder, devices)?)
+        }
+    }
+}
+
+fn run_graph<B: MotorBackend, D: PlantDevices>(
+    profile: &Profile,
+    mut graph: Graph<B, D>,
+) -> Result<Vec<Row>, BatchError> {
     let period_s = profile.run.period_s();
     let period_ns = profile.run.period_ns();
     let end_tick = profile.run.end_tick();
-    let mut graph = Graph::new(profile)?;
     // one run control for the whole run: started, armed, every tick recorded at once
     let run = RunControl {
         command: run_command::START,
@@ -162,12 +204,14 @@ pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, BatchError> {
         armed: 1,
         ..RunControl::default()
     };
+    // lockstep time from the start, as every service's: a drive's clocks go on from it
+    let t0_ns = now_ns();
     let mut queue = VecDeque::new();
-    graph.start(&run, 0, &mut queue);
+    graph.start(&run, t0_ns, &mut queue);
     let mut rows = Vec::with_capacity(end_tick as usize + 1);
     let mut tick = Tick::default();
     while let Some(s) = queue.pop_front() {
-        let now_ns = tick_of(&s).saturating_mul(period_ns);
+        let now_ns = t0_ns + tick_of(&s).saturating_mul(period_ns);
         match s {
             Sample::Plant(p) => tick.plant = Some(p),
             Sample::Encoder(e) => tick.encoder = Some(e),

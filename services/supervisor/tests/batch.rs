@@ -141,3 +141,42 @@ fn gait_chirp_and_step_references_run() {
         }
     }
 }
+
+/// A profile with a real device is refused by batch, naming the key that simulates it.
+#[test]
+fn batch_refuses_real_devices_naming_the_simulating_key() {
+    let p = Profile::load(
+        Some(std::path::Path::new("../../profiles/hardware.toml")),
+        &[],
+    )
+    .expect("hardware profile");
+    let err = run_batch(&p)
+        .expect_err("a real AMT203-V and EPOS4")
+        .to_string();
+    assert!(err.contains("services.sim_amt203 = true"), "{err}");
+    let mut sets = vec!["services.sim_amt203=true".to_string()];
+    sets.push("encoder.link=virtual".into());
+    sets.push("services.plant_sim=true".into());
+    let p = Profile::load(
+        Some(std::path::Path::new("../../profiles/hardware.toml")),
+        &sets,
+    )
+    .expect("hardware profile, simulated encoder");
+    let err = run_batch(&p).expect_err("a real EPOS4").to_string();
+    assert!(err.contains("services.sim_epos4 = true"), "{err}");
+}
+
+/// Batch on sim-wire: the EPOS4 driver and the simulated drive on an in-process bus track the
+/// paper's sine as the model-level profile does.
+#[test]
+fn sim_wire_batch_tracks_the_paper_sine() {
+    let p = Profile::load(
+        Some(std::path::Path::new("../../profiles/sim-wire.toml")),
+        &[],
+    )
+    .expect("sim-wire profile");
+    let rows = run_batch(&p).expect("sim-wire batch");
+    let s = Summary::new(&p, &rows, RunFacts::default());
+    assert_eq!(rows.len() as u64, p.run.end_tick() + 1);
+    assert!(s.max_abs_error_deg < 0.3, "{}", s.max_abs_error_deg);
+}

@@ -78,3 +78,32 @@ impl SpiDevice for SimSpi {
         )
     }
 }
+
+/// A [`SimSpi`] whose device is shared with the code that moves it (one thread: `polyknee batch`
+/// on a profile with the simulated AMT203-V, where plant-sim's node sets the angle).
+#[derive(Debug, Clone)]
+pub struct SharedSimSpi {
+    device: std::rc::Rc<std::cell::RefCell<Amt203Device>>,
+}
+
+impl SharedSimSpi {
+    /// A link to `device`.
+    pub fn new(device: std::rc::Rc<std::cell::RefCell<Amt203Device>>) -> Self {
+        Self { device }
+    }
+}
+
+impl ErrorType for SharedSimSpi {
+    type Error = SimSpiError;
+}
+
+impl SpiDevice for SharedSimSpi {
+    fn transaction(&mut self, operations: &mut [Operation<'_, u8>]) -> Result<(), Self::Error> {
+        let device = &self.device;
+        polyknee_transport::spi_one_byte::transaction(
+            operations,
+            |bytes| SimSpiError::MultiByte { bytes },
+            |b| Ok(device.borrow_mut().exchange(b)),
+        )
+    }
+}
