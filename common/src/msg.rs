@@ -591,33 +591,6 @@ pub struct ArmRequest {
     pub reserved: u32,
 }
 
-/// `polyknee/stop`: a request to end the running graph's run (`polyknee stop`): the supervisor
-/// stops it as on SIGTERM (STOP, the motor holds and disables, the summary is written).
-#[repr(C)]
-#[derive(
-    Debug,
-    Clone,
-    Copy,
-    Default,
-    PartialEq,
-    serde::Serialize,
-    serde::Deserialize,
-    schemars::JsonSchema,
-)]
-#[cfg_attr(
-    feature = "zero-copy",
-    derive(ZeroCopySend),
-    type_name("polyknee::StopRequest/v1")
-)]
-pub struct StopRequest {
-    /// Header.
-    pub header: Header,
-    /// Process id of the requester (0: unknown), for the event log.
-    pub pid: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
-}
-
 /// Access to the [`Header`] every payload starts with.
 pub trait HasHeader {
     /// The header, mutable (the publisher fills sequence and stamp).
@@ -644,7 +617,6 @@ impl_has_header!(
     Health,
     RunControl,
     ArmRequest,
-    StopRequest,
     EventLog
 );
 
@@ -823,7 +795,6 @@ type_names! {
     Health => "polyknee::Health/v2";
     RunControl => "polyknee::RunControl/v2";
     ArmRequest => "polyknee::ArmRequest/v1";
-    StopRequest => "polyknee::StopRequest/v1";
     EventLog => "polyknee::EventLog/v1";
     OperatorRequest => "polyknee::OperatorRequest/v1";
     OperatorReply => "polyknee::OperatorReply/v1";

@@ -102,16 +102,6 @@ pub const ARM: Topic<ArmRequest> = Topic {
     ..Topic::data("polyknee/arm", 4, 5000)
 };
 
-/// Requests to end the run, to the supervisor (`polyknee stop`).
-pub const STOP: Topic<StopRequest> = Topic {
-    max_publishers: 4,
-    history: 0,
-    max_buffer: 16,
-    period_ticks: 500,
-    deadline_ticks: 5000,
-    ..Topic::data("polyknee/stop", 4, 5000)
-};
-
 /// The supervisor's event log, for the recorder (one line per event).
 pub const EVENTS: Topic<EventLog> = Topic {
     max_publishers: 2,

@@ -146,7 +146,6 @@ fn pure_type_names_agree_with_the_zero_copy_ones() {
     same::<Health>();
     same::<RunControl>();
     same::<ArmRequest>();
-    same::<StopRequest>();
     same::<EventLog>();
     same::<OperatorRequest>();
     same::<OperatorReply>();

@@ -9,7 +9,7 @@ use std::time::Duration;
 use iceoryx2::prelude::{Node, ipc as iox};
 use polyknee_common::msg::{
     ArmRequest, ControllerStatus, EncoderSample, EventLog, Health, MotorState, PlantState,
-    ReferenceSample, RunControl, ServiceId, StopRequest, event_level,
+    ReferenceSample, RunControl, ServiceId, event_level,
 };
 use polyknee_common::topics;
 use polyknee_runtime::clock::now_ns;
@@ -80,7 +80,6 @@ pub(super) struct Shell<'a> {
     resolved: &'a Path,
     taps: Taps,
     arm: Sub<ArmRequest>,
-    stop: Sub<StopRequest>,
     /// `polyknee arm`/`disarm`/`stop`, acknowledged; its request event is the pass's wait.
     operator: OperatorServer,
     run_ctl: Pub<RunControl>,
@@ -117,7 +116,6 @@ impl<'a> Shell<'a> {
             resolved,
             taps: Taps::open(domain, &node)?,
             arm: domain.subscriber(&node, &topics::ARM, 16)?,
-            stop: domain.subscriber(&node, &topics::STOP, 16)?,
             operator: OperatorServer::open(domain, &node)?,
             run_ctl: domain.publisher(&node, &topics::RUN_CONTROL)?,
             event_pub: domain.publisher(&node, &topics::EVENTS)?,
@@ -272,8 +270,6 @@ impl<'a> Shell<'a> {
         }
         self.arm
             .drain(|r| core.handle_event(now, Event::ArmRequest(r.arm == 1)))?;
-        self.stop
-            .drain(|r| core.handle_event(now, Event::StopCommand { pid: r.pid }))?;
         self.operator
             .serve(|r| super::operator::answer(core, now, r));
         if core.phase() == Phase::Running {

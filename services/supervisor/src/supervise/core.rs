@@ -382,11 +382,7 @@ impl SupervisorCore {
     /// stop, arm and disarm are refused (a new supervisor never arms by itself); an arm on an
     /// `auto` profile is refused (it arms itself).
     pub fn handle_operator(&mut self, now_ns: u64, cmd: OperatorCommand) -> OperatorAnswer {
-        let phase = match self.phase {
-            Phase::Idle | Phase::Starting { .. } => "starting",
-            Phase::Running => "running",
-            Phase::Stopping(_) | Phase::Done | Phase::Failed => "stopping",
-        };
+        let stage = Stage::of(self.phase);
         match cmd {
             OperatorCommand::Arm if !self.arm.manual() => OperatorAnswer::Refused(format!(
                 "not a manual-arming profile: run.arming = \"auto\" arms the graph itself ({})",
@@ -396,9 +392,10 @@ impl SupervisorCore {
                     "it arms once every service is up"
                 }
             )),
-            OperatorCommand::Arm | OperatorCommand::Disarm if phase != "running" => {
+            OperatorCommand::Arm | OperatorCommand::Disarm if stage != Stage::Running => {
                 OperatorAnswer::Refused(format!(
-                    "the graph is {phase}: arming follows the graph being up"
+                    "the graph is {}: arming follows the graph being up",
+                    stage.name()
                 ))
             }
             OperatorCommand::Arm => match self.arm_request(true) {
@@ -412,7 +409,7 @@ impl SupervisorCore {
                 Err(name) => OperatorAnswer::Refused(format!("{name} is down")),
             },
             OperatorCommand::Stop { pid } => {
-                let already = phase == "stopping";
+                let already = stage == Stage::Stopping;
                 self.handle_event(now_ns, Event::StopCommand { pid });
                 OperatorAnswer::Stopping(if already {
                     "already stopping".into()
@@ -682,6 +679,32 @@ impl SupervisorCore {
                 self.out.push_back(Action::Finish);
                 self.phase = Phase::Done;
             }
+        }
+    }
+}
+
+/// The graph's stage as an operator sees it (what an answer names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stage {
+    Starting,
+    Running,
+    Stopping,
+}
+
+impl Stage {
+    fn of(phase: Phase) -> Self {
+        match phase {
+            Phase::Idle | Phase::Starting { .. } => Stage::Starting,
+            Phase::Running => Stage::Running,
+            Phase::Stopping(_) | Phase::Done | Phase::Failed => Stage::Stopping,
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Stage::Starting => "starting",
+            Stage::Running => "running",
+            Stage::Stopping => "stopping",
         }
     }
 }

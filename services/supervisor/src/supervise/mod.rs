@@ -68,7 +68,7 @@ pub enum Event {
     },
     /// Ctrl-C or SIGTERM to the supervisor.
     StopRequested,
-    /// `polyknee stop` arrived on `polyknee/stop` (`pid`: the requester's, 0 when unknown):
+    /// `polyknee stop` asked on `polyknee/operator` (`pid`: the requester's, 0 when unknown):
     /// the same stop as [`Event::StopRequested`].
     StopCommand {
         /// Process id of `polyknee stop`.
