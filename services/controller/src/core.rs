@@ -119,27 +119,9 @@ impl ControllerCore {
         if enc.status != encoder_status::OK || !enc.rod_mm.is_finite() {
             return self.hold(tick, controller_state::HOLD_INVALID);
         }
-        // a frozen encoder: the motor turned the rod several counts' worth without a change
-        // (its actual speed: a stopped or dead drive does not make the encoder suspect)
-        if self.last_counts == Some(enc.counts) {
-            let rpm = self.motor_rpm_at(tick).unwrap_or(0.0);
-            self.travel_since_change_mm += (rpm * self.gain_mm_s_per_rpm * self.period_s).abs();
-        } else {
-            self.last_counts = Some(enc.counts);
-            self.travel_since_change_mm = 0.0;
-        }
-        if self.travel_since_change_mm > self.frozen_travel_mm {
-            if self.tracking {
-                self.frozen_events += 1;
-                tracing::warn!(
-                    "controller: encoder frozen at {} counts while the rod should have moved {:.1} mm: holding",
-                    enc.counts,
-                    self.travel_since_change_mm
-                );
-            }
+        if self.frozen(enc) {
             self.flags = controller_flags::ENCODER_FROZEN;
-            let out = self.hold(tick, controller_state::HOLD_INVALID);
-            return out;
+            return self.hold(tick, controller_state::HOLD_INVALID);
         }
         let reference = &self.clamp(reference);
         let missed = self
@@ -149,27 +131,10 @@ impl ControllerCore {
             self.tracking = false;
         }
         let t_s = tick as f64 * self.period_s;
-        if !self.tracking {
-            self.controller.reset(enc.rod_mm);
-            self.tracking = true;
-            // standing off the trajectory (it went on during a hold): come back smoothly
-            self.rejoin = (self.rejoin_s > 0.0
-                && (reference.rod_mm - enc.rod_mm).abs() > REJOIN_MIN_MM)
-                .then(|| Rejoin::new(enc.rod_mm, t_s, self.rejoin_s));
-            if self.rejoin.is_some() {
-                self.rejoins += 1;
-            }
+        if self.tracking {
+            self.ride_through(missed);
         } else {
-            // the drive went on with the last command until it was stale, then held
-            for i in 0..missed {
-                let sent = if !self.hold_sent && i < self.hold_after_periods {
-                    self.last_cmd_rpm
-                } else {
-                    0.0
-                };
-                self.controller.advance(sent);
-            }
-            self.ridden_through_periods += missed;
+            self.restart_tracking(enc.rod_mm, reference.rod_mm, t_s);
         }
         self.last_tick = Some(tick);
         let mut r = reference.reference();
@@ -189,6 +154,57 @@ impl ControllerCore {
             MotorCommand::run(tick, out.speed_rpm),
             self.status(tick, controller_state::RUNNING, &out),
         )
+    }
+
+    /// A frozen encoder: the motor turned the rod several counts' worth without a change of
+    /// `enc.counts` (its actual speed: a stopped or dead drive does not make the encoder
+    /// suspect). Counted and logged once tracking sees it.
+    fn frozen(&mut self, enc: &EncoderSample) -> bool {
+        if self.last_counts == Some(enc.counts) {
+            let rpm = self.motor_rpm_at(enc.header.tick).unwrap_or(0.0);
+            self.travel_since_change_mm += (rpm * self.gain_mm_s_per_rpm * self.period_s).abs();
+        } else {
+            self.last_counts = Some(enc.counts);
+            self.travel_since_change_mm = 0.0;
+        }
+        if self.travel_since_change_mm <= self.frozen_travel_mm {
+            return false;
+        }
+        if self.tracking {
+            self.frozen_events += 1;
+            tracing::warn!(
+                "controller: encoder frozen at {} counts while the rod should have moved {:.1} mm: holding",
+                enc.counts,
+                self.travel_since_change_mm
+            );
+        }
+        true
+    }
+
+    /// Tracking restarts from the measured rod length `rod_mm` at `t_s`; standing off the
+    /// trajectory (`ref_rod_mm`; it went on during a hold), it comes back smoothly.
+    fn restart_tracking(&mut self, rod_mm: f64, ref_rod_mm: f64, t_s: f64) {
+        self.controller.reset(rod_mm);
+        self.tracking = true;
+        self.rejoin = (self.rejoin_s > 0.0 && (ref_rod_mm - rod_mm).abs() > REJOIN_MIN_MM)
+            .then(|| Rejoin::new(rod_mm, t_s, self.rejoin_s));
+        if self.rejoin.is_some() {
+            self.rejoins += 1;
+        }
+    }
+
+    /// Carries the observer over `missed` periods with what the drive had: the last command
+    /// until it was stale, then a hold.
+    fn ride_through(&mut self, missed: u64) {
+        for i in 0..missed {
+            let sent = if !self.hold_sent && i < self.hold_after_periods {
+                self.last_cmd_rpm
+            } else {
+                0.0
+            };
+            self.controller.advance(sent);
+        }
+        self.ridden_through_periods += missed;
     }
 
     /// The reference clamped 0.5° inside the soft limits of the range of motion (flagged,

@@ -173,12 +173,7 @@ pub fn soak(opts: &SoakOptions) -> Result<SoakReport, SoakError> {
         let _ = std::fs::remove_file(p);
     }
     let stop = Arc::new(AtomicBool::new(false));
-    let hogs: Vec<_> = (0..opts.stress_threads)
-        .map(|_| {
-            let stop = Arc::clone(&stop);
-            std::thread::spawn(move || hog(&stop))
-        })
-        .collect();
+    let hogs = hogs(opts.stress_threads, &stop);
     // the sampler paces itself on this channel: it wakes at once when the run ends
     let (end_tx, end_rx) = std::sync::mpsc::channel::<()>();
     let sampler = {
@@ -201,24 +196,7 @@ pub fn soak(opts: &SoakOptions) -> Result<SoakReport, SoakError> {
     let memory = sampler.join().unwrap_or_default();
     let out = run?;
     let s = &out.summary;
-    let misses = s
-        .deadline_misses_by_service
-        .iter()
-        .map(|(service, &m)| {
-            let samples: u64 = s
-                .inputs
-                .iter()
-                .filter(|i| &i.service == service)
-                .map(|i| i.samples)
-                .sum();
-            ServiceMisses {
-                service: service.clone(),
-                samples,
-                misses: m,
-                misses_per_million: per_million(m, samples),
-            }
-        })
-        .collect::<Vec<_>>();
+    let misses = misses_by_service(s);
     let all = misses
         .iter()
         .fold((0, 0), |(m, n), s| (m + s.misses, n + s.samples));
@@ -248,12 +226,43 @@ pub fn soak(opts: &SoakOptions) -> Result<SoakReport, SoakError> {
     })
 }
 
+/// The deadline misses of each service of `s` over the samples its inputs took.
+fn misses_by_service(s: &crate::record::Summary) -> Vec<ServiceMisses> {
+    s.deadline_misses_by_service
+        .iter()
+        .map(|(service, &m)| {
+            let samples: u64 = s
+                .inputs
+                .iter()
+                .filter(|i| &i.service == service)
+                .map(|i| i.samples)
+                .sum();
+            ServiceMisses {
+                service: service.clone(),
+                samples,
+                misses: m,
+                misses_per_million: per_million(m, samples),
+            }
+        })
+        .collect()
+}
+
 fn per_million(m: u64, n: u64) -> f64 {
     if n == 0 {
         f64::NAN
     } else {
         m as f64 / n as f64 * 1e6
     }
+}
+
+/// `n` CPU-hog threads, spinning until `stop`.
+fn hogs(n: usize, stop: &Arc<AtomicBool>) -> Vec<std::thread::JoinHandle<()>> {
+    (0..n)
+        .map(|_| {
+            let stop = Arc::clone(stop);
+            std::thread::spawn(move || hog(&stop))
+        })
+        .collect()
 }
 
 /// One CPU-hog thread: spins until `stop`.
@@ -348,65 +357,16 @@ struct ReadBack {
 /// Reads the recording `first` (and its split parts) back: the tick ledger of every per-tick
 /// topic and the tracking of the first and last `window_s`.
 fn read_back(profile: &Profile, first: &Path, window_s: f64) -> Result<ReadBack, SoakError> {
-    let rate = profile.run.rate_hz as f64;
-    let ticks = (profile.run.duration_s * rate).round() as u64;
-    let w = (window_s * rate).round() as u64;
-    let settle = (profile.run.settle_s * rate).round() as u64;
-    let start_from = settle.min(ticks.saturating_sub(w));
-    let mut start = ErrorWindow::new(start_from, (start_from + w).min(ticks));
-    let mut end = ErrorWindow::new(ticks.saturating_sub(w), ticks);
-    let names = [
-        topics::ENCODER.name,
-        topics::REFERENCE.name,
-        topics::MOTOR_COMMAND.name,
-        topics::MOTOR_STATE.name,
-        topics::PLANT_STATE.name,
-    ];
-    // a publisher's sequence numbers: one per tick, the motor's state a few more (it also
-    // reports while it holds); a number beyond this bound is counted, not stored
-    let seq_bound = ticks.saturating_mul(4).saturating_add(1024);
-    let mut ledgers: BTreeMap<&str, (TickLedger, TickLedger)> = names
-        .iter()
-        .map(|n| (*n, (TickLedger::new(seq_bound), TickLedger::new(ticks))))
-        .collect();
+    let mut tally = Tally::new(profile, window_s);
     let files = polyknee_recorder::split::parts_of(first);
     let (mut bytes, mut truncated) = (0, false);
     for f in &files {
         bytes += std::fs::metadata(f).map(|m| m.len()).unwrap_or(0);
-        let outline = visit_recording(f, |m: RawMessage<'_>| {
-            let topic = m.channel.topic.as_str();
-            let h = match topic {
-                t if t == topics::ENCODER.name => {
-                    let s: EncoderSample = decode(&m)?;
-                    start.measured_knee(s.header.tick, s.knee_deg);
-                    end.measured_knee(s.header.tick, s.knee_deg);
-                    s.header
-                }
-                t if t == topics::REFERENCE.name => {
-                    let s: ReferenceSample = decode(&m)?;
-                    start.reference(s.header.tick, s.knee_deg);
-                    end.reference(s.header.tick, s.knee_deg);
-                    s.header
-                }
-                t if t == topics::PLANT_STATE.name => {
-                    let s: PlantState = decode(&m)?;
-                    start.true_knee(s.header.tick, s.knee_deg);
-                    end.true_knee(s.header.tick, s.knee_deg);
-                    s.header
-                }
-                t if t == topics::MOTOR_COMMAND.name => decode::<MotorCommand>(&m)?.header,
-                t if t == topics::MOTOR_STATE.name => decode::<MotorState>(&m)?.header,
-                _ => return Ok(()),
-            };
-            if let Some((seq, tick)) = ledgers.get_mut(topic) {
-                seq.push(h.seq);
-                tick.push(h.tick);
+        let outline = visit_recording(f, |m: RawMessage<'_>| tally.take(&m)).map_err(|source| {
+            SoakError::Recording {
+                path: f.clone(),
+                source: Box::new(source),
             }
-            Ok(())
-        })
-        .map_err(|source| SoakError::Recording {
-            path: f.clone(),
-            source: Box::new(source),
         })?;
         truncated |= outline.truncated;
     }
@@ -415,8 +375,85 @@ fn read_back(profile: &Profile, first: &Path, window_s: f64) -> Result<ReadBack,
         files,
         bytes,
         truncated,
-        topics: ledgers
-            .into_iter()
+        topics: tally.topic_figures(),
+        start: tally.start.figures(period_s),
+        end: tally.end.figures(period_s),
+    })
+}
+
+/// What the read-back counts: the tracking error at the start and at the end, and per data
+/// topic the ledgers of its sequence numbers and ticks.
+struct Tally {
+    start: ErrorWindow,
+    end: ErrorWindow,
+    ledgers: BTreeMap<&'static str, (TickLedger, TickLedger)>,
+}
+
+impl Tally {
+    fn new(profile: &Profile, window_s: f64) -> Self {
+        let rate = profile.run.rate_hz as f64;
+        let ticks = (profile.run.duration_s * rate).round() as u64;
+        let w = (window_s * rate).round() as u64;
+        let settle = (profile.run.settle_s * rate).round() as u64;
+        let start_from = settle.min(ticks.saturating_sub(w));
+        let names = [
+            topics::ENCODER.name,
+            topics::REFERENCE.name,
+            topics::MOTOR_COMMAND.name,
+            topics::MOTOR_STATE.name,
+            topics::PLANT_STATE.name,
+        ];
+        // a publisher's sequence numbers: one per tick, the motor's state a few more (it also
+        // reports while it holds); a number beyond this bound is counted, not stored
+        let seq_bound = ticks.saturating_mul(4).saturating_add(1024);
+        Self {
+            start: ErrorWindow::new(start_from, (start_from + w).min(ticks)),
+            end: ErrorWindow::new(ticks.saturating_sub(w), ticks),
+            ledgers: names
+                .iter()
+                .map(|n| (*n, (TickLedger::new(seq_bound), TickLedger::new(ticks))))
+                .collect(),
+        }
+    }
+
+    /// Counts one recorded message.
+    fn take(&mut self, m: &RawMessage<'_>) -> Result<(), polyknee_recorder::RecorderError> {
+        let topic = m.channel.topic.as_str();
+        let (start, end) = (&mut self.start, &mut self.end);
+        let h = match topic {
+            t if t == topics::ENCODER.name => {
+                let s: EncoderSample = decode(m)?;
+                start.measured_knee(s.header.tick, s.knee_deg);
+                end.measured_knee(s.header.tick, s.knee_deg);
+                s.header
+            }
+            t if t == topics::REFERENCE.name => {
+                let s: ReferenceSample = decode(m)?;
+                start.reference(s.header.tick, s.knee_deg);
+                end.reference(s.header.tick, s.knee_deg);
+                s.header
+            }
+            t if t == topics::PLANT_STATE.name => {
+                let s: PlantState = decode(m)?;
+                start.true_knee(s.header.tick, s.knee_deg);
+                end.true_knee(s.header.tick, s.knee_deg);
+                s.header
+            }
+            t if t == topics::MOTOR_COMMAND.name => decode::<MotorCommand>(m)?.header,
+            t if t == topics::MOTOR_STATE.name => decode::<MotorState>(m)?.header,
+            _ => return Ok(()),
+        };
+        if let Some((seq, tick)) = self.ledgers.get_mut(topic) {
+            seq.push(h.seq);
+            tick.push(h.tick);
+        }
+        Ok(())
+    }
+
+    /// Per topic: its sequence numbers up to the last one seen, and its ticks.
+    fn topic_figures(&self) -> BTreeMap<String, TopicFigures> {
+        self.ledgers
+            .iter()
             .map(|(k, (seq, tick))| {
                 let last = seq.figures_upto(0).last_tick;
                 let seq = seq.figures_upto(last.map_or(0, |q| q.saturating_add(1)));
@@ -428,10 +465,8 @@ fn read_back(profile: &Profile, first: &Path, window_s: f64) -> Result<ReadBack,
                     },
                 )
             })
-            .collect(),
-        start: start.figures(period_s),
-        end: end.figures(period_s),
-    })
+            .collect()
+    }
 }
 
 /// The report as a text table.

@@ -125,46 +125,52 @@ fn outside(z: &[f64]) -> f64 {
     z.iter().map(|&x| (x - x.clamp(0.0, 1.0)).powi(2)).sum()
 }
 
-/// Runs the search; `stop()` is asked after every generation (true: keep the best so far),
-/// `progress` is told after every generation.
-pub fn tune(
+/// The scenarios of a search: those the gains are tuned on (followable) and those only
+/// reported (saturating).
+struct Library {
+    follow: Vec<Scenario>,
+    saturate: Vec<Scenario>,
+}
+
+impl Library {
+    fn load(opts: &TuneOptions) -> Result<Self, TuneError> {
+        let all = Scenario::load_dir(&opts.scenarios_dir, &opts.overrides)
+            .map_err(|e| TuneError::Scenarios(e.to_string()))?;
+        let (follow, saturate): (Vec<Scenario>, Vec<Scenario>) =
+            all.into_iter().partition(|s| s.expect_follow);
+        if follow.is_empty() {
+            return Err(TuneError::NothingToFollow(
+                opts.scenarios_dir.display().to_string(),
+            ));
+        }
+        Ok(Self { follow, saturate })
+    }
+}
+
+/// What a CMA-ES search found: its best point in the unit box (if any), the evaluations it
+/// made and whether `stop()` ended it early.
+struct Searched {
+    best_z: Option<Vec<f64>>,
+    evaluations: usize,
+    stopped_early: bool,
+}
+
+/// The CMA-ES search over `gains` (unit box, starting at `z0`) on `follow`, in parallel on
+/// `opts.threads` threads.
+fn search(
     opts: &TuneOptions,
+    gains: &[space::Gain],
+    follow: &[Scenario],
+    z0: Vec<f64>,
     stop: &(dyn Fn() -> bool + Sync),
     progress: &(dyn Fn(Progress) + Sync),
-) -> Result<TuneReport, TuneError> {
-    let gains = space::gains(&opts.controller)
-        .ok_or_else(|| TuneError::UnknownController(opts.controller.clone()))?;
-    if opts.budget == 0 {
-        return Err(TuneError::ZeroBudget);
-    }
-    let all = Scenario::load_dir(&opts.scenarios_dir, &opts.overrides)
-        .map_err(|e| TuneError::Scenarios(e.to_string()))?;
-    let (follow, saturate): (Vec<Scenario>, Vec<Scenario>) =
-        all.into_iter().partition(|s| s.expect_follow);
-    if follow.is_empty() {
-        return Err(TuneError::NothingToFollow(
-            opts.scenarios_dir.display().to_string(),
-        ));
-    }
-    let base = &follow[0].profile;
-    let default_gains: Vec<(&'static str, f64)> = gains
-        .iter()
-        .map(|g| (g.key, space::current(base, g.key).unwrap_or(f64::NAN)))
-        .collect();
-    let defaults =
-        evaluate(&follow, &opts.controller, &opts.overrides, &[]).map_err(TuneError::Defaults)?;
-    let z0: Vec<f64> = gains
-        .iter()
-        .zip(&default_gains)
-        .map(|(g, &(_, v))| g.unit(v))
-        .collect();
-
+) -> Result<Searched, TuneError> {
     let evaluations = AtomicUsize::new(0);
     let objective = |x: &DVector<f64>| -> f64 {
         evaluations.fetch_add(1, Ordering::Relaxed);
         let z: Vec<f64> = x.iter().copied().collect();
         let penalty = objective::BOUNDS_DEG * outside(&z);
-        match evaluate(&follow, &opts.controller, &opts.overrides, &sets(gains, &z)) {
+        match evaluate(follow, &opts.controller, &opts.overrides, &sets(gains, &z)) {
             Ok(e) => e.objective + penalty,
             Err(_) => objective::FAILED + penalty,
         }
@@ -201,10 +207,42 @@ pub fn tune(
         cma.overall_best_individual()
             .map(|b| b.point.iter().copied().collect::<Vec<f64>>())
     });
-    let evaluations = evaluations.load(Ordering::Relaxed);
     drop(cma);
+    Ok(Searched {
+        best_z,
+        evaluations: evaluations.load(Ordering::Relaxed),
+        stopped_early,
+    })
+}
+
+/// Runs the search; `stop()` is asked after every generation (true: keep the best so far),
+/// `progress` is told after every generation.
+pub fn tune(
+    opts: &TuneOptions,
+    stop: &(dyn Fn() -> bool + Sync),
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<TuneReport, TuneError> {
+    let gains = space::gains(&opts.controller)
+        .ok_or_else(|| TuneError::UnknownController(opts.controller.clone()))?;
+    if opts.budget == 0 {
+        return Err(TuneError::ZeroBudget);
+    }
+    let Library { follow, saturate } = Library::load(opts)?;
+    let base = &follow[0].profile;
+    let default_gains: Vec<(&'static str, f64)> = gains
+        .iter()
+        .map(|g| (g.key, space::current(base, g.key).unwrap_or(f64::NAN)))
+        .collect();
+    let defaults =
+        evaluate(&follow, &opts.controller, &opts.overrides, &[]).map_err(TuneError::Defaults)?;
+    let z0: Vec<f64> = gains
+        .iter()
+        .zip(&default_gains)
+        .map(|(g, &(_, v))| g.unit(v))
+        .collect();
+    let searched = search(opts, gains, &follow, z0, stop, progress)?;
     // The defaults compete too: the file never holds gains worse than what it replaces.
-    let found = match best_z {
+    let found = match searched.best_z {
         Some(z) => {
             let e = evaluate(&follow, &opts.controller, &opts.overrides, &sets(gains, &z))
                 .map_err(TuneError::Defaults)?;
@@ -223,17 +261,7 @@ pub fn tune(
         ),
         None => (default_gains.clone(), defaults.clone()),
     };
-    let best_sets: Vec<String> = best_gains
-        .iter()
-        .map(|(k, v)| format!("{k}={v:?}"))
-        .collect();
-    let reported = if saturate.is_empty() {
-        Vec::new()
-    } else {
-        evaluate(&saturate, &opts.controller, &opts.overrides, &best_sets)
-            .map(|e| e.results)
-            .unwrap_or_default()
-    };
+    let reported = reported_on(opts, &saturate, &best_gains);
     Ok(TuneReport {
         options: opts.clone(),
         gains: best_gains,
@@ -243,10 +271,26 @@ pub fn tune(
         reported,
         scenarios: follow.iter().map(|s| s.name.clone()).collect(),
         reported_only: saturate.iter().map(|s| s.name.clone()).collect(),
-        evaluations,
-        stopped_early,
+        evaluations: searched.evaluations,
+        stopped_early: searched.stopped_early,
         optimiser: format!("CMA-ES (crate cmaes {})", CMAES_VERSION),
     })
+}
+
+/// The results of `gains` on the scenarios only reported (none when there are none or they
+/// fail).
+fn reported_on(
+    opts: &TuneOptions,
+    saturate: &[Scenario],
+    gains: &[(&'static str, f64)],
+) -> Vec<crate::scenarios::ScenarioResult> {
+    if saturate.is_empty() {
+        return Vec::new();
+    }
+    let best_sets: Vec<String> = gains.iter().map(|(k, v)| format!("{k}={v:?}")).collect();
+    evaluate(saturate, &opts.controller, &opts.overrides, &best_sets)
+        .map(|e| e.results)
+        .unwrap_or_default()
 }
 
 /// The version of the `cmaes` crate this build links (Cargo.lock).

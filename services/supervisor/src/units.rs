@@ -366,6 +366,17 @@ fn main_unit(
     }
     let exec: Vec<String> = exec.iter().map(|w| exec_word(w)).collect();
     let mut u = header(profile, "polyknee.service");
+    unit_section(&mut u, profile, can);
+    service_lifecycle(&mut u, profile, &exec);
+    service_identity(&mut u, spi);
+    service_limits(&mut u, prio, mlock, &rt_cpus, layout.cpus);
+    service_logs_and_install(&mut u);
+    Ok(u)
+}
+
+/// The `[Unit]` section of `polyknee.service`: its description, the CAN interface's unit it
+/// needs, the start limit.
+fn unit_section(u: &mut String, profile: &Profile, can: Option<&str>) {
     let name = profile.name.replace(['\n', '\r'], " ");
     let _ = writeln!(u, "[Unit]");
     let _ = writeln!(u, "Description=polyknee knee exoskeleton control ({name})");
@@ -384,6 +395,11 @@ fn main_unit(
     let _ = writeln!(u, "StartLimitIntervalSec={START_LIMIT_INTERVAL_S}");
     let _ = writeln!(u, "StartLimitBurst={START_LIMIT_BURST}");
     let _ = writeln!(u);
+}
+
+/// The lifecycle of `polyknee.service`'s `[Service]`: `Type=notify`, `ExecStart` (`exec`), the
+/// watchdog, the ordered stop and the restart policy.
+fn service_lifecycle(u: &mut String, profile: &Profile, exec: &[String]) {
     let _ = writeln!(u, "[Service]");
     let _ = writeln!(
         u,
@@ -414,8 +430,10 @@ fn main_unit(
     );
     let _ = writeln!(u, "Restart=on-failure");
     let _ = writeln!(u, "RestartSec={RESTART_SEC}");
-    service_identity(&mut u, spi);
-    service_limits(&mut u, prio, mlock, &rt_cpus, layout.cpus);
+}
+
+/// The journal logging of `polyknee.service` and its `[Install]` section.
+fn service_logs_and_install(u: &mut String) {
     let _ = writeln!(
         u,
         "# logs to the journal (`journalctl -u polyknee`): no colour, no progress line"
@@ -428,7 +446,6 @@ fn main_unit(
     let _ = writeln!(u);
     let _ = writeln!(u, "[Install]");
     let _ = writeln!(u, "WantedBy=multi-user.target");
-    Ok(u)
 }
 
 /// User, groups, directories.
