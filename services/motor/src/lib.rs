@@ -16,10 +16,10 @@
 //! - [`shell::run`]: ports, clock, heartbeat.
 #![warn(missing_docs)]
 
-pub mod backend;
+pub use polyknee_drive::backend;
 pub mod can_fault;
 pub mod core;
-pub mod epos4;
+pub use polyknee_drive::epos4;
 pub mod guard;
 pub mod node;
 pub mod shell;

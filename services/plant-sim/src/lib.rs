@@ -14,4 +14,4 @@ pub mod amt203_server;
 pub mod core;
 pub mod node;
 pub mod shell;
-pub mod sim_drive;
+pub use polyknee_drive::sim_drive;

@@ -25,7 +25,7 @@ pub trait CanLink: CanTransport {
     /// Waits until a frame may be readable or `timeout` passed.
     fn wait(&self, timeout: Duration);
     /// The run started at `start_ns` (clock ns; the motor's tick 0); default: nothing (the
-    /// fault-injecting [`crate::can_fault::FaultyLink`] times its windows from it).
+    /// motor service's fault-injecting link times its windows from it).
     fn start_run(&mut self, _start_ns: u64) {}
 }
 
@@ -488,7 +488,7 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
     }
 }
 
-impl CanLink for crate::socketcan::SocketCanTransport {
+impl CanLink for polyknee_transport::socketcan::SocketCanTransport {
     fn wait(&self, timeout: Duration) {
         self.wait_readable(timeout);
     }
