@@ -8,13 +8,16 @@
 //! hold) go out and the last heartbeat says STOPPING. All decisions are the node's: this loop
 //! only moves data.
 
+use std::fmt::Debug;
 use std::time::Duration;
 
-use polyknee_common::msg::{RunControl, service_state};
+use iceoryx2::prelude::ZeroCopySend;
+
+use polyknee_common::msg::{HasHeader, RunControl, service_state};
 use polyknee_common::node::{Node, Wake};
 
 use crate::clock::now_ns;
-use crate::ipc::{self, Awaited, IpcError, PortListener};
+use crate::ipc::{self, Awaited, IpcError, PortListener, Pub, Sub};
 use crate::service::{ServiceContext, ServiceError};
 
 /// The longest a lockstep hand-off blocks before the loop looks at its run control again.
@@ -181,4 +184,37 @@ fn flush<N: Node, O: Outputs<N>>(
         ctx.counters.published += 1;
     }
     Ok(())
+}
+
+/// The subscriber of a node with one input topic: its samples are the node's inputs.
+pub struct OneInput<T: Debug + ZeroCopySend + Copy + 'static>(pub Sub<T>);
+
+impl<T, N> Inputs<N> for OneInput<T>
+where
+    T: Debug + ZeroCopySend + Copy + 'static,
+    N: Node<Input = T>,
+{
+    fn take(&self, node: &mut N) -> Result<(), IpcError> {
+        self.0.drain(|s| node.handle_input(s, now_ns()))?;
+        Ok(())
+    }
+    fn awaited(&self) -> Vec<&dyn Awaited> {
+        vec![&self.0]
+    }
+    fn listeners(&self) -> Vec<&PortListener> {
+        vec![self.0.listener()]
+    }
+}
+
+/// The publisher of a node with one output topic.
+pub struct OneOutput<T: Debug + ZeroCopySend + Copy + HasHeader + 'static>(pub Pub<T>);
+
+impl<T, N> Outputs<N> for OneOutput<T>
+where
+    T: Debug + ZeroCopySend + Copy + HasHeader + 'static,
+    N: Node<Output = T>,
+{
+    fn put(&mut self, out: T) -> Result<(), IpcError> {
+        self.0.publish(out)
+    }
 }

@@ -1,44 +1,12 @@
 //! Wiring: plant state (simulation) → [`EncoderNode`] (backend, core) → `polyknee/encoder`.
 
-use polyknee_common::msg::{EncoderSample, PlantState, RunControl, ServiceId};
-use polyknee_common::node::Node;
+use polyknee_common::msg::{RunControl, ServiceId};
 use polyknee_common::profile::EncoderBackend as Backend;
 use polyknee_common::topics;
-use polyknee_runtime::clock::now_ns;
-use polyknee_runtime::ipc::{self, IpcError, PortListener};
-use polyknee_runtime::runner::{self, Inputs, Outputs};
+use polyknee_runtime::runner::{self, OneInput, OneOutput};
 use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use crate::node::{EncoderNode, Source};
-
-/// The encoder's subscriber: the simulated plant's state (its truth in simulation profiles).
-struct Subs {
-    plant: ipc::Sub<PlantState>,
-}
-
-impl Inputs<EncoderNode> for Subs {
-    fn take(&self, node: &mut EncoderNode) -> Result<(), IpcError> {
-        self.plant.drain(|s| node.handle_input(s, now_ns()))?;
-        Ok(())
-    }
-    fn awaited(&self) -> Vec<&dyn ipc::Awaited> {
-        vec![&self.plant]
-    }
-    fn listeners(&self) -> Vec<&PortListener> {
-        vec![self.plant.listener()]
-    }
-}
-
-/// The encoder's publisher.
-struct Pubs {
-    encoder: ipc::Pub<EncoderSample>,
-}
-
-impl Outputs<EncoderNode> for Pubs {
-    fn put(&mut self, s: EncoderSample) -> Result<(), IpcError> {
-        self.encoder.publish(s)
-    }
-}
 
 /// Runs the encoder service until STOP or a signal.
 pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
@@ -46,19 +14,17 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let source = open_backend(&ctx.profile)?;
     let mut node = EncoderNode::new(&ctx.profile, source)
         .map_err(|e| ServiceError::Model(format!("encoder: {e}")))?;
-    let subs = Subs {
-        plant: ctx
-            .domain
-            .subscriber(&ctx.node, &topics::PLANT_STATE, topics::CONTROL_BUFFER)?,
-    };
-    let mut pubs = Pubs {
-        encoder: ctx.domain.publisher(&ctx.node, &topics::ENCODER)?,
-    };
+    // the simulated plant's state: the encoder's truth in simulation profiles
+    let plant = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::PLANT_STATE, topics::CONTROL_BUFFER)?;
+    let encoder = ctx.domain.publisher(&ctx.node, &topics::ENCODER)?;
     let Some(start) = ctx.wait_for_start()? else {
         return Ok(());
     };
     tracing::info!("encoder: started ({})", mode_name(&start));
-    runner::run(&mut ctx, &mut node, &subs, &mut pubs, &start)
+    let (inputs, mut outputs) = (OneInput(plant), OneOutput(encoder));
+    runner::run(&mut ctx, &mut node, &inputs, &mut outputs, &start)
 }
 
 /// The encoder backend of the profile: the model-level simulation, or the AMT203-V over the

@@ -1,12 +1,9 @@
 //! Wiring: `polyknee/motor/state` → [`PlantNode`] (physics, simulated devices) →
 //! `polyknee/plant/state`.
 
-use polyknee_common::msg::{MotorState, PlantState, ServiceId};
-use polyknee_common::node::Node;
+use polyknee_common::msg::ServiceId;
 use polyknee_common::topics;
-use polyknee_runtime::clock::now_ns;
-use polyknee_runtime::ipc::{self, IpcError, PortListener};
-use polyknee_runtime::runner::{self, Inputs, Outputs};
+use polyknee_runtime::runner::{self, OneInput, OneOutput};
 use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
 use crate::amt203_server::Amt203Server;
@@ -83,35 +80,6 @@ impl PlantDevices for Devices {
     }
 }
 
-/// Plant-sim's subscriber.
-struct Subs {
-    motor: ipc::Sub<MotorState>,
-}
-
-impl<D: PlantDevices> Inputs<PlantNode<D>> for Subs {
-    fn take(&self, node: &mut PlantNode<D>) -> Result<(), IpcError> {
-        self.motor.drain(|m| node.handle_input(m, now_ns()))?;
-        Ok(())
-    }
-    fn awaited(&self) -> Vec<&dyn ipc::Awaited> {
-        vec![&self.motor]
-    }
-    fn listeners(&self) -> Vec<&PortListener> {
-        vec![self.motor.listener()]
-    }
-}
-
-/// Plant-sim's publisher.
-struct Pubs {
-    plant: ipc::Pub<PlantState>,
-}
-
-impl<D: PlantDevices> Outputs<PlantNode<D>> for Pubs {
-    fn put(&mut self, s: PlantState) -> Result<(), IpcError> {
-        self.plant.publish(s)
-    }
-}
-
 /// Runs the plant simulation until STOP or a signal.
 pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let mut ctx = ServiceContext::open(ServiceId::PlantSim, args)?;
@@ -133,22 +101,19 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     };
     let core = PlantSimCore::resumed(&ctx.profile, resume_rod_mm)
         .map_err(|e| ServiceError::Model(e.to_string()))?;
-    let subs = Subs {
-        motor: ctx
-            .domain
-            .subscriber(&ctx.node, &topics::MOTOR_STATE, topics::CONTROL_BUFFER)?,
-    };
-    let mut pubs = Pubs {
-        plant: ctx.domain.publisher(&ctx.node, &topics::PLANT_STATE)?,
-    };
+    let motor = ctx
+        .domain
+        .subscriber(&ctx.node, &topics::MOTOR_STATE, topics::CONTROL_BUFFER)?;
+    let mut plant = ctx.domain.publisher(&ctx.node, &topics::PLANT_STATE)?;
     let devices = Devices::open(&ctx.profile)?;
     let mut node = PlantNode::new(&ctx.profile, core, devices);
     // the initial state, so that late subscribers (the encoder) see the leg at once
-    pubs.plant.publish(node.initial_state())?;
+    plant.publish(node.initial_state())?;
     let Some(start) = ctx.wait_for_start()? else {
         return Ok(());
     };
-    runner::run(&mut ctx, &mut node, &subs, &mut pubs, &start)
+    let (inputs, mut outputs) = (OneInput(motor), OneOutput(plant));
+    runner::run(&mut ctx, &mut node, &inputs, &mut outputs, &start)
 }
 
 /// Environment variable with the rod length (mm) a restarted plant-sim resumes the leg at.
