@@ -30,15 +30,20 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use polyknee_common::hydraulics::quick_stop_ms;
-use polyknee_common::msg::{ServiceId, drive_state, service_state};
+use polyknee_common::msg::{ReferenceSample, ServiceId, drive_state, service_state};
 use polyknee_common::profile::Profile;
 use polyknee_common::stats::percentile_f64;
+use polyknee_common::topics;
 use polyknee_runtime::clock::now_ns;
+use polyknee_runtime::ipc::Sub;
 use polyknee_runtime::signals::{self, Signal};
 use serde::Serialize;
 
 use crate::BenchError;
-use crate::faults::{GraphRunner, observed_run, output_deadline, output_stamps, wait_service_pid};
+use crate::frame::{
+    GraphRunner, RunError, Stamps, Taps, observed_run, output_deadline, read_pid, run_domain,
+    work_dir,
+};
 
 /// Slack on every hold bound for a loaded 2-core machine, ms (as `tests/holds.rs`).
 pub const SLACK_MS: f64 = 40.0;
@@ -111,6 +116,16 @@ impl Action {
     /// True for the faults on the motor service's CAN link.
     pub fn is_can(self) -> bool {
         matches!(self, Action::CanDrop | Action::CanDelay)
+    }
+
+    /// The service a kill or stop silences; `None` for the faults the graph injects.
+    pub fn silenced(self) -> Option<ServiceId> {
+        match self {
+            Action::Kill(s) | Action::Stop(s, _) => Some(s),
+            Action::Spike | Action::Nan | Action::Freeze | Action::CanDrop | Action::CanDelay => {
+                None
+            }
+        }
     }
 }
 
@@ -254,7 +269,7 @@ pub fn chaos(
     let can = base.services.motor == polyknee_common::profile::MotorBackend::Epos4;
     for i in 0..runs {
         let planned = plan_for(seed, i, can);
-        let domain = format!("bc{}_{seed}_{i}", std::process::id());
+        let domain = run_domain("bc", seed, i);
         // a graph that does not come up (or fails) is a finding of the campaign, not its end:
         // counted, its logs kept, and the next run goes on
         let r = match run_once(base, &planned, i, &domain, run_graph) {
@@ -263,33 +278,14 @@ pub fn chaos(
                 failed += 1;
                 violations.push(format!(
                     "run {i}: the graph did not run through: {e} (logs kept in {})",
-                    std::env::temp_dir()
-                        .join(format!("polyknee-bench-{domain}"))
-                        .display()
+                    work_dir(&domain).display()
                 ));
                 continue;
             }
         };
-        if r.leaked > 0 {
-            violations.push(format!(
-                "run {i}: {} files of domain {domain} left behind",
-                r.leaked
-            ));
-        }
-        if let Some(v) = &r.soft_limit {
-            soft += 1;
-            violations.push(format!("run {i}: {v}"));
-        }
+        violations.extend(run_violations(i, &domain, &r));
+        soft += usize::from(r.soft_limit.is_some());
         leaked += r.leaked;
-        for o in &r.outcomes {
-            for v in &o.violations {
-                violations.push(format!(
-                    "run {i}: {} at {:.2} s: {v}",
-                    o.fault.action.kind(),
-                    o.fault.at_s
-                ));
-            }
-        }
         outcomes.extend(r.outcomes);
     }
     Ok(ChaosReport {
@@ -302,6 +298,31 @@ pub fn chaos(
         violations,
         outcomes,
     })
+}
+
+/// The broken promises of run `run` in `domain`, in words: files left behind, the soft limits
+/// left, then each fault's.
+fn run_violations(run: usize, domain: &str, r: &RunResult) -> Vec<String> {
+    let mut out = Vec::new();
+    if r.leaked > 0 {
+        out.push(format!(
+            "run {run}: {} files of domain {domain} left behind",
+            r.leaked
+        ));
+    }
+    if let Some(v) = &r.soft_limit {
+        out.push(format!("run {run}: {v}"));
+    }
+    for o in &r.outcomes {
+        for v in &o.violations {
+            out.push(format!(
+                "run {run}: {} at {:.2} s: {v}",
+                o.fault.action.kind(),
+                o.fault.at_s
+            ));
+        }
+    }
+    out
 }
 
 /// The per-kind lines of `outcomes`, in the order kinds first appear.
@@ -382,31 +403,30 @@ pub fn table(r: &ChaosReport) -> String {
 
 /// What one run gave.
 struct RunResult {
+    /// Every planned fault, judged.
     outcomes: Vec<Outcome>,
+    /// Files of the run's domain left in /dev/shm.
     leaked: usize,
+    /// The true knee leaving the soft limits, in words.
     soft_limit: Option<String>,
 }
 
+/// One run of the faults `planned` in `domain`: the graph (which injects the spike, NaN,
+/// freeze and CAN faults itself) in this thread, the observer (which sends the kill and stop
+/// signals and judges every fault) in another.
 fn run_once(
     base: &Profile,
     planned: &[Planned],
     run: usize,
     domain: &str,
     run_graph: GraphRunner,
-) -> Result<RunResult, Box<dyn std::error::Error + Send + Sync>> {
+) -> Result<RunResult, RunError> {
     let mut profile = base.clone();
     profile.run.duration_s = RUN_S;
-    for p in planned {
-        let entry = match p.action {
-            Action::Spike => format!("encoder:spike@{}", p.at_s),
-            Action::Nan => format!("controller:nan@{}", p.at_s),
-            Action::Freeze => format!("encoder:freeze@{}", p.at_s),
-            Action::CanDrop => format!("motor:can-drop@{}", p.at_s),
-            Action::CanDelay => format!("motor:can-delay@{}", p.at_s),
-            Action::Kill(_) | Action::Stop(..) => continue,
-        };
-        profile.inject.faults.push(entry);
-    }
+    profile
+        .inject
+        .faults
+        .extend(planned.iter().filter_map(inject_entry));
     let (p, plan) = (profile.clone(), planned.to_vec());
     let (seen, leaked) = observed_run(profile, domain, run_graph, move |d, w, e| {
         let mut p = p;
@@ -422,24 +442,370 @@ fn run_once(
     })
 }
 
-/// Per-fault state of the observer.
+/// The `inject.faults` entry of a fault the graph injects itself (`encoder:spike@2.1`);
+/// `None` for the kill and stop faults, which the observer sends as signals.
+fn inject_entry(p: &Planned) -> Option<String> {
+    let what = match p.action {
+        Action::Spike => "encoder:spike",
+        Action::Nan => "controller:nan",
+        Action::Freeze => "encoder:freeze",
+        Action::CanDrop => "motor:can-drop",
+        Action::CanDelay => "motor:can-delay",
+        Action::Kill(_) | Action::Stop(..) => return None,
+    };
+    Some(format!("{what}@{}", p.at_s))
+}
+
+/// Per-fault state of the observer (stamps CLOCK_MONOTONIC ns).
 struct Watch {
+    /// The fault.
     fault: Planned,
     /// When it was injected (CLOCK_MONOTONIC ns), once it was.
     at_ns: Option<u64>,
+    /// The silenced service's last sample before the fault (an injected fault: the fault).
     last_good_ns: Option<u64>,
+    /// The hold: HOLDING, the drive's watchdog ramp, or the drive standing.
     hold_ns: Option<u64>,
+    /// The killed service READY again.
     ready_ns: Option<u64>,
     /// Error below the threshold since (ns), after the fault.
     good_since_ns: Option<u64>,
+    /// Tracking recovered (the start of the good stretch).
     recovered_ns: Option<u64>,
     /// Knee at the fault, deg (for the frozen encoder's travel).
     knee_at_fault: f64,
+    /// Largest |knee − knee at the fault| since, deg.
     max_travel_deg: f64,
     /// |plant motor speed| at the fault, rpm (the drive's quick-stop ramp starts near it).
     rpm_at_fault: f64,
     /// The drive below [`STAND_RPM`] since (ns), after a CAN fault.
     stand_since_ns: Option<u64>,
+}
+
+/// One plant sample as the observer reads it.
+#[derive(Debug, Clone, Copy)]
+struct PlantSample {
+    /// Its stamp, CLOCK_MONOTONIC ns.
+    stamp_ns: u64,
+    /// The true knee, deg.
+    knee_deg: f64,
+    /// |motor speed|, rpm.
+    rpm: f64,
+    /// Its tick.
+    tick: u64,
+}
+
+impl Watch {
+    /// `fault`, not injected yet.
+    fn new(fault: Planned) -> Self {
+        Watch {
+            fault,
+            at_ns: None,
+            last_good_ns: None,
+            hold_ns: None,
+            ready_ns: None,
+            good_since_ns: None,
+            recovered_ns: None,
+            knee_at_fault: f64::NAN,
+            max_travel_deg: 0.0,
+            rpm_at_fault: f64::NAN,
+            stand_since_ns: None,
+        }
+    }
+
+    /// True when the fault is not injected yet and its time has come (`run_t_s`, s).
+    fn is_due(&self, run_t_s: f64) -> bool {
+        self.at_ns.is_none() && run_t_s >= self.fault.at_s
+    }
+
+    /// The fault injected at `at_ns` (ns), the true knee `knee_deg` and the plant's
+    /// |motor speed| `last_rpm` (rpm) then; `newest` holds the newest output stamp (ns) of each
+    /// of [`SERVICES`]. A silenced service's last good sample is its newest; an injected
+    /// fault's is the fault itself.
+    fn mark_injected(
+        &mut self,
+        at_ns: u64,
+        knee_deg: f64,
+        last_rpm: Option<f64>,
+        newest: &[Option<u64>],
+    ) {
+        self.at_ns = Some(at_ns);
+        self.knee_at_fault = knee_deg;
+        self.rpm_at_fault = last_rpm.unwrap_or(f64::NAN);
+        match self.fault.action.silenced() {
+            Some(s) => {
+                if let Some(k) = SERVICES.iter().position(|x| *x == s) {
+                    self.last_good_ns = newest.get(k).copied().flatten();
+                }
+            }
+            None => self.last_good_ns = Some(at_ns),
+        }
+    }
+
+    /// A plant sample `s`; `err_deg` is |true knee − reference| then, `last_rpm` the
+    /// |motor speed| of the sample before (rpm). Only samples after the fault count.
+    fn on_plant(&mut self, s: PlantSample, err_deg: f64, last_rpm: Option<f64>) {
+        let Some(at) = self.at_ns else { return };
+        if s.stamp_ns <= at {
+            return;
+        }
+        self.silent_motor_hold(s, last_rpm);
+        self.can_stand_hold(s);
+        if self.knee_at_fault.is_finite() {
+            self.max_travel_deg = self
+                .max_travel_deg
+                .max((s.knee_deg - self.knee_at_fault).abs());
+        }
+        self.track_recovery(s.stamp_ns, err_deg);
+    }
+
+    /// A silent motor service: the drive's watchdog ramps the speed down (the plant turns at
+    /// the last commanded speed until then); held at the first sample more than 1 rpm slower
+    /// than the one before.
+    fn silent_motor_hold(&mut self, s: PlantSample, last_rpm: Option<f64>) {
+        if matches!(self.fault.action.silenced(), Some(ServiceId::Motor))
+            && self.hold_ns.is_none()
+            && last_rpm.is_some_and(|l| s.rpm < l - 1.0)
+        {
+            self.hold_ns = Some(s.stamp_ns);
+        }
+    }
+
+    /// A CAN fault: the drive's own watchdog stops it; held once it stands (below
+    /// [`STAND_RPM`] for [`STAND_FOR_MS`]), from when it began to stand.
+    fn can_stand_hold(&mut self, s: PlantSample) {
+        if !self.fault.action.is_can() || self.hold_ns.is_some() {
+            return;
+        }
+        if s.rpm < STAND_RPM {
+            let since = *self.stand_since_ns.get_or_insert(s.stamp_ns);
+            if ms_between(since, s.stamp_ns) >= STAND_FOR_MS {
+                self.hold_ns = Some(since);
+            }
+        } else {
+            self.stand_since_ns = None;
+        }
+    }
+
+    /// Tracking recovered once the error (`err_deg`, deg) stayed below [`RECOVERED_DEG`] for
+    /// [`RECOVERED_FOR_MS`], from when it went below.
+    fn track_recovery(&mut self, stamp_ns: u64, err_deg: f64) {
+        if self.recovered_ns.is_some() {
+            return;
+        }
+        if err_deg < RECOVERED_DEG {
+            let since = *self.good_since_ns.get_or_insert(stamp_ns);
+            if (stamp_ns - since) as f64 / 1e6 >= RECOVERED_FOR_MS {
+                self.recovered_ns = Some(since);
+            }
+        } else {
+            self.good_since_ns = None;
+        }
+    }
+
+    /// A motor state (`state` at `stamp_ns`): the first HOLDING after a fault that is not on
+    /// the CAN link is its hold.
+    fn on_motor(&mut self, stamp_ns: u64, state: u32) {
+        if let Some(at) = self.at_ns
+            && self.hold_ns.is_none()
+            && !self.fault.action.is_can()
+            && stamp_ns > at
+            && state == drive_state::HOLDING
+        {
+            self.hold_ns = Some(stamp_ns);
+        }
+    }
+
+    /// A health sample: the killed service READY after the kill is its restart.
+    fn on_health(&mut self, service: u32, state: u32, stamp_ns: u64) {
+        if let (Some(at), Action::Kill(s)) = (self.at_ns, self.fault.action)
+            && service == s as u32
+            && state == service_state::READY
+            && stamp_ns > at
+            && self.ready_ns.is_none()
+        {
+            self.ready_ns = Some(stamp_ns);
+        }
+    }
+}
+
+/// The observer's picture of one run: a [`Watch`] per planned fault and what they are judged
+/// by, fed the samples the observer drains.
+struct Observation {
+    /// One per planned fault, in the plan's order.
+    watches: Vec<Watch>,
+    /// The first time the true knee left the soft limits, in words.
+    soft_limit: Option<String>,
+    /// Run time of the newest plant sample, s.
+    run_t_s: f64,
+    /// The newest reference knee, deg.
+    ref_knee_deg: f64,
+    /// The newest true knee, deg.
+    knee_deg: f64,
+    /// |motor speed| of the newest plant sample, rpm.
+    last_rpm: Option<f64>,
+    /// The newest output stamp of each of [`SERVICES`], ns.
+    newest: Vec<Option<u64>>,
+    /// The control period, s.
+    period_s: f64,
+    /// The soft limits of the true knee, deg.
+    soft_deg: (f64, f64),
+}
+
+impl Observation {
+    /// The faults `planned` of a run of `profile`, none injected yet.
+    fn new(profile: &Profile, planned: &[Planned]) -> Self {
+        Observation {
+            watches: planned.iter().map(|&f| Watch::new(f)).collect(),
+            soft_limit: None,
+            run_t_s: 0.0,
+            ref_knee_deg: f64::NAN,
+            knee_deg: f64::NAN,
+            last_rpm: None,
+            newest: vec![None; SERVICES.len()],
+            period_s: profile.run.period_s(),
+            soft_deg: (
+                profile.safety.soft_min_knee_deg,
+                profile.safety.soft_max_knee_deg,
+            ),
+        }
+    }
+
+    /// A plant sample: the run time, the soft limits, every watch.
+    fn on_plant(&mut self, s: PlantSample) {
+        self.knee_deg = s.knee_deg;
+        self.run_t_s = self.run_t_s.max(s.tick as f64 * self.period_s);
+        if self.soft_limit.is_none() {
+            self.soft_limit = soft_limit_breach(s.knee_deg, self.soft_deg, s.tick);
+        }
+        let err_deg = (s.knee_deg - self.ref_knee_deg).abs();
+        for w in self.watches.iter_mut() {
+            w.on_plant(s, err_deg, self.last_rpm);
+        }
+        self.last_rpm = Some(s.rpm);
+    }
+
+    /// Injects every fault that is due: the kill and stop signals to the services' pids under
+    /// `work` (a stop holds this thread for its length); the graph injects the others itself at
+    /// their time, which is taken as the fault's.
+    fn inject_due(&mut self, work: &Path) {
+        for w in self.watches.iter_mut() {
+            if !w.is_due(self.run_t_s) {
+                continue;
+            }
+            w.mark_injected(now_ns(), self.knee_deg, self.last_rpm, &self.newest);
+            send_signal(w.fault.action, work);
+        }
+    }
+
+    /// The outcome of every fault of run `run`; a fault's window ends at the next fault's
+    /// injection or at `end_ns` (ns).
+    fn outcomes(&self, profile: &Profile, run: usize, end_ns: u64) -> Vec<Outcome> {
+        let w = &self.watches;
+        (0..w.len())
+            .map(|i| {
+                let next_ns = w.get(i + 1).and_then(|n| n.at_ns).unwrap_or(end_ns);
+                judge(profile, &w[i], run, next_ns)
+            })
+            .collect()
+    }
+}
+
+/// The breach of the soft limits `(lo, hi)` (deg) by a true knee of `knee_deg` at `tick`, in
+/// words; `None` within them.
+fn soft_limit_breach(knee_deg: f64, (lo, hi): (f64, f64), tick: u64) -> Option<String> {
+    (knee_deg < lo || knee_deg > hi).then(|| {
+        format!(
+            "true knee {knee_deg:.2} deg outside the soft limits {lo}..={hi} deg at tick {tick}"
+        )
+    })
+}
+
+/// Sends the signals of a kill or stop fault to its service's pid under `work` (a stop: SIGSTOP,
+/// its length, SIGCONT); nothing for the faults the graph injects. A service without a pid
+/// file is not signalled.
+fn send_signal(action: Action, work: &Path) {
+    match action {
+        Action::Kill(s) => {
+            if let Some(pid) = read_pid(work, s) {
+                let _ = signals::send(pid, Signal::Kill);
+            }
+        }
+        Action::Stop(s, ms) => {
+            if let Some(pid) = read_pid(work, s) {
+                let _ = signals::send(pid, Signal::Stop);
+                std::thread::sleep(Duration::from_millis(ms));
+                let _ = signals::send(pid, Signal::Cont);
+            }
+        }
+        Action::Spike | Action::Nan | Action::Freeze | Action::CanDrop | Action::CanDelay => {}
+    }
+}
+
+/// The chaos observer's taps: the common ones, the reference and every service's output.
+struct ChaosTaps {
+    /// Newest output stamps of each of [`SERVICES`].
+    outputs: Vec<Stamps>,
+    /// The planner's reference (2048 samples).
+    reference: Sub<ReferenceSample>,
+    /// Motor state, plant state, health; the node and the domain (dropped last).
+    taps: Taps,
+}
+
+impl ChaosTaps {
+    /// Waits for the graph (plant-sim's pid file) and opens the observer's node and
+    /// subscriptions in `domain`; `None` when the graph never came up or anything failed.
+    fn attach(domain: &str, work: &Path, ended: &AtomicBool) -> Option<Self> {
+        let (taps, _) = Taps::attach(
+            domain,
+            work,
+            ended,
+            ServiceId::PlantSim,
+            "polyknee-bench-chaos",
+        )?;
+        let reference = taps
+            .dom
+            .subscriber(&taps.node, &topics::REFERENCE, 2048)
+            .ok()?;
+        let outputs = SERVICES
+            .iter()
+            .map(|&s| taps.output_stamps(s))
+            .collect::<Option<Vec<_>>>()?;
+        Some(ChaosTaps {
+            outputs,
+            reference,
+            taps,
+        })
+    }
+
+    /// Drains everything new into `obs`: output stamps, reference, plant, motor, health.
+    fn drain_into(&mut self, obs: &mut Observation) {
+        let now = now_ns();
+        for (k, out) in self.outputs.iter_mut().enumerate() {
+            if let Some(t) = out(now) {
+                obs.newest[k] = Some(t);
+            }
+        }
+        let _ = self.reference.drain(|r| obs.ref_knee_deg = r.knee_deg);
+        let _ = self.taps.plant.drain(|p| {
+            obs.on_plant(PlantSample {
+                stamp_ns: p.header.stamp_ns,
+                knee_deg: p.knee_deg,
+                rpm: p.motor_rpm.abs(),
+                tick: p.header.tick,
+            })
+        });
+        let _ = self.taps.motor.drain(|m| {
+            for w in obs.watches.iter_mut() {
+                w.on_motor(m.header.stamp_ns, m.drive_state);
+            }
+        });
+        let _ = self.taps.health.drain(|h| {
+            for w in obs.watches.iter_mut() {
+                w.on_health(h.service, h.state, h.header.stamp_ns);
+            }
+        });
+    }
 }
 
 /// The observer: injects the kill/stop faults at their run times, watches motor, plant,
@@ -452,195 +818,19 @@ fn observe(
     work: &Path,
     ended: &AtomicBool,
 ) -> Option<(Vec<Outcome>, Option<String>)> {
-    use polyknee_common::topics;
-    let dom = polyknee_runtime::ipc::Domain::new(domain).ok()?;
-    // the graph is up once plant-sim wrote its pid file
-    wait_service_pid(ServiceId::PlantSim, work, ended)?;
-    let node = dom.node("polyknee-bench-chaos").ok()?;
-    let motor = dom.subscriber(&node, &topics::MOTOR_STATE, 2048).ok()?;
-    let plant = dom.subscriber(&node, &topics::PLANT_STATE, 2048).ok()?;
-    let reference = dom.subscriber(&node, &topics::REFERENCE, 2048).ok()?;
-    let health = dom.subscriber(&node, &topics::HEALTH, 256).ok()?;
-    let mut outputs: Vec<Box<dyn FnMut(u64) -> Option<u64>>> = Vec::new();
-    for s in SERVICES {
-        outputs.push(output_stamps(&dom, &node, s)?);
-    }
-    let period_s = profile.run.period_s();
-    let (soft_lo, soft_hi) = (
-        profile.safety.soft_min_knee_deg,
-        profile.safety.soft_max_knee_deg,
-    );
-    let mut watches: Vec<Watch> = planned
-        .iter()
-        .map(|&fault| Watch {
-            fault,
-            at_ns: None,
-            last_good_ns: None,
-            hold_ns: None,
-            ready_ns: None,
-            good_since_ns: None,
-            recovered_ns: None,
-            knee_at_fault: f64::NAN,
-            max_travel_deg: 0.0,
-            rpm_at_fault: f64::NAN,
-            stand_since_ns: None,
-        })
-        .collect();
-    let mut soft_limit: Option<String> = None;
-    let mut run_t_s = 0.0_f64;
-    let mut ref_knee = f64::NAN;
-    let mut knee = f64::NAN;
-    let mut last_rpm: Option<f64> = None;
-    let mut newest: Vec<Option<u64>> = vec![None; SERVICES.len()];
+    let mut taps = ChaosTaps::attach(domain, work, ended)?;
+    let mut obs = Observation::new(profile, planned);
     let deadline_end = Instant::now() + Duration::from_secs_f64(RUN_S + 20.0);
     // the observer leaves a few periods before the run's end, so that its node is gone before
     // the supervisor removes the domain
-    let leave_s = RUN_S - 5.0 * period_s;
-    while !ended.load(Ordering::SeqCst) && Instant::now() < deadline_end && run_t_s < leave_s {
-        let now = now_ns();
-        for (k, out) in outputs.iter_mut().enumerate() {
-            if let Some(t) = out(now) {
-                newest[k] = Some(t);
-            }
-        }
-        let _ = reference.drain(|r| ref_knee = r.knee_deg);
-        let mut plant_samples: Vec<(u64, f64, f64, u64)> = Vec::new();
-        let _ = plant.drain(|p| {
-            plant_samples.push((
-                p.header.stamp_ns,
-                p.knee_deg,
-                p.motor_rpm.abs(),
-                p.header.tick,
-            ))
-        });
-        for (stamp, k, rpm, tick) in plant_samples {
-            knee = k;
-            run_t_s = run_t_s.max(tick as f64 * period_s);
-            if (k < soft_lo || k > soft_hi) && soft_limit.is_none() {
-                soft_limit = Some(format!(
-                    "true knee {k:.2} deg outside the soft limits {soft_lo}..={soft_hi} deg at tick {tick}"
-                ));
-            }
-            let err = (k - ref_knee).abs();
-            for w in watches.iter_mut() {
-                let Some(at) = w.at_ns else { continue };
-                if stamp <= at {
-                    continue;
-                }
-                // a silent motor service: the drive's watchdog ramps the speed down (the plant
-                // turns at the last commanded speed until then)
-                if matches!(
-                    w.fault.action,
-                    Action::Kill(ServiceId::Motor) | Action::Stop(ServiceId::Motor, _)
-                ) && w.hold_ns.is_none()
-                    && last_rpm.is_some_and(|l| rpm < l - 1.0)
-                {
-                    w.hold_ns = Some(stamp);
-                }
-                // a CAN fault: the drive's own watchdog stops it; held once it stands
-                if w.fault.action.is_can() && w.hold_ns.is_none() {
-                    if rpm < STAND_RPM {
-                        let since = *w.stand_since_ns.get_or_insert(stamp);
-                        if ms_between(since, stamp) >= STAND_FOR_MS {
-                            w.hold_ns = Some(since);
-                        }
-                    } else {
-                        w.stand_since_ns = None;
-                    }
-                }
-                if w.knee_at_fault.is_finite() {
-                    w.max_travel_deg = w.max_travel_deg.max((k - w.knee_at_fault).abs());
-                }
-                if w.recovered_ns.is_none() {
-                    if err < RECOVERED_DEG {
-                        let since = *w.good_since_ns.get_or_insert(stamp);
-                        if (stamp - since) as f64 / 1e6 >= RECOVERED_FOR_MS {
-                            w.recovered_ns = Some(since);
-                        }
-                    } else {
-                        w.good_since_ns = None;
-                    }
-                }
-            }
-            last_rpm = Some(rpm);
-        }
-        let _ = motor.drain(|m| {
-            for w in watches.iter_mut() {
-                if let Some(at) = w.at_ns
-                    && w.hold_ns.is_none()
-                    && !w.fault.action.is_can()
-                    && m.header.stamp_ns > at
-                    && m.drive_state == drive_state::HOLDING
-                {
-                    w.hold_ns = Some(m.header.stamp_ns);
-                }
-            }
-        });
-        let _ = health.drain(|h| {
-            for w in watches.iter_mut() {
-                if let (Some(at), Action::Kill(s)) = (w.at_ns, w.fault.action)
-                    && h.service == s as u32
-                    && h.state == service_state::READY
-                    && h.header.stamp_ns > at
-                    && w.ready_ns.is_none()
-                {
-                    w.ready_ns = Some(h.header.stamp_ns);
-                }
-            }
-        });
-        // inject what is due (the injected kinds start on their own tick; their time is the
-        // first plant sample at or after it)
-        for w in watches.iter_mut() {
-            if w.at_ns.is_some() || run_t_s < w.fault.at_s {
-                continue;
-            }
-            let at = now_ns();
-            w.at_ns = Some(at);
-            w.knee_at_fault = knee;
-            w.rpm_at_fault = last_rpm.unwrap_or(f64::NAN);
-            if let Some(k) = SERVICES.iter().position(
-                |s| matches!(w.fault.action, Action::Kill(x) | Action::Stop(x, _) if x == *s),
-            ) {
-                w.last_good_ns = newest[k];
-            }
-            match w.fault.action {
-                Action::Kill(s) => {
-                    if let Some(pid) = read_pid(work, s) {
-                        let _ = signals::send(pid, Signal::Kill);
-                    }
-                }
-                Action::Stop(s, ms) => {
-                    if let Some(pid) = read_pid(work, s) {
-                        let _ = signals::send(pid, Signal::Stop);
-                        std::thread::sleep(Duration::from_millis(ms));
-                        let _ = signals::send(pid, Signal::Cont);
-                    }
-                }
-                Action::Spike
-                | Action::Nan
-                | Action::Freeze
-                | Action::CanDrop
-                | Action::CanDelay => {
-                    w.last_good_ns = Some(at);
-                }
-            }
-        }
+    let leave_s = RUN_S - 5.0 * obs.period_s;
+    while !ended.load(Ordering::SeqCst) && Instant::now() < deadline_end && obs.run_t_s < leave_s {
+        taps.drain_into(&mut obs);
+        obs.inject_due(work);
         std::thread::sleep(Duration::from_millis(1));
     }
-    let end_ns = now_ns();
-    let mut outcomes = Vec::new();
-    for (i, w) in watches.iter().enumerate() {
-        let next_ns = watches.get(i + 1).and_then(|n| n.at_ns).unwrap_or(end_ns);
-        outcomes.push(judge(profile, w, run, next_ns));
-    }
-    Some((outcomes, soft_limit))
-}
-
-/// The pid of `service` now (it changes when the service restarts).
-fn read_pid(work: &Path, service: ServiceId) -> Option<u32> {
-    std::fs::read_to_string(work.join(format!("{}.pid", service.name())))
-        .ok()
-        .and_then(|s| s.trim().parse().ok())
+    let outcomes = obs.outcomes(profile, run, now_ns());
+    Some((outcomes, obs.soft_limit))
 }
 
 /// Between two clock stamps, ms.
@@ -697,7 +887,7 @@ fn hold_bound_ms(profile: &Profile, action: Action) -> Option<f64> {
 }
 
 fn judge(profile: &Profile, w: &Watch, run: usize, next_ns: u64) -> Outcome {
-    let ms = |from: u64, to: u64| to.saturating_sub(from) as f64 / 1e6;
+    let ms = ms_between;
     let mut violations = Vec::new();
     let Some(at) = w.at_ns else {
         return Outcome {
@@ -822,6 +1012,118 @@ mod tests {
             rpm_at_fault: 3000.0,
             stand_since_ns: None,
         }
+    }
+
+    fn sample(stamp_ns: u64, knee_deg: f64, rpm: f64) -> PlantSample {
+        PlantSample {
+            stamp_ns,
+            knee_deg,
+            rpm,
+            tick: 0,
+        }
+    }
+
+    #[test]
+    fn the_graph_injects_what_has_an_entry_and_the_observer_signals_the_rest() {
+        let at = |action| Planned { at_s: 2.5, action };
+        assert_eq!(
+            inject_entry(&at(Action::CanDelay)).as_deref(),
+            Some("motor:can-delay@2.5")
+        );
+        assert_eq!(
+            inject_entry(&at(Action::Nan)).as_deref(),
+            Some("controller:nan@2.5")
+        );
+        assert_eq!(inject_entry(&at(Action::Kill(ServiceId::Motor))), None);
+        assert_eq!(
+            Action::Stop(ServiceId::Planner, 30).silenced(),
+            Some(ServiceId::Planner)
+        );
+        assert_eq!(Action::Freeze.silenced(), None);
+    }
+
+    #[test]
+    fn a_watch_takes_only_samples_after_its_fault() {
+        let mut w = watch(Action::CanDrop);
+        // before the fault: nothing counts
+        w.on_plant(sample(900_000_000, 40.0, 0.0), 0.0, Some(0.0));
+        assert!(w.stand_since_ns.is_none() && w.good_since_ns.is_none());
+        // standing from 1.01 s: held from then once it stood 20 ms
+        w.on_plant(sample(1_010_000_000, 40.5, 1.0), 2.0, Some(3000.0));
+        w.on_plant(sample(1_025_000_000, 40.5, 1.0), 2.0, Some(1.0));
+        assert_eq!(w.hold_ns, None);
+        w.on_plant(sample(1_030_000_000, 41.0, 1.0), 2.0, Some(1.0));
+        assert_eq!(w.hold_ns, Some(1_010_000_000));
+        assert_eq!(w.max_travel_deg, 1.0);
+        // a CAN fault's hold is the standing drive's, never a motor state's
+        let mut w = watch(Action::CanDelay);
+        w.on_motor(1_001_000_000, drive_state::HOLDING);
+        assert_eq!(w.hold_ns, None);
+        let mut w = watch(Action::Kill(ServiceId::Motor));
+        w.on_motor(999_000_000, drive_state::HOLDING);
+        assert_eq!(w.hold_ns, None);
+        w.on_health(ServiceId::Motor as u32, service_state::READY, 1_200_000_000);
+        assert_eq!(w.ready_ns, Some(1_200_000_000));
+        // a silent motor service: held at the first sample 1 rpm slower than the one before
+        w.on_plant(sample(1_002_000_000, 40.0, 2999.5), 0.5, Some(3000.0));
+        assert_eq!(w.hold_ns, None);
+        w.on_plant(sample(1_003_000_000, 40.0, 2990.0), 0.5, Some(2999.5));
+        assert_eq!(w.hold_ns, Some(1_003_000_000));
+    }
+
+    #[test]
+    fn recovery_needs_the_error_below_the_threshold_for_its_time() {
+        let mut w = watch(Action::Spike);
+        w.track_recovery(1_100_000_000, 0.5);
+        w.track_recovery(1_200_000_000, 2.0);
+        assert_eq!(w.good_since_ns, None);
+        w.track_recovery(1_300_000_000, 0.5);
+        w.track_recovery(1_599_000_000, 0.5);
+        assert_eq!(w.recovered_ns, None);
+        w.track_recovery(1_600_000_000, 0.5);
+        assert_eq!(w.recovered_ns, Some(1_300_000_000));
+    }
+
+    #[test]
+    fn an_observation_injects_what_is_due_and_ends_each_window_at_the_next_fault() {
+        let p = Profile::load(None, &[]).expect("profile");
+        let plan = [
+            Planned {
+                at_s: 2.0,
+                action: Action::Spike,
+            },
+            Planned {
+                at_s: 5.0,
+                action: Action::Freeze,
+            },
+        ];
+        let mut obs = Observation::new(&p, &plan);
+        assert!(obs.watches[0].is_due(2.0) && !obs.watches[1].is_due(2.0));
+        obs.watches[0].mark_injected(1_000, 40.0, Some(12.0), &obs.newest);
+        assert!(!obs.watches[0].is_due(3.0));
+        assert_eq!(obs.watches[0].last_good_ns, Some(1_000));
+        assert_eq!(obs.watches[0].rpm_at_fault, 12.0);
+        let o = obs.outcomes(&p, 0, 9_000);
+        assert_eq!(o.len(), 2);
+        assert_eq!(
+            o[1].violations,
+            ["never injected: the run ended before its time"]
+        );
+        let (lo, hi) = obs.soft_deg;
+        assert_eq!(soft_limit_breach((lo + hi) / 2.0, obs.soft_deg, 7), None);
+        let breach = soft_limit_breach(hi + 1.0, obs.soft_deg, 7).unwrap_or_default();
+        assert!(breach.ends_with("at tick 7"), "{breach}");
+        obs.on_plant(PlantSample {
+            stamp_ns: 2_000,
+            knee_deg: hi + 1.0,
+            rpm: 3.0,
+            tick: 10,
+        });
+        assert_eq!(
+            obs.soft_limit.as_deref(),
+            Some(breach.replace("tick 7", "tick 10").as_str())
+        );
+        assert_eq!(obs.run_t_s, 10.0 * obs.period_s);
     }
 
     #[test]

@@ -3,10 +3,10 @@
 //! motor's own samples.
 
 use std::path::Path;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::time::Duration;
+use std::sync::atomic::AtomicBool;
+use std::time::{Duration, Instant};
 
+use polyknee_common::msg::{ServiceId, drive_state, service_state};
 use polyknee_common::profile::Profile;
 use polyknee_common::stats::percentile_f64;
 use polyknee_runtime::clock::now_ns;
@@ -14,14 +14,16 @@ use polyknee_runtime::signals::{self, Signal};
 use serde::Serialize;
 
 use crate::BenchError;
+pub use crate::frame::GraphRunner;
+use crate::frame::{RunError, Stamps, Taps, observed_run, output_deadline, run_domain};
 
 /// One fault of [`faults`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Fault {
     /// kill -9 of a service.
-    Kill(polyknee_common::msg::ServiceId),
+    Kill(ServiceId),
     /// SIGSTOP of a service for 200 ms, then SIGCONT.
-    Stop200ms(polyknee_common::msg::ServiceId),
+    Stop200ms(ServiceId),
 }
 
 impl Fault {
@@ -31,7 +33,7 @@ impl Fault {
             Fault::Stop200ms(id) => format!("SIGSTOP {} 200 ms", id.name()),
         }
     }
-    fn service(self) -> polyknee_common::msg::ServiceId {
+    fn service(self) -> ServiceId {
         match self {
             Fault::Kill(id) | Fault::Stop200ms(id) => id,
         }
@@ -70,12 +72,6 @@ pub struct FaultFigures {
     pub stale_files: usize,
 }
 
-/// Runs the graph of `profile` in real time with the services' pid files and logs in
-/// `work_dir`, until `profile.run.duration_s` (the supervisor's `run::run`); its error is shown
-/// as the reason of [`BenchError::Run`].
-pub type GraphRunner<'a> =
-    &'a dyn Fn(&Profile, &Path) -> Result<(), Box<dyn std::error::Error + Send + Sync>>;
-
 /// What the observer of one run saw, ms after the fault.
 #[derive(Debug, Clone, Copy)]
 struct Seen {
@@ -90,17 +86,14 @@ struct Seen {
 }
 
 /// The faults of the bench, in the order of its table.
-const FAULTS: [Fault; 6] = {
-    use polyknee_common::msg::ServiceId;
-    [
-        Fault::Kill(ServiceId::Encoder),
-        Fault::Kill(ServiceId::Planner),
-        Fault::Kill(ServiceId::Controller),
-        Fault::Kill(ServiceId::Motor),
-        Fault::Kill(ServiceId::PlantSim),
-        Fault::Stop200ms(ServiceId::Controller),
-    ]
-};
+const FAULTS: [Fault; 6] = [
+    Fault::Kill(ServiceId::Encoder),
+    Fault::Kill(ServiceId::Planner),
+    Fault::Kill(ServiceId::Controller),
+    Fault::Kill(ServiceId::Motor),
+    Fault::Kill(ServiceId::PlantSim),
+    Fault::Stop200ms(ServiceId::Controller),
+];
 
 /// Repeats each fault `runs` times on `base` in real time (3 s runs, the fault at 1.5 s), each
 /// run a graph of `run_graph` in a domain of its own, and measures, from the motor's own
@@ -115,7 +108,7 @@ pub fn faults(
         let mut seen = Vec::new();
         let mut stale = 0;
         for i in 0..runs {
-            let domain = format!("bf{}_{k}_{i}", std::process::id());
+            let domain = run_domain("bf", k, i);
             let (s, files) =
                 run_once(base, fault, &domain, run_graph).map_err(|source| BenchError::Run {
                     what: format!("{} run {i}", fault.name()),
@@ -136,45 +129,12 @@ fn run_once(
     fault: Fault,
     domain: &str,
     run_graph: GraphRunner,
-) -> Result<(Option<Seen>, usize), Box<dyn std::error::Error + Send + Sync>> {
+) -> Result<(Option<Seen>, usize), RunError> {
     let mut profile = base.clone();
     profile.run.duration_s = 3.0;
     observed_run(profile, domain, run_graph, move |d, w, e| {
         observe(fault, d, w, e)
     })
-}
-
-/// The frame of every observed bench run: `profile` in real time in `domain` (the profile's
-/// and the `POLYKNEE_DOMAIN` environment's), run by `run_graph` in this thread with a work
-/// directory of its own, `observe(domain, work, ended)` in a thread of its own (`ended` is set
-/// once the graph returned); what the observer saw and the files of the domain left behind
-/// afterwards. The work directory is removed.
-pub(crate) fn observed_run<T: Send + 'static>(
-    mut profile: Profile,
-    domain: &str,
-    run_graph: GraphRunner,
-    observe: impl FnOnce(&str, &Path, &AtomicBool) -> Option<T> + Send + 'static,
-) -> Result<(Option<T>, usize), Box<dyn std::error::Error + Send + Sync>> {
-    profile.run.lockstep = false;
-    profile.run.domain = domain.to_string();
-    // SAFETY: set before the supervisor reads it; this thread owns the environment.
-    unsafe { std::env::set_var(polyknee_runtime::ipc::DOMAIN_ENV, domain) };
-    let work = std::env::temp_dir().join(format!("polyknee-bench-{domain}"));
-    // the observer: its own node in the run's domain, in a thread of its own
-    let (w, d) = (work.clone(), domain.to_string());
-    let ended = Arc::new(AtomicBool::new(false));
-    let e = Arc::clone(&ended);
-    let observer = std::thread::spawn(move || observe(&d, &w, &e));
-    let result = run_graph(&profile, &work);
-    // a run that ended (or never started) has no pid file to wait for
-    ended.store(true, Ordering::SeqCst);
-    let seen = observer.join().ok().flatten();
-    result?;
-    let leaked = polyknee_runtime::ipc::Domain::new(domain)
-        .map(|d| d.files().len())
-        .unwrap_or(0);
-    let _ = std::fs::remove_dir_all(&work);
-    Ok((seen, leaked))
 }
 
 /// The figures of `fault` over the runs in `seen`.
@@ -203,35 +163,6 @@ fn figures(base: &Profile, fault: Fault, seen: &[Seen], stale: usize) -> FaultFi
     }
 }
 
-/// The pid in the pid file of `fault`'s service under `work`, waiting up to 20 s for the graph
-/// (`None` at once when the run has `ended`).
-fn wait_pid(fault: Fault, work: &Path, ended: &AtomicBool) -> Option<u32> {
-    wait_service_pid(fault.service(), work, ended)
-}
-
-/// The pid in the pid file of `service` under `work`, waiting up to 20 s for the graph
-/// (`None` at once when the run has `ended`).
-pub(crate) fn wait_service_pid(
-    service: polyknee_common::msg::ServiceId,
-    work: &Path,
-    ended: &AtomicBool,
-) -> Option<u32> {
-    let t0 = std::time::Instant::now();
-    let pid_file = work.join(format!("{}.pid", service.name()));
-    loop {
-        if let Some(p) = std::fs::read_to_string(&pid_file)
-            .ok()
-            .and_then(|s| s.trim().parse().ok())
-        {
-            return Some(p);
-        }
-        if t0.elapsed() > Duration::from_secs(20) || ended.load(Ordering::SeqCst) {
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-}
-
 /// Injects `fault` into process `pid` (kill -9, or SIGSTOP for 200 ms then SIGCONT).
 fn inject(fault: Fault, pid: u32) {
     // a process that is already gone leaves nothing to measure; the observer sees no hold
@@ -250,135 +181,153 @@ fn inject(fault: Fault, pid: u32) {
 /// The observer of one run: waits for the graph, lets it run 1.5 s, injects `fault` and
 /// watches motor state, plant state and health for 1.3 s. `None` when it saw no hold.
 fn observe(fault: Fault, domain: &str, work: &Path, ended: &AtomicBool) -> Option<Seen> {
-    use polyknee_common::msg::{ServiceId, drive_state, service_state};
-    let dom = polyknee_runtime::ipc::Domain::new(domain).ok()?;
-    let pid = wait_pid(fault, work, ended)?;
-    let node = dom.node("polyknee-bench-observer").ok()?;
-    let motor = dom
-        .subscriber(&node, &polyknee_common::topics::MOTOR_STATE, 2048)
-        .ok()?;
-    let plant = dom
-        .subscriber(&node, &polyknee_common::topics::PLANT_STATE, 2048)
-        .ok()?;
-    let health = dom
-        .subscriber(&node, &polyknee_common::topics::HEALTH, 256)
-        .ok()?;
-    let mut output = output_stamps(&dom, &node, fault.service())?;
+    let (taps, pid) = Taps::attach(
+        domain,
+        work,
+        ended,
+        fault.service(),
+        "polyknee-bench-observer",
+    )?;
+    let mut output = taps.output_stamps(fault.service())?;
     std::thread::sleep(Duration::from_millis(1500));
-    let mut last_good_ns = output(u64::MAX);
-    let _ = motor.drain(|_| {});
-    let _ = health.drain(|_| {});
+    let last_good_ns = output(u64::MAX);
+    let _ = taps.motor.drain(|_| {});
+    let _ = taps.health.drain(|_| {});
     let mut last_rpm = None;
-    let _ = plant.drain(|p| last_rpm = Some(p.motor_rpm.abs()));
-    let fault_ns = now_ns();
+    let _ = taps.plant.drain(|p| last_rpm = Some(p.motor_rpm.abs()));
+    let mut after = AfterFault::new(fault, now_ns(), last_good_ns, last_rpm);
     inject(fault, pid);
-    let ms_after = |stamp_ns: u64| stamp_ns.saturating_sub(fault_ns) as f64 / 1e6;
-    let (mut hold_ms, mut ready_ms, mut back_ms) = (None, None, None);
-    let end = std::time::Instant::now() + Duration::from_millis(1300);
-    while std::time::Instant::now() < end {
-        // the faulted service's last sample before the fault (a restarted or resumed instance
-        // publishes after it)
-        if let Some(t) = output(fault_ns) {
-            last_good_ns = Some(t);
-        }
-        let _ = motor.drain(|m| {
-            if m.header.stamp_ns > fault_ns {
-                if hold_ms.is_none() && m.drive_state == drive_state::HOLDING {
-                    hold_ms = Some(ms_after(m.header.stamp_ns));
-                }
-                if hold_ms.is_some() && back_ms.is_none() && m.drive_state == drive_state::RUNNING {
-                    back_ms = Some(ms_after(m.header.stamp_ns));
-                }
-            }
-        });
-        if matches!(fault, Fault::Kill(ServiceId::Motor)) {
-            let _ = plant.drain(|p| {
-                // the drive slowing down by itself: the watchdog's stop
-                let rpm = p.motor_rpm.abs();
-                if hold_ms.is_none()
-                    && p.header.stamp_ns > fault_ns
-                    && last_rpm.is_some_and(|l| rpm < l - 1.0)
-                {
-                    hold_ms = Some(ms_after(p.header.stamp_ns));
-                }
-                last_rpm = Some(rpm);
-            });
-        }
-        let _ = health.drain(|h| {
-            if h.service == fault.service() as u32
-                && h.state == service_state::READY
-                && h.header.stamp_ns > fault_ns
-                && ready_ms.is_none()
-            {
-                ready_ms = Some(ms_after(h.header.stamp_ns));
-            }
-        });
+    let end = Instant::now() + Duration::from_millis(1300);
+    while Instant::now() < end {
+        watch_once(&taps, &mut output, &mut after);
         std::thread::sleep(Duration::from_millis(1));
     }
-    let h = hold_ms?;
-    // the hold's own time, from the fault time and the hold offset
-    let hold_ns = fault_ns + (h * 1e6) as u64;
-    let from_good_ms = last_good_ns.map_or(f64::NAN, |g| hold_ns.saturating_sub(g) as f64 / 1e6);
-    Some(Seen {
-        hold_ms: h,
-        from_good_ms,
-        ready_ms,
-        back_ms,
-    })
+    after.seen()
 }
 
-/// A closure giving the newest stamp (ns) not after its argument (ns) on the output topic of
-/// `id`, `None` when nothing new.
-pub(crate) fn output_stamps(
-    dom: &polyknee_runtime::ipc::Domain,
-    node: &iceoryx2::prelude::Node<iceoryx2::prelude::ipc::Service>,
-    id: polyknee_common::msg::ServiceId,
-) -> Option<Box<dyn FnMut(u64) -> Option<u64>>> {
-    use polyknee_common::msg::{HasHeader, ServiceId};
-    use polyknee_common::topics;
-    fn newest<T>(sub: polyknee_runtime::ipc::Sub<T>) -> Box<dyn FnMut(u64) -> Option<u64>>
-    where
-        T: HasHeader + std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static,
-    {
-        Box::new(move |until_ns| {
-            let mut last = None;
-            let _ = sub.drain(|s| {
-                let t = s.header().stamp_ns;
-                if t <= until_ns {
-                    last = Some(t);
-                }
-            });
-            last
-        })
+/// One look of the observer after the fault: the faulted service's output, then motor state,
+/// plant state (a killed motor service only) and health, each drained into `after`.
+fn watch_once(taps: &Taps, output: &mut Stamps, after: &mut AfterFault) {
+    // the faulted service's last sample before the fault (a restarted or resumed instance
+    // publishes after it)
+    after.on_output(output(after.fault_ns));
+    let _ = taps
+        .motor
+        .drain(|m| after.on_motor(m.header.stamp_ns, m.drive_state));
+    if after.watches_drive_stop() {
+        let _ = taps
+            .plant
+            .drain(|p| after.on_plant(p.header.stamp_ns, p.motor_rpm.abs()));
     }
-    let n = topics::RECORDER_BUFFER;
-    Some(match id {
-        ServiceId::Encoder => newest(dom.subscriber(node, &topics::ENCODER, n).ok()?),
-        ServiceId::Planner => newest(dom.subscriber(node, &topics::REFERENCE, n).ok()?),
-        ServiceId::Controller => newest(dom.subscriber(node, &topics::MOTOR_COMMAND, n).ok()?),
-        ServiceId::Motor => newest(dom.subscriber(node, &topics::MOTOR_STATE, n).ok()?),
-        ServiceId::PlantSim => newest(dom.subscriber(node, &topics::PLANT_STATE, n).ok()?),
-        ServiceId::Recorder | ServiceId::Bridge => {
-            newest(dom.subscriber(node, &topics::HEALTH, 256).ok()?)
-        }
-    })
+    let _ = taps
+        .health
+        .drain(|h| after.on_health(h.service, h.state, h.header.stamp_ns));
 }
 
-/// Deadline of the output topic of `id` (for a dead motor service: the drive's watchdog).
-pub(crate) fn output_deadline(
-    p: &polyknee_common::profile::Profile,
-    id: polyknee_common::msg::ServiceId,
-) -> Duration {
-    use polyknee_common::msg::ServiceId;
-    use polyknee_common::topics;
-    let period = Duration::from_nanos(p.run.period_ns());
-    match id {
-        ServiceId::Encoder => topics::ENCODER.deadline(period),
-        ServiceId::Planner => topics::REFERENCE.deadline(period),
-        ServiceId::Controller => topics::MOTOR_COMMAND.deadline(period),
-        ServiceId::Motor => Duration::from_millis(u64::from(p.drive.consumer_heartbeat_ms)),
-        ServiceId::PlantSim => topics::PLANT_STATE.deadline(period),
-        ServiceId::Recorder | ServiceId::Bridge => topics::HEALTH.deadline(period),
+/// What the observer of one run has seen of `fault` since it was injected; fed the samples it
+/// drains, it decides nothing else.
+#[derive(Debug, Clone, PartialEq)]
+struct AfterFault {
+    /// The fault.
+    fault: Fault,
+    /// When it was injected, CLOCK_MONOTONIC ns.
+    fault_ns: u64,
+    /// The faulted service's last sample before the fault, ns.
+    last_good_ns: Option<u64>,
+    /// |motor speed| of the last plant sample, rpm.
+    last_rpm: Option<f64>,
+    /// Fault → the motor held, ms.
+    hold_ms: Option<f64>,
+    /// Fault → the restarted service READY, ms.
+    ready_ms: Option<f64>,
+    /// Fault → the motor running again after the hold, ms.
+    back_ms: Option<f64>,
+}
+
+impl AfterFault {
+    /// `fault` injected at `fault_ns` (ns), the faulted service's newest sample and the plant's
+    /// |motor speed| (rpm) before it.
+    fn new(fault: Fault, fault_ns: u64, last_good_ns: Option<u64>, last_rpm: Option<f64>) -> Self {
+        AfterFault {
+            fault,
+            fault_ns,
+            last_good_ns,
+            last_rpm,
+            hold_ms: None,
+            ready_ms: None,
+            back_ms: None,
+        }
+    }
+
+    /// ms from the fault to `stamp_ns` (0 before it).
+    fn ms_after(&self, stamp_ns: u64) -> f64 {
+        stamp_ns.saturating_sub(self.fault_ns) as f64 / 1e6
+    }
+
+    /// The newest sample of the faulted service not after the fault, ns (`None`: nothing new).
+    fn on_output(&mut self, newest_ns: Option<u64>) {
+        if let Some(t) = newest_ns {
+            self.last_good_ns = Some(t);
+        }
+    }
+
+    /// A motor state (`drive_state` at `stamp_ns`): the first HOLDING after the fault is the
+    /// hold, the first RUNNING after the hold the recovery.
+    fn on_motor(&mut self, stamp_ns: u64, state: u32) {
+        if stamp_ns <= self.fault_ns {
+            return;
+        }
+        if self.hold_ms.is_none() && state == drive_state::HOLDING {
+            self.hold_ms = Some(self.ms_after(stamp_ns));
+        }
+        if self.hold_ms.is_some() && self.back_ms.is_none() && state == drive_state::RUNNING {
+            self.back_ms = Some(self.ms_after(stamp_ns));
+        }
+    }
+
+    /// True when the plant is watched: a killed motor service publishes no hold, the drive's
+    /// watchdog stops the motor by itself.
+    fn watches_drive_stop(&self) -> bool {
+        matches!(self.fault, Fault::Kill(ServiceId::Motor))
+    }
+
+    /// A plant sample (|motor speed| `rpm` at `stamp_ns`): the drive slowing down by itself
+    /// after the fault (more than 1 rpm below the sample before) is the watchdog's stop.
+    fn on_plant(&mut self, stamp_ns: u64, rpm: f64) {
+        if self.hold_ms.is_none()
+            && stamp_ns > self.fault_ns
+            && self.last_rpm.is_some_and(|l| rpm < l - 1.0)
+        {
+            self.hold_ms = Some(self.ms_after(stamp_ns));
+        }
+        self.last_rpm = Some(rpm);
+    }
+
+    /// A health sample: the faulted service READY after the fault is its restart.
+    fn on_health(&mut self, service: u32, state: u32, stamp_ns: u64) {
+        if service == self.fault.service() as u32
+            && state == service_state::READY
+            && stamp_ns > self.fault_ns
+            && self.ready_ms.is_none()
+        {
+            self.ready_ms = Some(self.ms_after(stamp_ns));
+        }
+    }
+
+    /// What was seen; `None` without a hold.
+    fn seen(&self) -> Option<Seen> {
+        let h = self.hold_ms?;
+        // the hold's own time, from the fault time and the hold offset
+        let hold_ns = self.fault_ns + (h * 1e6) as u64;
+        let from_good_ms = self
+            .last_good_ns
+            .map_or(f64::NAN, |g| hold_ns.saturating_sub(g) as f64 / 1e6);
+        Some(Seen {
+            hold_ms: h,
+            from_good_ms,
+            ready_ms: self.ready_ms,
+            back_ms: self.back_ms,
+        })
     }
 }
 
@@ -415,7 +364,6 @@ pub fn faults_table(figs: &[FaultFigures]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use polyknee_common::msg::ServiceId;
 
     fn seen(hold_ms: f64, ready_ms: Option<f64>) -> Seen {
         Seen {
@@ -441,6 +389,57 @@ mod tests {
         assert_eq!(
             line, "| SIGSTOP controller 200 ms | 20 | 10.0 / 20.0 | 11.0 / 21.0 | 6 | — | — | 0 |",
             "{table}"
+        );
+    }
+
+    #[test]
+    fn after_a_fault_the_first_hold_then_the_first_run_and_the_restart_count() {
+        let mut a = AfterFault::new(
+            Fault::Kill(ServiceId::Controller),
+            1_000_000_000,
+            Some(990_000_000),
+            None,
+        );
+        assert!(!a.watches_drive_stop());
+        // before the fault nothing counts; RUNNING before a hold is no recovery
+        a.on_motor(999_000_000, drive_state::HOLDING);
+        a.on_motor(1_001_000_000, drive_state::RUNNING);
+        assert_eq!((a.hold_ms, a.back_ms), (None, None));
+        a.on_output(None);
+        a.on_output(Some(995_000_000));
+        a.on_motor(1_005_000_000, drive_state::HOLDING);
+        a.on_motor(1_006_000_000, drive_state::HOLDING);
+        a.on_motor(1_150_000_000, drive_state::RUNNING);
+        a.on_health(
+            ServiceId::Encoder as u32,
+            service_state::READY,
+            1_100_000_000,
+        );
+        a.on_health(
+            ServiceId::Controller as u32,
+            service_state::READY,
+            1_120_000_000,
+        );
+        let s = a.seen().expect("a hold");
+        assert_eq!((s.hold_ms, s.from_good_ms), (5.0, 10.0));
+        assert_eq!((s.ready_ms, s.back_ms), (Some(120.0), Some(150.0)));
+    }
+
+    #[test]
+    fn a_killed_motor_service_is_held_by_the_drive_slowing_down() {
+        let mut a = AfterFault::new(Fault::Kill(ServiceId::Motor), 1_000, None, Some(3000.0));
+        assert!(a.watches_drive_stop());
+        a.on_plant(2_000_000, 2999.5);
+        assert_eq!(a.hold_ms, None);
+        a.on_plant(3_000_000, 2990.0);
+        assert_eq!(a.hold_ms, Some(2.999));
+        let s = a.seen().expect("a hold");
+        assert!(s.from_good_ms.is_nan());
+        assert_eq!(
+            AfterFault::new(Fault::Kill(ServiceId::Motor), 0, None, None)
+                .seen()
+                .map(|s| s.hold_ms),
+            None
         );
     }
 

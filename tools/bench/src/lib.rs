@@ -16,16 +16,16 @@
 //! [`run`] prints its figures.
 #![warn(missing_docs)]
 
+mod args;
 pub mod chaos;
 pub mod faults;
+mod frame;
 pub mod loopback;
 pub mod perf;
 
-use std::path::PathBuf;
-
-use polyknee_common::profile::Profile;
-
-pub use faults::{Fault, FaultFigures, GraphRunner};
+pub use args::{GraphBenchArgs, ProfileArgs};
+pub use faults::{Fault, FaultFigures};
+pub use frame::GraphRunner;
 pub use loopback::{Latency, can_loopback};
 
 /// Why a bench stopped.
@@ -66,39 +66,23 @@ pub enum BenchError {
 pub enum BenchCmd {
     /// Repeat each fault (kill -9 of encoder, planner, controller, motor, plant-sim; SIGSTOP of
     /// the controller) in real time and report fault → hold, restart and recovery times.
+    #[command(mut_arg("runs", |a| a.help("Runs per fault")))]
     Faults {
-        /// Runs per fault.
-        #[arg(long, default_value_t = 20)]
-        runs: usize,
-        /// Print JSON.
-        #[arg(long)]
-        json: bool,
-        /// Profile file (TOML); the built-in default profile when omitted.
-        #[arg(long)]
-        profile: Option<PathBuf>,
-        /// Override a profile value, e.g. `--set drive.consumer_heartbeat_ms=12` (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
+        /// `--runs` (per fault), `--json`, `--profile`, `--set`.
+        #[command(flatten)]
+        args: GraphBenchArgs,
     },
     /// Real-time runs in which seeded random faults (kill -9, SIGSTOP, encoder spike, NaN
     /// commands, frozen encoder) hit random services at random moments; every fault is checked
     /// against the safety chain's promises and a table per fault kind is printed.
+    #[command(mut_arg("runs", |a| a.help("Runs (12.5 s each)")))]
     Chaos {
-        /// Runs (12.5 s each).
-        #[arg(long, default_value_t = 20)]
-        runs: usize,
+        /// `--runs` (of [`chaos::RUN_S`] each), `--json`, `--profile`, `--set`.
+        #[command(flatten)]
+        args: GraphBenchArgs,
         /// Seed of the fault plan (the same seed, the same faults at the same times).
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Print JSON.
-        #[arg(long)]
-        json: bool,
-        /// Profile file (TOML); the built-in default profile when omitted.
-        #[arg(long)]
-        profile: Option<PathBuf>,
-        /// Override a profile value (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        set: Vec<String>,
     },
     /// Latency, jitter, memory and start-up benches of issue #6 (hop, chain, jitter, startup).
     #[command(flatten)]
@@ -121,31 +105,18 @@ pub enum BenchCmd {
 /// process graph for `faults`.
 pub fn run(cmd: &BenchCmd, run_graph: GraphRunner) -> Result<(), BenchError> {
     match cmd {
-        BenchCmd::Faults {
-            runs,
-            json,
-            profile,
-            set,
-        } => {
-            let p = Profile::load(profile.as_deref(), set)?;
-            let figs = faults::faults(&p, *runs, run_graph)?;
-            if *json {
+        BenchCmd::Faults { args } => {
+            let figs = faults::faults(&args.profile.load()?, args.runs, run_graph)?;
+            if args.json {
                 println!("{}", serde_json::to_string(&figs)?);
             } else {
                 print!("{}", faults::faults_table(&figs));
             }
             Ok(())
         }
-        BenchCmd::Chaos {
-            runs,
-            seed,
-            json,
-            profile,
-            set,
-        } => {
-            let p = Profile::load(profile.as_deref(), set)?;
-            let r = chaos::chaos(&p, *runs, *seed, run_graph)?;
-            if *json {
+        BenchCmd::Chaos { args, seed } => {
+            let r = chaos::chaos(&args.profile.load()?, args.runs, *seed, run_graph)?;
+            if args.json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {
                 print!("{}", chaos::table(&r));

@@ -2,10 +2,10 @@
 //! an assertion on timing. `cargo test -p polyknee-bench` builds the peer; the start-up bench
 //! also needs `polyknee` and the services: `cargo build --workspace --bins`.
 
-use clap::Parser;
+use clap::{CommandFactory, Parser};
 
-use polyknee_bench::BenchCmd;
 use polyknee_bench::perf::*;
+use polyknee_bench::{BenchCmd, GraphBenchArgs, ProfileArgs};
 
 #[derive(Parser)]
 struct Cli {
@@ -218,11 +218,75 @@ fn bench_commands_parse_as_polyknee_bench() {
     assert!(matches!(
         b.which,
         BenchCmd::Faults {
-            runs: 3,
-            json: true,
-            ..
+            args: GraphBenchArgs {
+                runs: 3,
+                json: true,
+                ..
+            }
         }
     ));
     let b = Bench::try_parse_from(["bench", "can-loopback", "--rate", "500"]).unwrap();
     assert!(matches!(b.which, BenchCmd::CanLoopback { rate: 500, .. }));
+}
+
+/// The shared flags (`GraphBenchArgs`, `ProfileArgs`) keep the spellings, defaults and help
+/// texts each subcommand had.
+#[test]
+fn shared_bench_flags_keep_their_spellings_defaults_and_help() {
+    #[derive(Parser)]
+    struct Bench {
+        #[command(subcommand)]
+        which: BenchCmd,
+    }
+    Bench::command().debug_assert();
+    let profile = ProfileArgs {
+        profile: Some("p.toml".into()),
+        set: vec!["a=1".into(), "b=2".into()],
+    };
+    let all = "--runs 3 --json --profile p.toml --set a=1 --set b=2";
+    let b = Bench::try_parse_from(format!("bench chaos --seed 7 {all}").split(' ')).unwrap();
+    let BenchCmd::Chaos { args, seed: 7 } = b.which else {
+        panic!("not chaos --seed 7");
+    };
+    assert_eq!((args.runs, args.json), (3, true));
+    assert_eq!(args.profile, profile);
+    let b = Bench::try_parse_from(format!("bench faults {all}").split(' ')).unwrap();
+    assert!(matches!(b.which, BenchCmd::Faults { ref args } if args.profile == profile));
+    let b = Bench::try_parse_from(["bench", "chaos"]).unwrap();
+    let BenchCmd::Chaos { args, seed: 1 } = b.which else {
+        panic!("chaos defaults");
+    };
+    assert_eq!(
+        args,
+        GraphBenchArgs {
+            runs: 20,
+            json: false,
+            profile: ProfileArgs::default()
+        }
+    );
+    let b = Bench::try_parse_from(["bench", "startup", "--profile", "p.toml", "--set", "a=1"]);
+    let Ok(Bench {
+        which: BenchCmd::Perf(PerfCmd::Startup(a)),
+    }) = b
+    else {
+        panic!("startup");
+    };
+    assert_eq!((a.runs, a.profile.set.len()), (3, 1));
+    // each subcommand's own help for the shared flags
+    let mut cmd = Bench::command();
+    let help = |cmd: &mut clap::Command, sub: &str, flag: &str| {
+        let sub = cmd.find_subcommand_mut(sub).expect(sub);
+        sub.build();
+        let arg = sub.get_arguments().find(|a| a.get_id() == flag);
+        arg.and_then(|a| a.get_help()).map(|h| h.to_string())
+    };
+    let runs = help(&mut cmd, "faults", "runs");
+    assert_eq!(runs.as_deref(), Some("Runs per fault"));
+    let runs = help(&mut cmd, "chaos", "runs");
+    assert_eq!(runs.as_deref(), Some("Runs (12.5 s each)"));
+    let set = help(&mut cmd, "startup", "set");
+    assert_eq!(
+        set.as_deref(),
+        Some("Override a profile value (repeatable), passed on to `polyknee run`")
+    );
 }

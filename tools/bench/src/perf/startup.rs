@@ -17,9 +17,12 @@ use serde::Serialize;
 use super::group::Scratch;
 use super::stats::{Memory, memory};
 use super::{PerfError, file_err};
+use crate::ProfileArgs;
+use crate::frame::read_pid_file;
 
 /// `polyknee bench startup` options.
 #[derive(Debug, Clone, clap::Args)]
+#[command(mut_arg("set", |a| a.help("Override a profile value (repeatable), passed on to `polyknee run`")))]
 pub struct StartupArgs {
     /// Runs (each a fresh `polyknee run`).
     #[arg(long, default_value_t = 3)]
@@ -27,12 +30,9 @@ pub struct StartupArgs {
     /// Length of each run, s.
     #[arg(long, default_value_t = 3.0)]
     pub duration: f64,
-    /// Profile file (TOML); the built-in default profile when omitted.
-    #[arg(long)]
-    pub profile: Option<PathBuf>,
-    /// Override a profile value (repeatable), passed on to `polyknee run`.
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub set: Vec<String>,
+    /// `--profile` and `--set`, passed on to `polyknee run`.
+    #[command(flatten)]
+    pub profile: ProfileArgs,
     /// Run without the recorder.
     #[arg(long)]
     pub no_record: bool,
@@ -74,12 +74,6 @@ fn polyknee_binary() -> Result<PathBuf, PerfError> {
     })
 }
 
-fn pid_of(work: &Path, name: &str) -> Option<u32> {
-    std::fs::read_to_string(work.join(format!("{name}.pid")))
-        .ok()
-        .and_then(|s| s.trim().parse().ok())
-}
-
 /// One `polyknee run`, observed.
 pub fn startup_once(a: &StartupArgs) -> Result<StartupRun, PerfError> {
     let exe = polyknee_binary()?;
@@ -101,10 +95,10 @@ pub fn startup_once(a: &StartupArgs) -> Result<StartupRun, PerfError> {
     } else {
         cmd.arg("--runs-dir").arg(scratch.dir.join("runs"));
     }
-    if let Some(p) = &a.profile {
+    if let Some(p) = &a.profile.profile {
         cmd.arg("--profile").arg(p);
     }
-    for s in &a.set {
+    for s in &a.profile.set {
         cmd.arg("--set").arg(s);
     }
     let log = scratch.dir.join("run.log");
@@ -162,7 +156,7 @@ fn observe(
         memory: BTreeMap::new(),
     };
     // join the domain only once the graph is spawned (`polyknee run` refuses a busy domain)
-    while pid_of(work, ServiceId::Motor.name()).is_none() {
+    while read_pid_file(work, ServiceId::Motor.name()).is_none() {
         if child.try_wait().ok().flatten().is_some() || Instant::now() > deadline {
             break;
         }
@@ -194,7 +188,7 @@ fn observe(
                 last_mem = Instant::now();
                 let mut pids = vec![("polyknee".to_string(), Some(child.id()))];
                 for id in ServiceId::ALL {
-                    pids.push((id.name().to_string(), pid_of(work, id.name())));
+                    pids.push((id.name().to_string(), read_pid_file(work, id.name())));
                 }
                 for (name, pid) in pids {
                     if let Some(m) = pid.and_then(|p| memory(p).ok()) {
