@@ -2,6 +2,7 @@
 //! lines, a legend, or a note when nothing finite is left to draw.
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
@@ -100,6 +101,9 @@ fn panel_points(
     (pts, has_data, y)
 }
 
+/// The chart of a panel: time in s on x, the panel's unit on y.
+type PanelChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
 /// Draws `panel` on `area` over `t0..t1` s; `x_desc` labels the time axis (bottom panel only).
 pub(crate) fn draw_panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
@@ -109,13 +113,58 @@ pub(crate) fn draw_panel<DB: DrawingBackend>(
     x_desc: Option<&str>,
 ) -> Result<(), DrawError> {
     let (w, _) = area.dim_in_pixel();
-    let columns = (w.saturating_sub(Y_LABEL_PX + 2 * MARGIN_PX) as usize).max(50);
-    let (pts, has_data, (ylo, yhi)) = panel_points(panel, t, (t0, t1), columns);
+    let (pts, has_data, y) = panel_points(panel, t, (t0, t1), plot_columns(w));
+    let mut chart = panel_chart(area, panel, (t0, t1), y, x_desc)?;
+    if !has_data {
+        return draw_note(&mut chart, panel.empty_note, (t0, t1), y);
+    }
+    draw_hlines(&mut chart, &panel.hlines, (t0, t1))?;
+    draw_lines(&mut chart, &panel.lines, pts)?;
+    draw_legend(&mut chart)
+}
+
+/// Pixel columns of the plot area of a panel `width_px` wide (at least 50): the resolution the
+/// lines are reduced to.
+fn plot_columns(width_px: u32) -> usize {
+    (width_px.saturating_sub(Y_LABEL_PX + 2 * MARGIN_PX) as usize).max(50)
+}
+
+/// Height of the x label area, px: room for the axis description when there is one.
+fn x_label_px(has_desc: bool) -> u32 {
+    if has_desc { 48 } else { 28 }
+}
+
+/// The legend text of `line`: its label, marked when it has no point to draw.
+fn legend_label(line: &Line, has_points: bool) -> String {
+    if has_points {
+        line.label.to_string()
+    } else {
+        format!("{} (no data)", line.label)
+    }
+}
+
+/// A solid stroke of `color`, `width_px` wide.
+fn stroke(color: RGBColor, width_px: u32) -> ShapeStyle {
+    ShapeStyle {
+        color: color.to_rgba(),
+        filled: false,
+        stroke_width: width_px,
+    }
+}
+
+/// The chart of `panel` over `t0..t1` s and `ylo..yhi`, with its caption and mesh.
+fn panel_chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    panel: &Panel,
+    (t0, t1): (f64, f64),
+    (ylo, yhi): (f64, f64),
+    x_desc: Option<&str>,
+) -> Result<PanelChart<'a, DB>, DrawError> {
     let mut chart = ChartBuilder::on(area)
         .margin(MARGIN_PX)
         .margin_right(3 * MARGIN_PX)
         .caption(panel.caption, (FAMILY, 20))
-        .x_label_area_size(if x_desc.is_some() { 48 } else { 28 })
+        .x_label_area_size(x_label_px(x_desc.is_some()))
         .y_label_area_size(Y_LABEL_PX)
         .build_cartesian_2d(t0..t1, ylo..yhi)
         .map_err(de)?;
@@ -132,25 +181,37 @@ pub(crate) fn draw_panel<DB: DrawingBackend>(
         mesh.x_desc(d);
     }
     mesh.draw().map_err(de)?;
-    if !has_data {
-        let style = TextStyle::from((FAMILY, 20).into_font())
-            .color(&RGBColor(120, 120, 120))
-            .pos(Pos::new(HPos::Center, VPos::Center));
-        chart
-            .draw_series(std::iter::once(Text::new(
-                panel.empty_note.to_string(),
-                ((t0 + t1) / 2.0, (ylo + yhi) / 2.0),
-                style,
-            )))
-            .map_err(de)?;
-        return Ok(());
-    }
-    for h in &panel.hlines {
-        let style = ShapeStyle {
-            color: h.color.to_rgba(),
-            filled: false,
-            stroke_width: 2,
-        };
+    Ok(chart)
+}
+
+/// `note` in grey at the centre of the chart over `t0..t1` s and `ylo..yhi`.
+fn draw_note<DB: DrawingBackend>(
+    chart: &mut PanelChart<'_, DB>,
+    note: &str,
+    (t0, t1): (f64, f64),
+    (ylo, yhi): (f64, f64),
+) -> Result<(), DrawError> {
+    let style = TextStyle::from((FAMILY, 20).into_font())
+        .color(&RGBColor(120, 120, 120))
+        .pos(Pos::new(HPos::Center, VPos::Center));
+    chart
+        .draw_series(std::iter::once(Text::new(
+            note.to_string(),
+            ((t0 + t1) / 2.0, (ylo + yhi) / 2.0),
+            style,
+        )))
+        .map_err(de)?;
+    Ok(())
+}
+
+/// The dashed horizontal lines across `t0..t1` s; the labelled ones in the legend.
+fn draw_hlines<'a, DB: DrawingBackend + 'a>(
+    chart: &mut PanelChart<'a, DB>,
+    hlines: &[HLine],
+    (t0, t1): (f64, f64),
+) -> Result<(), DrawError> {
+    for h in hlines {
+        let style = stroke(h.color, 2);
         let anno = chart
             .draw_series(DashedLineSeries::new(
                 vec![(t0, h.y), (t1, h.y)],
@@ -165,23 +226,31 @@ pub(crate) fn draw_panel<DB: DrawingBackend>(
             });
         }
     }
-    for (line, p) in panel.lines.iter().zip(pts) {
-        let style = ShapeStyle {
-            color: line.color.to_rgba(),
-            filled: false,
-            stroke_width: line.width_px,
-        };
-        let label = if p.is_empty() {
-            format!("{} (no data)", line.label)
-        } else {
-            line.label.to_string()
-        };
+    Ok(())
+}
+
+/// The series `lines` with their reduced points `pts`, each in the legend.
+fn draw_lines<'a, DB: DrawingBackend + 'a>(
+    chart: &mut PanelChart<'a, DB>,
+    lines: &[Line],
+    pts: Vec<Points>,
+) -> Result<(), DrawError> {
+    for (line, p) in lines.iter().zip(pts) {
+        let style = stroke(line.color, line.width_px);
+        let label = legend_label(line, !p.is_empty());
         chart
             .draw_series(LineSeries::new(p, style))
             .map_err(de)?
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], style));
     }
+    Ok(())
+}
+
+/// The legend, upper right.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut PanelChart<'a, DB>,
+) -> Result<(), DrawError> {
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::UpperRight)

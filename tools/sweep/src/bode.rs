@@ -4,6 +4,7 @@
 use std::path::Path;
 
 use plotters::coord::Shift;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 use super::SweepReport;
@@ -121,19 +122,56 @@ fn y_range(p: &BodePanel) -> (f64, f64) {
     (lo - 0.08 * span, hi + 0.08 * span)
 }
 
+/// The chart of a panel: frequency in Hz (log scale) on x, the panel's unit on y.
+type BodeChart<'a, DB> = ChartContext<'a, DB, Cartesian2d<LogCoord<f64>, RangedCoordf64>>;
+
+/// Any drawing error as a [`DrawError`].
+fn de<E: std::fmt::Display>(e: E) -> DrawError {
+    DrawError(e.to_string())
+}
+
+/// Draws panel `p` on `area` over `x0..x1` Hz; `marker_label` is written beside the marker.
 fn draw<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     p: &BodePanel,
     (x0, x1): (f64, f64),
     marker_label: Option<&str>,
 ) -> Result<(), DrawError> {
-    let de = |e: DrawingAreaErrorKind<DB::ErrorType>| DrawError(e.to_string());
-    let (ylo, yhi) = y_range(p);
+    let y = y_range(p);
+    let mut chart = bode_chart(area, p, (x0, x1), y)?;
+    if let Some(level) = p.level {
+        draw_level(&mut chart, level, (x0, x1))?;
+    }
+    draw_curve(&mut chart, &p.pts)?;
+    if let Some(marker) = p.marker {
+        draw_marker(&mut chart, marker, y, marker_label)?;
+    }
+    draw_legend(&mut chart)
+}
+
+/// Height of the x label area, px: room for the axis description when there is one.
+fn x_label_px(has_desc: bool) -> u32 {
+    if has_desc { 48 } else { 28 }
+}
+
+/// Where the marker's label goes for a marker at `(f, y)` (Hz, panel unit) on a panel spanning
+/// `ylo..yhi`: a little right of and above it.
+fn marker_label_at((f, y): (f64, f64), (ylo, yhi): (f64, f64)) -> (f64, f64) {
+    (f * 1.04, y + 0.04 * (yhi - ylo))
+}
+
+/// The chart of `p` over `x0..x1` Hz and `ylo..yhi`, with its caption and mesh.
+fn bode_chart<'a, DB: DrawingBackend>(
+    area: &'a DrawingArea<DB, Shift>,
+    p: &BodePanel,
+    (x0, x1): (f64, f64),
+    (ylo, yhi): (f64, f64),
+) -> Result<BodeChart<'a, DB>, DrawError> {
     let mut chart = ChartBuilder::on(area)
         .margin(10)
         .margin_right(30)
         .caption(p.caption, (FAMILY, 20))
-        .x_label_area_size(if p.x_desc.is_some() { 48 } else { 28 })
+        .x_label_area_size(x_label_px(p.x_desc.is_some()))
         .y_label_area_size(80)
         .build_cartesian_2d((x0..x1).log_scale(), ylo..yhi)
         .map_err(de)?;
@@ -151,57 +189,84 @@ fn draw<DB: DrawingBackend>(
         mesh.x_desc(d);
     }
     mesh.draw().map_err(de)?;
-    if let Some((y, label)) = p.level {
-        chart
-            .draw_series(DashedLineSeries::new(
-                vec![(x0, y), (x1, y)],
-                10,
-                6,
-                dashed(MARK),
-            ))
-            .map_err(de)?
-            .label(label)
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], dashed(MARK)));
-    }
-    let curve = ShapeStyle {
-        color: CURVE.to_rgba(),
-        filled: false,
-        stroke_width: 2,
-    };
+    Ok(chart)
+}
+
+/// The dashed level line `(y, label)` across `x0..x1` Hz, in the legend.
+fn draw_level<'a, DB: DrawingBackend + 'a>(
+    chart: &mut BodeChart<'a, DB>,
+    (y, label): (f64, &str),
+    (x0, x1): (f64, f64),
+) -> Result<(), DrawError> {
     chart
-        .draw_series(LineSeries::new(p.pts.iter().copied(), curve))
+        .draw_series(DashedLineSeries::new(
+            vec![(x0, y), (x1, y)],
+            10,
+            6,
+            stroke(MARK),
+        ))
+        .map_err(de)?
+        .label(label)
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], stroke(MARK)));
+    Ok(())
+}
+
+/// The measured curve through `pts` (in the legend as `sweep`) and a dot at each point.
+fn draw_curve<'a, DB: DrawingBackend + 'a>(
+    chart: &mut BodeChart<'a, DB>,
+    pts: &[(f64, f64)],
+) -> Result<(), DrawError> {
+    let curve = stroke(CURVE);
+    chart
+        .draw_series(LineSeries::new(pts.iter().copied(), curve))
         .map_err(de)?
         .label("sweep")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], curve));
     chart
-        .draw_series(p.pts.iter().map(|&q| Circle::new(q, 5, CURVE.filled())))
+        .draw_series(pts.iter().map(|&q| Circle::new(q, 5, CURVE.filled())))
         .map_err(de)?;
-    if let Some((f, y)) = p.marker {
+    Ok(())
+}
+
+/// The −3 dB marker at `(f, y)` (Hz, panel unit): a dashed vertical line over `ylo..yhi`, a
+/// triangle and, if given, its label.
+fn draw_marker<DB: DrawingBackend>(
+    chart: &mut BodeChart<'_, DB>,
+    (f, y): (f64, f64),
+    (ylo, yhi): (f64, f64),
+    label: Option<&str>,
+) -> Result<(), DrawError> {
+    chart
+        .draw_series(DashedLineSeries::new(
+            vec![(f, ylo), (f, yhi)],
+            6,
+            6,
+            stroke(MARK).stroke_width(1),
+        ))
+        .map_err(de)?;
+    chart
+        .draw_series(std::iter::once(TriangleMarker::new(
+            (f, y),
+            9,
+            MARK.filled(),
+        )))
+        .map_err(de)?;
+    if let Some(label) = label {
         chart
-            .draw_series(DashedLineSeries::new(
-                vec![(f, ylo), (f, yhi)],
-                6,
-                6,
-                dashed(MARK).stroke_width(1),
-            ))
-            .map_err(de)?;
-        chart
-            .draw_series(std::iter::once(TriangleMarker::new(
-                (f, y),
-                9,
-                MARK.filled(),
+            .draw_series(std::iter::once(Text::new(
+                label.to_string(),
+                marker_label_at((f, y), (ylo, yhi)),
+                TextStyle::from((FAMILY, 17).into_font()).color(&MARK),
             )))
             .map_err(de)?;
-        if let Some(label) = marker_label {
-            chart
-                .draw_series(std::iter::once(Text::new(
-                    label.to_string(),
-                    (f * 1.04, y + 0.04 * (yhi - ylo)),
-                    TextStyle::from((FAMILY, 17).into_font()).color(&MARK),
-                )))
-                .map_err(de)?;
-        }
     }
+    Ok(())
+}
+
+/// The legend, lower left.
+fn draw_legend<'a, DB: DrawingBackend + 'a>(
+    chart: &mut BodeChart<'a, DB>,
+) -> Result<(), DrawError> {
     chart
         .configure_series_labels()
         .position(SeriesLabelPosition::LowerLeft)
@@ -213,7 +278,8 @@ fn draw<DB: DrawingBackend>(
     Ok(())
 }
 
-fn dashed(c: RGBColor) -> ShapeStyle {
+/// A 2 px stroke of `c` (dashed where a dashed series draws it).
+fn stroke(c: RGBColor) -> ShapeStyle {
     ShapeStyle {
         color: c.to_rgba(),
         filled: false,
