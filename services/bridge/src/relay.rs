@@ -13,7 +13,7 @@
 
 use std::time::{Duration, Instant};
 
-use polyknee_common::msg::{ServiceId, service_state};
+use polyknee_common::msg::{EncoderSample, RunControl, ServiceId, service_state};
 use polyknee_common::timing::InputClock;
 use polyknee_common::topics;
 use polyknee_runtime::clock::now_ns;
@@ -147,42 +147,9 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         .subscriber(&ctx.node, &topics::ENCODER, topics::CONTROL_BUFFER)?;
     let mut publisher = ctx.domain.publisher(&ctx.node, &topics::REFERENCE)?;
     let remote = Remote::open(&ctx, &keys)?;
-    let wait = Duration::from_secs_f64(ctx.profile.bridge.planner_wait_s);
-    if remote.wait_for_planner(&mut ctx, wait) {
-        tracing::info!("planner (zenoh): a remote planner subscribes");
-    } else {
-        tracing::warn!(
-            "planner (zenoh): no remote planner subscribed to `{}` within {wait:?} (bridge.planner_wait_s): ready anyway; the controller holds until references come",
-            keys.planner_encoder()
-        );
-    }
+    await_planner(&remote, &mut ctx, &keys);
     let Some(start) = ctx.wait_for_start()? else {
         return Ok(());
-    };
-    let run = ctx.run_control();
-    let ws = ipc::waitset()?;
-    let _guards = ipc::attach_all(&ws, &[encoder.listener(), run.listener()])?;
-    let lockstep = start.lockstep == 1;
-    let reply = if lockstep {
-        LOCKSTEP_REPLY
-    } else {
-        period.mul_f64(REPLY_SHARE)
-    };
-    let mut enc_clock = InputClock::new(&topics::ENCODER, period);
-    let start_fig_ns = polyknee_common::timing::start_of(&start);
-    if lockstep {
-        enc_clock.start(start_fig_ns);
-    } else {
-        enc_clock.arm(
-            start_fig_ns,
-            now_ns().max(start.start_ns + period.as_nanos() as u64),
-        );
-    }
-    // in lockstep nothing else wakes the slot for an answer that missed the reply window
-    let idle = if lockstep {
-        Duration::from_millis(10)
-    } else {
-        Duration::from_millis(100)
     };
     let mut relay = Relay {
         gate: &mut gate,
@@ -190,53 +157,122 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
         last_put: None,
         notes: 0,
     };
+    relay_until_stop(&mut ctx, &encoder, &remote, &mut relay, (&start, period))?;
+    finish(&mut ctx, &gate, remote);
+    Ok(())
+}
+
+/// Waits for a remote planner for `bridge.planner_wait_s` and says whether one subscribed (the
+/// slot gets ready either way).
+fn await_planner(remote: &Remote, ctx: &mut ServiceContext, keys: &Keys) {
+    let wait = Duration::from_secs_f64(ctx.profile.bridge.planner_wait_s);
+    if remote.wait_for_planner(ctx, wait) {
+        tracing::info!("planner (zenoh): a remote planner subscribes");
+    } else {
+        tracing::warn!(
+            "planner (zenoh): no remote planner subscribed to `{}` within {wait:?} (bridge.planner_wait_s): ready anyway; the controller holds until references come",
+            keys.planner_encoder()
+        );
+    }
+}
+
+/// How long the running slot waits, by the run's mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Waits {
+    /// For the remote answer after putting an encoder sample.
+    reply: Duration,
+    /// For an encoder sample or a run control before looking at the answers again.
+    idle: Duration,
+}
+
+impl Waits {
+    /// The waits of a run with control period `period`: in lockstep the chain waits for the
+    /// answer ([`LOCKSTEP_REPLY`]), in real time [`REPLY_SHARE`] of the period.
+    fn of(lockstep: bool, period: Duration) -> Self {
+        if lockstep {
+            Self {
+                reply: LOCKSTEP_REPLY,
+                // nothing else wakes the slot for an answer that missed the reply window
+                idle: Duration::from_millis(10),
+            }
+        } else {
+            Self {
+                reply: period.mul_f64(REPLY_SHARE),
+                idle: Duration::from_millis(100),
+            }
+        }
+    }
+}
+
+/// The encoder's input clock from START: started at once in lockstep, armed in real time for
+/// a first sample one `period` after the start (or now, if that is later).
+fn encoder_clock(start: &RunControl, period: Duration, lockstep: bool) -> InputClock {
+    let mut clock = InputClock::new(&topics::ENCODER, period);
+    let start_fig_ns = polyknee_common::timing::start_of(start);
+    if lockstep {
+        clock.start(start_fig_ns);
+    } else {
+        clock.arm(
+            start_fig_ns,
+            now_ns().max(start.start_ns + period.as_nanos() as u64),
+        );
+    }
+    clock
+}
+
+/// The running slot from `start` (control period `period`): encoder samples out, answers in,
+/// counters and heartbeat each wake-up, until STOP or a signal.
+fn relay_until_stop(
+    ctx: &mut ServiceContext,
+    encoder: &ipc::Sub<EncoderSample>,
+    remote: &Remote,
+    relay: &mut Relay,
+    (start, period): (&RunControl, Duration),
+) -> Result<(), ServiceError> {
+    let run = ctx.run_control();
+    let ws = ipc::waitset()?;
+    let _guards = ipc::attach_all(&ws, &[encoder.listener(), run.listener()])?;
+    let lockstep = start.lockstep == 1;
+    let waits = Waits::of(lockstep, period);
+    let mut enc_clock = encoder_clock(start, period, lockstep);
     let mut samples = Vec::new();
     loop {
         encoder.consume_events();
         run.consume_events();
         encoder.drain_timed(&mut enc_clock, |s| samples.push(s))?;
-        let mut put = None;
-        for s in samples.drain(..) {
-            if relay.last_put.is_some_and(|t| s.header.tick <= t) {
-                continue;
-            }
-            relay.gate.on_encoder(&s);
-            relay.last_put = Some(s.header.tick);
-            put = Some(s.header.tick);
-            if let Err(e) = remote
-                .encoder
-                .put(serde_json::to_vec(&s).unwrap_or_default())
-                .wait()
-            {
-                relay.note(&format!("encoder sample not put on Zenoh: {e}"));
-            }
+        if let Some(tick) = relay.put_new(remote, samples.drain(..)) {
+            relay.await_answer(remote, tick, Instant::now() + waits.reply)?;
         }
-        if let Some(tick) = put {
-            relay.await_answer(&remote, tick, Instant::now() + reply)?;
-        }
-        relay.take_waiting(&remote)?;
+        relay.take_waiting(remote)?;
         if !lockstep {
             enc_clock.check(now_ns());
         }
         ctx.counters.inputs[0] = enc_clock.health();
         ctx.counters.deadline_misses = polyknee_common::timing::misses_of(&ctx.counters.inputs);
-        let c = relay.gate.counts();
-        ctx.counters.published = c.forwarded;
-        ctx.counters.faults = c.dropped();
+        count_gate(ctx, &relay.gate.counts());
         ctx.heartbeat(relay.last_put.unwrap_or(0), service_state::RUNNING);
-        if ctx.should_stop() || !ipc::wait(&ws, idle)? {
-            break;
+        if ctx.should_stop() || !ipc::wait(&ws, waits.idle)? {
+            return Ok(());
         }
     }
-    let c = gate.counts();
-    log_counts(&c);
+}
+
+/// The gate's counts as the service's published and fault counters.
+fn count_gate(ctx: &mut ServiceContext, c: &GateCounts) {
     ctx.counters.published = c.forwarded;
     ctx.counters.faults = c.dropped();
+}
+
+/// After the run: the gate's counts logged and reported with STOPPING, the Zenoh session
+/// closed.
+fn finish(ctx: &mut ServiceContext, gate: &ReferenceGate, remote: Remote) {
+    let c = gate.counts();
+    log_counts(&c);
+    count_gate(ctx, &c);
     ctx.send_health(gate.newest_tick().unwrap_or(0), service_state::STOPPING);
     if let Err(e) = remote.session.close().wait() {
         tracing::warn!("planner (zenoh): closing the Zenoh session: {e}");
     }
-    Ok(())
 }
 
 fn log_counts(c: &GateCounts) {
@@ -266,6 +302,32 @@ impl Relay<'_> {
         if self.notes <= 10 || self.notes.is_multiple_of(1000) {
             tracing::warn!("planner (zenoh): {line} ({} notes so far)", self.notes);
         }
+    }
+
+    /// Puts every sample of `samples` newer than the last one put on Zenoh, after the gate
+    /// took it; the tick of the newest put, if any.
+    fn put_new(
+        &mut self,
+        remote: &Remote,
+        samples: impl Iterator<Item = EncoderSample>,
+    ) -> Option<u64> {
+        let mut put = None;
+        for s in samples {
+            if self.last_put.is_some_and(|t| s.header.tick <= t) {
+                continue;
+            }
+            self.gate.on_encoder(&s);
+            self.last_put = Some(s.header.tick);
+            put = Some(s.header.tick);
+            if let Err(e) = remote
+                .encoder
+                .put(serde_json::to_vec(&s).unwrap_or_default())
+                .wait()
+            {
+                self.note(&format!("encoder sample not put on Zenoh: {e}"));
+            }
+        }
+        put
     }
 
     /// One remote answer through the gate; its tick if it was published.
@@ -316,5 +378,29 @@ impl Relay<'_> {
             self.handle(&s)?;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_reply_window_is_a_share_of_the_period_in_real_time_and_a_second_in_lockstep() {
+        let period = Duration::from_millis(2);
+        assert_eq!(
+            Waits::of(false, period),
+            Waits {
+                reply: Duration::from_micros(1500),
+                idle: Duration::from_millis(100),
+            }
+        );
+        assert_eq!(
+            Waits::of(true, period),
+            Waits {
+                reply: LOCKSTEP_REPLY,
+                idle: Duration::from_millis(10),
+            }
+        );
     }
 }
