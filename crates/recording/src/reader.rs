@@ -220,7 +220,68 @@ struct State<'f, F> {
     visit: &'f mut F,
 }
 
-impl<F: FnMut(RawMessage<'_>) -> Result<(), RecorderError>> State<'_, F> {
+impl<'f, F: FnMut(RawMessage<'_>) -> Result<(), RecorderError>> State<'f, F> {
+    /// The state at the start of the file at `path`, `good_bytes` (its magic) read.
+    fn new(path: &Path, good_bytes: u64, visit: &'f mut F) -> Self {
+        State {
+            path: path.to_path_buf(),
+            schemas: HashMap::new(),
+            channels: BTreeMap::new(),
+            metadata: BTreeMap::new(),
+            saw_footer: false,
+            messages: 0,
+            good_bytes,
+            visit,
+        }
+    }
+
+    /// Reads the records after the magic from `file` (`file_bytes` long) to its end or to the
+    /// first record that is incomplete or damaged; true if it stopped at such a record.
+    fn read_records(&mut self, file: &mut File, file_bytes: u64) -> Result<bool, RecorderError> {
+        let mut reader = LinearReader::new_with_options(file_options(file_bytes));
+        while let Some(event) = reader.next_event() {
+            let damage = match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = file
+                        .read(reader.insert(need))
+                        .map_err(open_err(&self.path))?;
+                    reader.notify_read(n);
+                    None
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => self.take_record(opcode, data)?,
+                Err(e) => Some(e.to_string()),
+            };
+            if let Some(why) = damage {
+                tracing::debug!("{}: stopped reading: {why}", self.path.display());
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+
+    /// Takes the record of `opcode` with body `data` and counts its bytes as good; a chunk all
+    /// or nothing (one that fails half way gives no message). What is damaged, if the rest of
+    /// the file is unusable; an error if the file is not usable at all.
+    fn take_record(&mut self, opcode: u8, data: &[u8]) -> Result<Option<String>, RecorderError> {
+        let outcome = if opcode == mcap::records::op::CHUNK {
+            chunk_records(data)
+                .map_err(Stop::Damaged)
+                .and_then(|records| records.into_iter().try_for_each(|r| self.apply(r)))
+        } else {
+            mcap::parse_record(opcode, data)
+                .map_err(|e| Stop::Damaged(e.to_string()))
+                .and_then(|r| self.apply(r))
+        };
+        match outcome {
+            Ok(()) => {
+                self.good_bytes += record_bytes(data.len());
+                Ok(None)
+            }
+            Err(Stop::Fatal(e)) => Err(e),
+            Err(Stop::Damaged(why)) => Ok(Some(why)),
+        }
+    }
+
     /// Takes one record outside a chunk (a chunk's records one by one).
     fn apply(&mut self, record: Record<'_>) -> Result<(), Stop> {
         match record {
@@ -343,84 +404,68 @@ pub fn visit_recording(
     mut visit: impl FnMut(RawMessage<'_>) -> Result<(), RecorderError>,
 ) -> Result<Outline, RecorderError> {
     let path = path.as_ref();
-    let open_err = |source| RecorderError::Open {
+    let (mut file, file_bytes, magic_bytes) = open_mcap(path)?;
+    let mut state = State::new(path, magic_bytes as u64, &mut visit);
+    if magic_bytes < mcap::MAGIC.len() {
+        return Ok(state.finish(true, file_bytes));
+    }
+    let truncated = state.read_records(&mut file, file_bytes)?;
+    Ok(state.finish(truncated, file_bytes))
+}
+
+/// An I/O error on the recording at `path`.
+fn open_err(path: &Path) -> impl Fn(std::io::Error) -> RecorderError + '_ {
+    move |source| RecorderError::Open {
         path: path.to_path_buf(),
         source,
-    };
-    let mut file = File::open(path).map_err(open_err)?;
-    let len = file.metadata().map_err(open_err)?.len();
+    }
+}
+
+/// Opens the recording at `path` and reads its magic: the file just after it, the file's size
+/// in bytes and how many bytes of the magic it has (fewer than the whole magic when it was cut
+/// inside it). An error when it cannot be read, is empty or does not start as MCAP does.
+fn open_mcap(path: &Path) -> Result<(File, u64, usize), RecorderError> {
+    let mut file = File::open(path).map_err(open_err(path))?;
+    let file_bytes = file.metadata().map_err(open_err(path))?.len();
     let mut magic = Vec::with_capacity(mcap::MAGIC.len());
     (&mut file)
         .take(mcap::MAGIC.len() as u64)
         .read_to_end(&mut magic)
-        .map_err(open_err)?;
+        .map_err(open_err(path))?;
+    check_magic(path, &magic)?;
+    Ok((file, file_bytes, magic.len()))
+}
+
+/// Whether `magic`, the first bytes of the file at `path` (at most as many as the MCAP magic
+/// has), can begin a recording: an error for an empty file and for one that is not MCAP.
+fn check_magic(path: &Path, magic: &[u8]) -> Result<(), RecorderError> {
     if magic.is_empty() {
         return Err(RecorderError::Empty {
             path: path.to_path_buf(),
         });
     }
-    if !mcap::MAGIC.starts_with(&magic) {
+    if !mcap::MAGIC.starts_with(magic) {
         return Err(RecorderError::NotMcap {
             path: path.to_path_buf(),
         });
     }
-    let mut state = State {
-        path: path.to_path_buf(),
-        schemas: HashMap::new(),
-        channels: BTreeMap::new(),
-        metadata: BTreeMap::new(),
-        saw_footer: false,
-        messages: 0,
-        good_bytes: magic.len() as u64,
-        visit: &mut visit,
-    };
-    if magic.len() < mcap::MAGIC.len() {
-        return Ok(state.finish(true, len));
-    }
-    let options = LinearReaderOptions::default()
+    Ok(())
+}
+
+/// Reader options for the records after the magic of a file of `file_bytes` bytes: chunks
+/// taken whole, and no record longer than the file (a wild length is damage, not an
+/// allocation).
+fn file_options(file_bytes: u64) -> LinearReaderOptions {
+    LinearReaderOptions::default()
         .with_skip_start_magic(true)
         .with_emit_chunks(true)
-        // no record is longer than the file: a wild length is damage, not an allocation
-        .with_record_length_limit(usize::try_from(len).unwrap_or(usize::MAX).max(64));
-    let mut reader = LinearReader::new_with_options(options);
-    let mut truncated = false;
-    while let Some(event) = reader.next_event() {
-        match event {
-            Ok(LinearReadEvent::ReadRequest(need)) => {
-                let n = file.read(reader.insert(need)).map_err(open_err)?;
-                reader.notify_read(n);
-            }
-            Ok(LinearReadEvent::Record { data, opcode }) => {
-                // opcode (1 byte), length (8 bytes), body
-                let record_bytes = 9 + data.len() as u64;
-                let outcome = if opcode == mcap::records::op::CHUNK {
-                    // all or nothing: a chunk that fails half way gives no message
-                    chunk_records(data)
-                        .map_err(Stop::Damaged)
-                        .and_then(|records| records.into_iter().try_for_each(|r| state.apply(r)))
-                } else {
-                    mcap::parse_record(opcode, data)
-                        .map_err(|e| Stop::Damaged(e.to_string()))
-                        .and_then(|r| state.apply(r))
-                };
-                match outcome {
-                    Ok(()) => state.good_bytes += record_bytes,
-                    Err(Stop::Fatal(e)) => return Err(e),
-                    Err(Stop::Damaged(why)) => {
-                        tracing::debug!("{}: stopped reading: {why}", path.display());
-                        truncated = true;
-                        break;
-                    }
-                }
-            }
-            Err(e) => {
-                tracing::debug!("{}: stopped reading: {e}", path.display());
-                truncated = true;
-                break;
-            }
-        }
-    }
-    Ok(state.finish(truncated, len))
+        .with_record_length_limit(usize::try_from(file_bytes).unwrap_or(usize::MAX).max(64))
+}
+
+/// Bytes a record with a body of `body_bytes` takes in the file: opcode (1 byte), length
+/// (8 bytes), body.
+fn record_bytes(body_bytes: usize) -> u64 {
+    9 + body_bytes as u64
 }
 
 /// Reads the recording at `path` into memory: every message of every complete chunk, as
