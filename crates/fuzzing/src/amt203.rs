@@ -172,6 +172,19 @@ impl LinkHost {
         Some(r.miso)
     }
 
+    /// A read cut short after `exchanges` exchanges, as a killed encoder service leaves it.
+    fn cut_read(&mut self, dev: &mut Amt203Device, exchanges: u8) {
+        let mut read = PositionRead::new(20);
+        let mut mosi = read.start();
+        for _ in 0..exchanges {
+            let miso = self.exchange(dev, mosi).unwrap_or(0xFF);
+            match read.on_miso(miso) {
+                Ok(Next::Send(b)) => mosi = b,
+                _ => break,
+            }
+        }
+    }
+
     /// A full read; `disturbed` is set by the caller when someone else exchanged bytes.
     fn read(&mut self, dev: &mut Amt203Device) -> Result<Counts, ReadError> {
         let mut read = PositionRead::new(20);
@@ -195,99 +208,116 @@ impl LinkHost {
 /// within 0–4095 counts.
 pub fn amt203_link(data: &[u8]) {
     let mut inp = Input::new(data);
-    let cfg = Amt203DeviceConfig {
-        wait_bytes: u32::from(inp.u8() % 4),
-        zero_wait_bytes: u32::from(inp.u8() % 4),
-        startup_bytes: u32::from(inp.u8() % 4),
-    };
-    let mut dev = Amt203Device::new(&cfg);
+    let mut dev = Amt203Device::new(&device_config(&mut inp));
     let mut host = LinkHost { seq: 0 };
+    // whether someone else exchanged bytes with the encoder since the host's last full read
     let mut disturbed = false;
     while !inp.is_empty() {
         match inp.u8() % 7 {
             0 => {
                 let len = usize::from(inp.u8() % 12);
-                let d = inp.bytes(len);
-                let before = format!("{dev:?}");
-                match link::serve(&mut dev, d) {
-                    Ok(reply) => {
-                        disturbed = true;
-                        let req = Request::decode(d).unwrap_or_else(|e| {
-                            panic!("invariant `serve answers only requests`: {e}")
-                        });
-                        let r = Reply::decode(&reply)
-                            .unwrap_or_else(|e| panic!("invariant `serve's reply decodes`: {e}"));
-                        assert_eq!(r.seq, req.seq, "invariant `the reply repeats the seq`");
-                    }
-                    Err(_) => assert_eq!(
-                        before,
-                        format!("{dev:?}"),
-                        "invariant `a datagram that is not a request changes nothing`"
-                    ),
-                }
-                if let Ok(r) = Reply::decode(d) {
-                    assert_eq!(
-                        &r.encode()[..],
-                        d,
-                        "invariant `a reply decodes only from its exact encoding`"
-                    );
-                    assert_eq!(d.len(), DATAGRAM_LEN);
-                }
+                disturbed |= serve_datagram(&mut dev, inp.bytes(len));
             }
             1 => dev.set_angle_deg(f64::from(inp.u16()) * 0.01 - 100.0),
-            2 => dev.set_fault(match inp.u8() % 4 {
-                0 => Fault::None,
-                1 => Fault::StuckMiso(inp.u8()),
-                2 => Fault::NeverReady,
-                _ => Fault::CorruptMsb,
-            }),
+            2 => dev.set_fault(fault(&mut inp)),
             3 => {
-                // what a real FIFO can hold: the tail of queued responses (echo, MSB ≤ 0x0F,
-                // LSB; or 0x80), never 0xA5 except as an LSB (findings 1 and 3 of
-                // docs/RELIABILITY.md "Fuzzing": the harness, not the driver)
-                let mut queued = Vec::new();
-                for _ in 0..1 + inp.u8() % 3 {
-                    match inp.u8() % 4 {
-                        0 => queued.push(ZERO_DONE),
-                        _ => queued.extend([RD_POS, inp.u8() & 0x0F, inp.u8()]),
-                    }
-                }
-                let skip = usize::from(inp.u8()) % queued.len();
+                let stale = stale_fifo(&mut inp);
                 // an encoder starting up has just lost its FIFO: nothing can be stale in it
                 if !dev.is_starting() {
-                    dev.inject_stale(&queued[skip..]);
+                    dev.inject_stale(&stale);
                 }
             }
             4 => {
                 dev.power_cycle();
                 disturbed = false;
             }
-            5 => {
-                // a read cut short after k exchanges, as a killed encoder service leaves it
-                let k = inp.u8() % 24;
-                let mut read = PositionRead::new(20);
-                let mut mosi = read.start();
-                for _ in 0..k {
-                    let miso = host.exchange(&mut dev, mosi).unwrap_or(0xFF);
-                    match read.on_miso(miso) {
-                        Ok(Next::Send(b)) => mosi = b,
-                        _ => break,
-                    }
-                }
-            }
+            5 => host.cut_read(&mut dev, inp.u8() % 24),
             _ => {
-                let expected = dev.position();
-                if let Ok(c) = host.read(&mut dev) {
-                    assert!(c.get() < 4096, "invariant `position within 0–4095 counts`");
-                    if !disturbed {
-                        assert_eq!(
-                            c, expected,
-                            "invariant `a successful read gives the encoder's position`"
-                        );
-                    }
-                }
+                check_full_read(&mut host, &mut dev, disturbed);
                 disturbed = false;
             }
+        }
+    }
+}
+
+/// The simulated encoder's delays, from the fuzzer's first three bytes (0–3 bytes each).
+fn device_config(inp: &mut Input) -> Amt203DeviceConfig {
+    Amt203DeviceConfig {
+        wait_bytes: u32::from(inp.u8() % 4),
+        zero_wait_bytes: u32::from(inp.u8() % 4),
+        startup_bytes: u32::from(inp.u8() % 4),
+    }
+}
+
+/// A fault chosen by the fuzzer's next byte (a stuck MISO takes one more).
+fn fault(inp: &mut Input) -> Fault {
+    match inp.u8() % 4 {
+        0 => Fault::None,
+        1 => Fault::StuckMiso(inp.u8()),
+        2 => Fault::NeverReady,
+        _ => Fault::CorruptMsb,
+    }
+}
+
+/// Stale FIFO bytes: what a real FIFO can hold, the tail of one to three queued responses
+/// (echo, MSB ≤ 0x0F, LSB; or 0x80), never 0xA5 except as an LSB (findings 1 and 3 of
+/// docs/RELIABILITY.md "Fuzzing": the harness, not the driver).
+fn stale_fifo(inp: &mut Input) -> Vec<u8> {
+    let mut queued = Vec::new();
+    for _ in 0..1 + inp.u8() % 3 {
+        match inp.u8() % 4 {
+            0 => queued.push(ZERO_DONE),
+            _ => queued.extend([RD_POS, inp.u8() & 0x0F, inp.u8()]),
+        }
+    }
+    let skip = usize::from(inp.u8()) % queued.len();
+    queued.split_off(skip)
+}
+
+/// The raw datagram `d` into `link::serve`, its invariants checked; true if the encoder
+/// answered it (someone else's exchange: the host's next read is disturbed).
+fn serve_datagram(dev: &mut Amt203Device, d: &[u8]) -> bool {
+    let before = format!("{dev:?}");
+    let answered = match link::serve(dev, d) {
+        Ok(reply) => {
+            let req = Request::decode(d)
+                .unwrap_or_else(|e| panic!("invariant `serve answers only requests`: {e}"));
+            let r = Reply::decode(&reply)
+                .unwrap_or_else(|e| panic!("invariant `serve's reply decodes`: {e}"));
+            assert_eq!(r.seq, req.seq, "invariant `the reply repeats the seq`");
+            true
+        }
+        Err(_) => {
+            assert_eq!(
+                before,
+                format!("{dev:?}"),
+                "invariant `a datagram that is not a request changes nothing`"
+            );
+            false
+        }
+    };
+    if let Ok(r) = Reply::decode(d) {
+        assert_eq!(
+            &r.encode()[..],
+            d,
+            "invariant `a reply decodes only from its exact encoding`"
+        );
+        assert_eq!(d.len(), DATAGRAM_LEN);
+    }
+    answered
+}
+
+/// A full read by `host`: a position within 0–4095 counts, and the encoder's own unless the
+/// read was `disturbed`.
+fn check_full_read(host: &mut LinkHost, dev: &mut Amt203Device, disturbed: bool) {
+    let expected = dev.position();
+    if let Ok(c) = host.read(dev) {
+        assert!(c.get() < 4096, "invariant `position within 0–4095 counts`");
+        if !disturbed {
+            assert_eq!(
+                c, expected,
+                "invariant `a successful read gives the encoder's position`"
+            );
         }
     }
 }
