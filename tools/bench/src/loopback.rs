@@ -7,9 +7,9 @@ use polyknee_common::canopen::cannelloni::CannelloniConfig;
 use polyknee_common::canopen::device::DriveDeviceConfig;
 use polyknee_common::canopen::host_config::DriveHostConfig;
 use polyknee_common::stats::percentile;
-use polyknee_motor::backend::MotorBackend;
-use polyknee_motor::epos4::Epos4;
-use polyknee_plant_sim::sim_drive::SimDrive;
+use polyknee_drive::backend::MotorBackend;
+use polyknee_drive::epos4::Epos4;
+use polyknee_drive::sim_drive::SimDrive;
 use polyknee_runtime::clock::{now_ns, sleep_until_ns};
 use polyknee_transport::cannelloni::UdpCannelloni;
 use serde::Serialize;
@@ -76,7 +76,7 @@ pub fn can_loopback(rate_hz: u64, seconds: f64) -> Result<Latency, BenchError> {
     };
     let mut host = Epos4::connect(&cfg, bus, period_ns, Duration::from_secs(5))
         .map_err(|e| BenchError::Drive(e.to_string()))?;
-    host.set_lockstep(true); // wait for the TPDO of each SYNC
+    host.set_lockstep(true); // each period's answer is the TPDO of its SYNC
     let n = (seconds * rate_hz as f64) as usize;
     let mut lat = Vec::with_capacity(n);
     let mut next = now_ns();
@@ -84,12 +84,13 @@ pub fn can_loopback(rate_hz: u64, seconds: f64) -> Result<Latency, BenchError> {
         next += period_ns;
         sleep_until_ns(next);
         let t0 = now_ns();
-        let _ = host.apply(
-            t0,
-            if k % 1000 < 500 { 1000.0 } else { -1000.0 },
-            true,
-            1e-3,
-        );
+        let rpm = if k % 1000 < 500 { 1000.0 } else { -1000.0 };
+        if host.apply(t0, rpm, true, 1e-3).is_none() {
+            // the TPDO of this SYNC (the EPOS4 gives up after its answer wait)
+            while host.poll_answer().is_none() {
+                host.wait_link(Duration::from_millis(1));
+            }
+        }
         lat.push(now_ns() - t0);
     }
     host.shutdown();
