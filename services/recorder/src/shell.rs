@@ -35,6 +35,7 @@ use polyknee_runtime::clock::now_ns;
 use polyknee_runtime::ipc::{self, Sub};
 use polyknee_runtime::service::{ServiceArgs, ServiceContext, ServiceError};
 
+use crate::pace::Pace;
 use crate::schema::Recorded;
 use crate::{ProfileInfo, RecorderError, SplitPolicy, SplitRecorder, WriterOptions};
 
@@ -53,11 +54,6 @@ pub struct RecorderArgs {
     #[arg(long, value_name = "PATH.mcap")]
     pub out: PathBuf,
 }
-
-/// Motor-state ticks between two acknowledging heartbeats.
-const ACK_STEP_TICKS: u64 = 128;
-/// Real time: shortest time between two drains, ns (samples queue meanwhile).
-const COALESCE_NS: u64 = 5_000_000;
 
 fn model(e: RecorderError) -> ServiceError {
     ServiceError::Model(e.to_string())
@@ -342,38 +338,36 @@ fn record(
         ctl.listener(),
     ];
     let _guards = ipc::attach_all(&ws, &listeners)?;
-    let mut acked = 0u64;
-    let (mut flushes, mut flushed_ns) = (rec.flushes(), now_ns());
     let max_chunk_age_ns = (ctx.profile.recorder.chunk_s * 1e9) as u64;
     let max_total_mib = ctx.profile.recorder.max_total_mib;
+    let mut pace = Pace::new(lockstep, max_chunk_age_ns, rec.flushes(), now_ns());
     loop {
         taps.consume_events();
         ctl.consume_events();
         taps.drain(rec, p)?;
         (ctx.counters.published, ctx.counters.faults) = (rec.written, rec.lost);
         ctx.counters.inputs = [p.motor_clock.health(), p.encoder_clock.health()];
-        if p.motor_tick >= acked + ACK_STEP_TICKS {
-            ctx.send_health(p.motor_tick, service_state::RUNNING);
-            acked = p.motor_tick;
+        let now = now_ns();
+        let a = pace.pass(now, p.motor_tick, rec.flushes(), rec.open_chunk_bytes());
+        if let Some(tick) = a.ack_tick {
+            ctx.send_health(tick, service_state::RUNNING);
         }
         ctx.heartbeat(p.motor_tick, service_state::RUNNING);
-        let now = now_ns();
-        if rec.flushes() != flushes {
-            (flushes, flushed_ns) = (rec.flushes(), now);
-            if let Some(split) = rec.rec.as_mut() {
-                log_pruned(split, max_total_mib);
-            }
-        } else if rec.open_chunk_bytes() > 0 && now.saturating_sub(flushed_ns) > max_chunk_age_ns {
+        if a.check_pruned
+            && let Some(split) = rec.rec.as_mut()
+        {
+            log_pruned(split, max_total_mib);
+        }
+        if a.flush {
             rec.flush();
         }
         if ctx.should_stop() {
             return Ok(());
         }
-        if !lockstep {
-            // real time: a few periods' samples per wake-up, not one wake-up per sample;
-            // lockstep never waits: the plant waits for our acknowledgement
-            let since = now_ns().saturating_sub(now);
-            std::thread::sleep(Duration::from_nanos(COALESCE_NS.saturating_sub(since)));
+        // real time: a few periods' samples per wake-up, not one wake-up per sample
+        let coalesce_ns = pace.coalesce_ns(now, now_ns());
+        if coalesce_ns > 0 {
+            std::thread::sleep(Duration::from_nanos(coalesce_ns));
         }
         if !ipc::wait(&ws, Duration::from_millis(100))? {
             return Ok(());
