@@ -96,6 +96,47 @@ impl Params {
     }
 }
 
+impl Params {
+    /// The end stops' force on the rod at position `x` (mm), speed `v` (mm/s): a spring and a
+    /// damper that only push; their slopes are added to `fx`, `fv` while they push.
+    fn end_stop_force(&self, x: f64, v: f64, fx: &mut f64, fv: &mut f64) -> f64 {
+        if x < 0.0 {
+            let f = self.k_stop * (-x) - self.c_stop * v;
+            if f > 0.0 {
+                *fx -= self.k_stop;
+                *fv -= self.c_stop;
+            }
+            f.max(0.0)
+        } else if x > self.stroke {
+            let f = -self.k_stop * (x - self.stroke) - self.c_stop * v;
+            if f < 0.0 {
+                *fx -= self.k_stop;
+                *fv -= self.c_stop;
+            }
+            f.min(0.0)
+        } else {
+            0.0
+        }
+    }
+
+    /// The smoothed Coulomb friction and the seal's Stribeck friction at rod speed `v`
+    /// (mm/s); their slopes are taken from `fv` (Coulomb first, then the seal).
+    fn friction_force(&self, v: f64, fv: &mut f64) -> f64 {
+        let mut friction = if self.f_coulomb > 0.0 {
+            let t = (v / self.v_coulomb).tanh();
+            *fv -= self.f_coulomb / self.v_coulomb * (1.0 - t * t);
+            self.f_coulomb * t
+        } else {
+            0.0
+        };
+        if let Some(seal) = &self.seal {
+            *fv -= seal.slope(v);
+            friction += seal.force(v);
+        }
+        friction
+    }
+}
+
 impl EhaPlant {
     /// The right-hand side of [`EhaPlant::rhs`] (without its flows) and its Jacobian at `y`,
     /// in one pass over the valves.
@@ -136,34 +177,8 @@ impl EhaPlant {
         let ds2 = (t2 - s2) / p.tau_pilot;
         // eq. 16 with end stops (spring + damper that only pushes) and smoothed friction
         let (mut fx, mut fv) = (-p.k, -p.b);
-        let f_stop = if x < 0.0 {
-            let f = p.k_stop * (-x) - p.c_stop * v;
-            if f > 0.0 {
-                fx -= p.k_stop;
-                fv -= p.c_stop;
-            }
-            f.max(0.0)
-        } else if x > p.stroke {
-            let f = -p.k_stop * (x - p.stroke) - p.c_stop * v;
-            if f < 0.0 {
-                fx -= p.k_stop;
-                fv -= p.c_stop;
-            }
-            f.min(0.0)
-        } else {
-            0.0
-        };
-        let mut friction = if p.f_coulomb > 0.0 {
-            let t = (v / p.v_coulomb).tanh();
-            fv -= p.f_coulomb / p.v_coulomb * (1.0 - t * t);
-            p.f_coulomb * t
-        } else {
-            0.0
-        };
-        if let Some(seal) = &p.seal {
-            fv -= seal.slope(v);
-            friction += seal.force(v);
-        }
+        let f_stop = p.end_stop_force(x, v, &mut fx, &mut fv);
+        let friction = p.friction_force(v, &mut fv);
         let force = p1 * p.a1 - p2 * p.a2 - p.b * v - p.k * x - p.f_load - friction + f_stop;
         let accel = force / p.mass;
         let cross = p.c_pi + p.c_ci;
