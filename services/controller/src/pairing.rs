@@ -124,7 +124,13 @@ impl Pairing {
             return None;
         }
         let r = self.refs.iter().find(|r| r.header.tick == tick).copied()?;
-        self.refs.retain(|r| r.header.tick > tick);
+        // references come in tick order: the ones up to this tick are at the front
+        while self.refs.front().is_some_and(|r| r.header.tick <= tick) {
+            self.refs.pop_front();
+        }
+        if self.refs.iter().any(|r| r.header.tick <= tick) {
+            self.refs.retain(|r| r.header.tick > tick);
+        }
         self.last_done = Some(tick);
         Some((enc, r))
     }

@@ -77,10 +77,8 @@ impl<B: MotorBackend> MotorNode<B> {
     /// Lockstep: the commands taken so far, one period each (a tick not newer than the last
     /// one is skipped); a period waiting for its drive's answer holds the next ones back.
     fn lockstep_periods(&mut self) {
-        // (the buffer goes back with its capacity: no allocation per period)
-        let mut pending = std::mem::take(&mut self.pending);
         let mut taken = 0;
-        for &(c, at) in &pending {
+        while let Some(&(c, at)) = self.pending.get(taken) {
             if self.core.awaiting() {
                 break;
             }
@@ -96,8 +94,9 @@ impl<B: MotorBackend> MotorNode<B> {
             let s = self.core.period(tick, now, Some(&c), knee, self.period_s);
             self.out.extend(s);
         }
-        pending.drain(..taken);
-        self.pending = pending;
+        if taken > 0 {
+            self.pending.drain(..taken);
+        }
     }
 
     /// After STOP: the awaited period, then one hold period at the next tick, then the drive

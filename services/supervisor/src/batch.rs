@@ -51,17 +51,6 @@ pub enum BatchError {
     Hardware(String),
 }
 
-/// One sample on one of the graph's data topics.
-#[derive(Debug, Clone, Copy)]
-enum Sample {
-    Plant(PlantState),
-    Encoder(EncoderSample),
-    Reference(ReferenceSample),
-    Status(ControllerStatus),
-    Command(polyknee_common::msg::MotorCommand),
-    Motor(MotorState),
-}
-
 /// The five nodes of a simulation profile: the motor on `B`, the plant with devices `D`.
 struct Graph<B, D> {
     plant: PlantNode<D>,
@@ -86,22 +75,23 @@ impl<B: MotorBackend, D: PlantDevices> Graph<B, D> {
         })
     }
 
-    /// The motor's states, waiting on its drive while it awaits an answer (as its runner
+    /// The motor's next state, waiting on its drive while it awaits an answer (as its runner
     /// does).
-    fn take_motor(&mut self, queue: &mut VecDeque<Sample>) {
+    fn next_motor_state(&mut self) -> Option<MotorState> {
         for _ in 0..DEVICE_PASSES {
-            while let Some(m) = self.motor.poll_output() {
-                queue.push_back(Sample::Motor(m));
+            if let Some(m) = self.motor.poll_output() {
+                return Some(m);
             }
             if !matches!(self.motor.poll_timeout(), Wake::Device { .. }) {
-                return;
+                return None;
             }
             self.motor.core.wait_link(std::time::Duration::ZERO);
         }
+        None
     }
 
     /// START (and the run control every runner hands its node right after) at `now_ns`.
-    fn start(&mut self, run: &RunControl, now_ns: u64, queue: &mut VecDeque<Sample>) {
+    fn start(&mut self, run: &RunControl, now_ns: u64) {
         self.plant.handle_start(run, now_ns);
         self.encoder.handle_start(run, now_ns);
         self.planner.handle_start(run, now_ns);
@@ -109,55 +99,95 @@ impl<B: MotorBackend, D: PlantDevices> Graph<B, D> {
         self.motor.handle_start(run, now_ns);
         self.plant.handle_control(run, now_ns);
         self.motor.handle_control(run, now_ns);
-        self.take_plant(queue);
     }
 
-    /// Hands `s` to its topic's subscribers, queueing what they put out.
-    fn deliver(&mut self, s: Sample, now_ns: u64, queue: &mut VecDeque<Sample>) {
-        match s {
-            Sample::Plant(p) => {
-                self.encoder.handle_input(p, now_ns);
-                while let Some(e) = self.encoder.poll_output() {
-                    queue.push_back(Sample::Encoder(e));
-                }
-            }
-            Sample::Encoder(e) => {
-                self.planner.handle_input(e, now_ns);
+    /// Plant state `p` down the chain, each node's outputs handed to its topic's subscribers
+    /// as they come (plant → encoder → planner, controller, motor; planner → controller →
+    /// motor → controller, plant); the rows of the ticks completed, the plant's next states
+    /// queued in `next`.
+    fn plant_state(&mut self, p: PlantState, at: &Clock, out: &mut Collect) {
+        out.tick.plant = Some(p);
+        self.encoder.handle_input(p, at.of(p.header.tick));
+        while let Some(e) = self.encoder.poll_output() {
+            let now_ns = at.of(e.header.tick);
+            out.tick.encoder = Some(e);
+            self.planner.handle_input(e, now_ns);
+            self.controller
+                .handle_input(ControllerInput::Encoder(e), now_ns);
+            self.motor.handle_input(MotorInput::Encoder(e), now_ns);
+            while let Some(r) = self.planner.poll_output() {
+                out.tick.reference = Some(r);
                 self.controller
-                    .handle_input(ControllerInput::Encoder(e), now_ns);
-                self.motor.handle_input(MotorInput::Encoder(e), now_ns);
-                while let Some(r) = self.planner.poll_output() {
-                    queue.push_back(Sample::Reference(r));
+                    .handle_input(ControllerInput::Reference(r), at.of(r.header.tick));
+                self.controller_outputs(at, out);
+            }
+        }
+    }
+
+    /// The controller's outputs: the status kept for the row, each command to the motor and
+    /// its state on to the controller and the plant.
+    fn controller_outputs(&mut self, at: &Clock, out: &mut Collect) {
+        while let Some(o) = self.controller.poll_output() {
+            let c = match o {
+                ControllerOutput::Status(st) => {
+                    out.tick.status = Some(st);
+                    continue;
                 }
-            }
-            Sample::Reference(r) => {
-                self.controller
-                    .handle_input(ControllerInput::Reference(r), now_ns);
-                while let Some(o) = self.controller.poll_output() {
-                    queue.push_back(match o {
-                        ControllerOutput::Command(c) => Sample::Command(c),
-                        ControllerOutput::Status(st) => Sample::Status(st),
-                    });
-                }
-            }
-            Sample::Status(_) => {}
-            Sample::Command(c) => {
-                self.motor.handle_input(MotorInput::Command(c), now_ns);
-                self.take_motor(queue);
-            }
-            Sample::Motor(m) => {
+                ControllerOutput::Command(c) => c,
+            };
+            self.motor
+                .handle_input(MotorInput::Command(c), at.of(c.header.tick));
+            while let Some(m) = self.next_motor_state() {
+                let now_ns = at.of(m.header.tick);
+                out.row(&m, at.period_s);
                 self.controller
                     .handle_input(ControllerInput::Motor(m), now_ns);
                 self.plant.handle_input(m, now_ns);
-                self.take_plant(queue);
+                while let Some(p) = self.plant.poll_output() {
+                    out.next.push_back(p);
+                }
             }
         }
     }
+}
 
-    fn take_plant(&mut self, queue: &mut VecDeque<Sample>) {
-        while let Some(p) = self.plant.poll_output() {
-            queue.push_back(Sample::Plant(p));
+/// Lockstep time of a batch run: the start plus tick × period.
+struct Clock {
+    t0_ns: u64,
+    period_ns: u64,
+    period_s: f64,
+}
+
+impl Clock {
+    fn of(&self, tick: u64) -> u64 {
+        self.t0_ns + tick.saturating_mul(self.period_ns)
+    }
+}
+
+/// What a batch run collects: the samples of the tick under way, the rows, and the plant's
+/// states still to go down the chain.
+struct Collect {
+    tick: Tick,
+    rows: Vec<Row>,
+    next: VecDeque<PlantState>,
+}
+
+impl Collect {
+    /// Motor state `m` closes its tick: its row, when the tick has every sample.
+    fn row(&mut self, m: &MotorState, period_s: f64) {
+        let t = &mut self.tick;
+        if let (Some(e), Some(r), Some(st)) = (&t.encoder, &t.reference, &t.status) {
+            let k = m.header.tick;
+            self.rows.push(Row::from_samples(
+                k as f64 * period_s,
+                e,
+                r,
+                st,
+                Some(m),
+                t.plant.as_ref(),
+            ));
         }
+        (t.plant, t.encoder, t.reference, t.status) = (None, None, None, None);
     }
 }
 
@@ -205,46 +235,22 @@ fn run_graph<B: MotorBackend, D: PlantDevices>(
         ..RunControl::default()
     };
     // lockstep time from the start, as every service's: a drive's clocks go on from it
-    let t0_ns = now_ns();
-    let mut queue = VecDeque::new();
-    graph.start(&run, t0_ns, &mut queue);
-    let mut rows = Vec::with_capacity(end_tick as usize + 1);
-    let mut tick = Tick::default();
-    while let Some(s) = queue.pop_front() {
-        let now_ns = t0_ns + tick_of(&s).saturating_mul(period_ns);
-        match s {
-            Sample::Plant(p) => tick.plant = Some(p),
-            Sample::Encoder(e) => tick.encoder = Some(e),
-            Sample::Reference(r) => tick.reference = Some(r),
-            Sample::Status(st) => tick.status = Some(st),
-            Sample::Motor(m) => {
-                let t = std::mem::take(&mut tick);
-                if let (Some(e), Some(r), Some(st)) = (t.encoder, t.reference, t.status) {
-                    let k = m.header.tick;
-                    rows.push(Row::from_samples(
-                        k as f64 * period_s,
-                        &e,
-                        &r,
-                        &st,
-                        Some(&m),
-                        t.plant.as_ref(),
-                    ));
-                }
-            }
-            Sample::Command(_) => {}
-        }
-        graph.deliver(s, now_ns, &mut queue);
+    let at = Clock {
+        t0_ns: now_ns(),
+        period_ns,
+        period_s,
+    };
+    graph.start(&run, at.t0_ns);
+    let mut out = Collect {
+        tick: Tick::default(),
+        rows: Vec::with_capacity(end_tick as usize + 1),
+        next: VecDeque::new(),
+    };
+    while let Some(p) = graph.plant.poll_output() {
+        out.next.push_back(p);
     }
-    Ok(rows)
-}
-
-fn tick_of(s: &Sample) -> u64 {
-    match s {
-        Sample::Plant(p) => p.header.tick,
-        Sample::Encoder(e) => e.header.tick,
-        Sample::Reference(r) => r.header.tick,
-        Sample::Status(st) => st.header.tick,
-        Sample::Command(c) => c.header.tick,
-        Sample::Motor(m) => m.header.tick,
+    while let Some(p) = out.next.pop_front() {
+        graph.plant_state(p, &at, &mut out);
     }
+    Ok(out.rows)
 }
