@@ -179,12 +179,7 @@ impl Eso {
         if !self.initialized {
             return;
         }
-        let max = self.model.max_speed_rpm;
-        let u = if command_rpm.is_finite() {
-            command_rpm.clamp(-max, max)
-        } else {
-            0.0
-        };
+        let u = self.model.applied_rpm(command_rpm);
         for _ in 0..self.substeps {
             self.substep(u);
         }

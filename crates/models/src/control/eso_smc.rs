@@ -20,7 +20,7 @@
 use super::Reference;
 use super::eso::EsoEstimate;
 use super::model::{ControlModel, Direction};
-use super::smc::{sat, switching_gain};
+use super::smc::{sat, switching_gain, validate_sliding};
 use crate::validate::{ConfigError, check_range};
 
 /// `eso-smc` tuning (`controller.eso_smc`). Defaults hand-tuned with
@@ -63,23 +63,12 @@ impl Default for EsoSmcConfig {
 impl EsoSmcConfig {
     /// Checks every field's range; errors name `{prefix}.{field}`.
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
-        check_range(prefix, "lambda_per_s", self.lambda_per_s, 0.1, 200.0, "1/s")?;
-        check_range(
+        validate_sliding(
             prefix,
-            "boundary_layer_mm_s2",
+            self.lambda_per_s,
             self.boundary_layer_mm_s2,
-            1e-3,
-            1e7,
-            "mm/s²",
-        )?;
-        check_range(prefix, "eta_mm_s3", self.eta_mm_s3, 0.0, 1e9, "mm/s³")?;
-        check_range(
-            prefix,
-            "disturbance_mm_s3",
+            self.eta_mm_s3,
             self.disturbance_mm_s3,
-            0.0,
-            1e9,
-            "mm/s³",
         )?;
         check_range(
             prefix,

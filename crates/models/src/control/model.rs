@@ -87,6 +87,17 @@ impl Default for ControlModel {
 }
 
 impl ControlModel {
+    /// What the drive gets for `command_rpm`: saturated to the model's limit, a non-finite
+    /// command counted as 0 (the guard holds on it), rpm.
+    pub fn applied_rpm(&self, command_rpm: f64) -> f64 {
+        let max = self.max_speed_rpm;
+        if command_rpm.is_finite() {
+            command_rpm.clamp(-max, max)
+        } else {
+            0.0
+        }
+    }
+
     /// Checks every field's range and `mass_min_kg <= mass_nominal_kg <= mass_max_kg`.
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
         let g = "mm/s per rpm";

@@ -71,23 +71,12 @@ impl Default for SmcConfig {
 impl SmcConfig {
     /// Checks every field's range.
     pub fn validate(&self, prefix: &str) -> Result<(), ConfigError> {
-        check_range(prefix, "lambda_per_s", self.lambda_per_s, 0.1, 200.0, "1/s")?;
-        check_range(
+        validate_sliding(
             prefix,
-            "boundary_layer_mm_s2",
+            self.lambda_per_s,
             self.boundary_layer_mm_s2,
-            1e-3,
-            1e7,
-            "mm/s²",
-        )?;
-        check_range(prefix, "eta_mm_s3", self.eta_mm_s3, 0.0, 1e9, "mm/s³")?;
-        check_range(
-            prefix,
-            "disturbance_mm_s3",
+            self.eta_mm_s3,
             self.disturbance_mm_s3,
-            0.0,
-            1e9,
-            "mm/s³",
         )?;
         check_range(prefix, "a1_uncertainty", self.a1_uncertainty, 0.0, 10.0, "")?;
         check_range(prefix, "a2_uncertainty", self.a2_uncertainty, 0.0, 10.0, "")?;
@@ -117,6 +106,35 @@ impl SmcConfig {
             "kg",
         )
     }
+}
+
+/// The ranges of the sliding surface's keys every sliding-mode law shares (SMC, eso-smc):
+/// `{prefix}.lambda_per_s` (1/s), `boundary_layer_mm_s2`, `eta_mm_s3`, `disturbance_mm_s3`.
+pub fn validate_sliding(
+    prefix: &str,
+    lambda_per_s: f64,
+    boundary_layer_mm_s2: f64,
+    eta_mm_s3: f64,
+    disturbance_mm_s3: f64,
+) -> Result<(), ConfigError> {
+    check_range(prefix, "lambda_per_s", lambda_per_s, 0.1, 200.0, "1/s")?;
+    check_range(
+        prefix,
+        "boundary_layer_mm_s2",
+        boundary_layer_mm_s2,
+        1e-3,
+        1e7,
+        "mm/s²",
+    )?;
+    check_range(prefix, "eta_mm_s3", eta_mm_s3, 0.0, 1e9, "mm/s³")?;
+    check_range(
+        prefix,
+        "disturbance_mm_s3",
+        disturbance_mm_s3,
+        0.0,
+        1e9,
+        "mm/s³",
+    )
 }
 
 /// sat(s/Φ) of eq. 27: s/Φ inside the boundary layer, sgn(s/Φ) outside; `phi > 0`.
