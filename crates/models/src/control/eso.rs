@@ -99,9 +99,7 @@ impl Eso {
         period_s: f64,
         max_substep_us: f64,
     ) -> Self {
-        let substeps = (period_s / (max_substep_us * 1e-6))
-            .ceil()
-            .clamp(1.0, 10_000.0) as u32;
+        let substeps = super::model::substeps(period_s, max_substep_us);
         Self {
             model: *model,
             substeps,
@@ -109,10 +107,7 @@ impl Eso {
             period_s,
             ramp,
             l: eso_gains(bandwidth_hz, period_s, ramp),
-            bias_limit_mm_s: model.max_speed_rpm
-                * model
-                    .gain_extend_mm_s_per_rpm
-                    .max(model.gain_retract_mm_s_per_rpm),
+            bias_limit_mm_s: model.bias_limit_mm_s(),
             initialized: false,
             x_mm: 0.0,
             w_rpm: 0.0,

@@ -87,6 +87,15 @@ impl Default for ControlModel {
 }
 
 impl ControlModel {
+    /// The largest drift an observer's bias may take, mm/s: the rod speed at the motor's top
+    /// speed in the faster direction.
+    pub fn bias_limit_mm_s(&self) -> f64 {
+        self.max_speed_rpm
+            * self
+                .gain_extend_mm_s_per_rpm
+                .max(self.gain_retract_mm_s_per_rpm)
+    }
+
     /// What the drive gets for `command_rpm`: saturated to the model's limit, a non-finite
     /// command counted as 0 (the guard holds on it), rpm.
     pub fn applied_rpm(&self, command_rpm: f64) -> f64 {
@@ -277,4 +286,12 @@ mod tests {
         };
         assert_eq!(m.validate("m").unwrap_err().key, "m.mass_nominal_kg");
     }
+}
+
+/// Substeps of an observer's prediction over `period_s` of at most `max_substep_us` each
+/// (1..=10 000).
+pub fn substeps(period_s: f64, max_substep_us: f64) -> u32 {
+    (period_s / (max_substep_us * 1e-6))
+        .ceil()
+        .clamp(1.0, 10_000.0) as u32
 }

@@ -93,9 +93,7 @@ impl RodObserver {
     /// A new observer, not yet initialised (the first [`RodObserver::reset`] starts it).
     /// `cfg`, `model` and `period_s` (> 0) must have been validated.
     pub fn new(cfg: &ObserverConfig, model: &ControlModel, period_s: f64) -> Self {
-        let substeps = (period_s / (cfg.max_substep_us * 1e-6))
-            .ceil()
-            .clamp(1.0, 10_000.0) as u32;
+        let substeps = super::model::substeps(period_s, cfg.max_substep_us);
         let p = (-2.0 * std::f64::consts::PI * cfg.bandwidth_hz * period_s).exp();
         Self {
             model: *model,
@@ -104,10 +102,7 @@ impl RodObserver {
             period_s,
             l1: 1.0 - p * p,
             l2_per_s: (1.0 - p).powi(2) / period_s,
-            bias_limit_mm_s: model.max_speed_rpm
-                * model
-                    .gain_extend_mm_s_per_rpm
-                    .max(model.gain_retract_mm_s_per_rpm),
+            bias_limit_mm_s: model.bias_limit_mm_s(),
             initialized: false,
             x_mm: 0.0,
             w_rpm: 0.0,
