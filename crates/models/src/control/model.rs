@@ -232,6 +232,14 @@ impl ControlModel {
     }
 }
 
+/// Substeps of an observer's prediction over `period_s` of at most `max_substep_us` each
+/// (1..=10 000).
+pub fn substeps(period_s: f64, max_substep_us: f64) -> u32 {
+    (period_s / (max_substep_us * 1e-6))
+        .ceil()
+        .clamp(1.0, 10_000.0) as u32
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -286,12 +294,4 @@ mod tests {
         };
         assert_eq!(m.validate("m").unwrap_err().key, "m.mass_nominal_kg");
     }
-}
-
-/// Substeps of an observer's prediction over `period_s` of at most `max_substep_us` each
-/// (1..=10 000).
-pub fn substeps(period_s: f64, max_substep_us: f64) -> u32 {
-    (period_s / (max_substep_us * 1e-6))
-        .ceil()
-        .clamp(1.0, 10_000.0) as u32
 }
