@@ -45,5 +45,7 @@ pub use polyknee_models::hydraulics;
 pub use polyknee_models::kinematics;
 /// Reference generators: crate `polyknee-models`.
 pub use polyknee_models::trajectory;
+/// The drive's measurements and the fused estimator: crate `polyknee-models`.
+pub use polyknee_models::sensing;
 /// Profile validation helpers: crate `polyknee-validate`.
 pub use polyknee_validate as validate;

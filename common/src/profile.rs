@@ -68,6 +68,8 @@ pub struct Profile {
     pub hydraulics: HydraulicsConfig,
     /// Motor and drive speed response.
     pub motor: MotorConfig,
+    /// `[sensing]`: the drive's motor encoder and torque readings.
+    pub sensing: crate::sensing::SensingConfig,
     /// Control law and gains.
     pub controller: ControllerConfig,
     /// Reference trajectory.

@@ -68,6 +68,7 @@ impl Profile {
         self.kinematics.validate("kinematics")?;
         self.hydraulics.validate("hydraulics")?;
         self.motor.validate("motor")?;
+        self.sensing.validate("sensing")?;
         self.controller.validate("controller")?;
         self.planner.validate("planner")?;
         self.can.validate("can")?;

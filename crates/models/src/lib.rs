@@ -10,6 +10,8 @@
 //! - [`trajectory`]: reference generators (sine, gait cycle, chirp, step) with derivatives;
 //! - [`disturbance`]: the real device's loads and imperfections (gravity, seal friction,
 //!   entrained air, the wearer, drive, encoder, wear), all off by default;
+//! - [`sensing`]: the drive's motor encoder and torque (`[sensing]`) and the fused rod
+//!   estimator;
 //! - [`reference`]: the one [`reference::Reference`] value they produce and the laws track.
 //!
 //! Every configuration section validates itself and reports a
@@ -21,6 +23,7 @@ pub mod disturbance;
 pub mod hydraulics;
 pub mod kinematics;
 pub mod reference;
+pub mod sensing;
 pub mod trajectory;
 
 /// Profile validation helpers, re-exported for the models' `validate` methods.
