@@ -11,5 +11,6 @@
 //! - [`fusion`]: the fused rod estimator (`controller.feedback = "fused"`).
 
 pub mod config;
+pub mod fusion;
 
 pub use config::SensingConfig;
