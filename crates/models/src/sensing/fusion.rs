@@ -2,33 +2,39 @@
 //! relative) predicts the rod between two AMT203-V counts (coarse and absolute), which correct
 //! it. A two-state Kalman filter (docs/MODELS.md "Fused feedback"); no I/O, no clock.
 //!
-//! State, at the instant of the newest motor sample: s = (r, d), r the rod length (mm), d the
-//! drift (mm/s), the rod speed the motor does not drive (leakage, oil compression, the pump's
-//! and the areas' gain errors). Per control period:
+//! State, at the instant of the newest motor sample: s = (r, d, g₊, g₋), r the rod length
+//! (mm), d the drift (mm/s: leakage, oil compression, the rod speed the motor does not drive),
+//! g₊ and g₋ the gain errors extending and retracting (the rod moves (1 + g) times the model's
+//! displacement over area per motor turn: a loaded single-rod cylinder retracts metered by its
+//! cap side, at ≈ 75 % of Dₘ/A2, docs/MODELS.md "eso-smc"). Per control period:
 //!
 //! 1. **Time update** with the motor's travel since its last sample. The pump is a
-//!    positive-displacement machine: Δn motor turns move Δr = 60·G·Δn of rod (G the rod-speed
-//!    gain per rpm of [`crate::control::ControlModel`], G_ext = Dₘ/(gear·60·A1) when the motor
-//!    turns forward, G_ret with A2 backward), so
-//!    r ← r + Δr − d·Δt, d ← d, P ← F·P·Fᵀ + Q, F = [[1, −Δt], [0, 1]],
-//!    Q = diag(σ_t²·k + (σ_g·Δr)², σ_d²·Δt) over k periods (`travel_sigma_mm` per period,
-//!    `gain_sigma` of the travel, `drift_rate_sigma` the drift's random walk).
+//!    positive-displacement machine: Δn motor turns move a = 60·G_ext·Δn (Δn > 0, cap side A1)
+//!    or b = 60·G_ret·Δn (Δn < 0, annulus A2) of rod at the model's gains
+//!    ([`crate::control::ControlModel`]), so
+//!    r ← r + (1 + g₊)·a + (1 + g₋)·b − d·Δt, P ← F·P·Fᵀ + Q,
+//!    F = I + [row r: (0, −Δt, a, b)], Q = diag(σ_t²·k + (σ_g·(a + b))², σ_d²·Δt, σ_θ²·Δt,
+//!    σ_θ²·Δt) over k periods (`travel_sigma_mm` per period, `gain_sigma` of the travel,
+//!    `drift_rate_sigma` and `gain_rate_sigma` the random walks). The gain errors stay within
+//!    ±0.5.
 //!    Increments are differenced in wrapping INT32 arithmetic, so a wrap of 0x6064 is no jump.
 //!    A step that no motor speed could make (more than the speeds reported, + 50 % + 2 counts)
 //!    is a drive that re-based its position (restarted): the speeds carry that step instead and
 //!    the new position becomes the reference ([`FusedEstimate::rebases`]).
 //! 2. **Extrapolation** to the encoder's instant, `lead` periods after the motor sample (one in
-//!    lockstep: the drive's answer to SYNC k reaches the controller with sample k + 1):
-//!    e = G·n̄·lead·T with n̄ the mean of the reported start and end speeds.
+//!    lockstep: the drive's answer to SYNC k reaches the controller with sample k + 1): the
+//!    travel (a_e, b_e) of n̄·lead·T turns, n̄ the mean of the reported start and end speeds.
 //! 3. **Measurement update** with the AMT203-V's rod length z (through the linkage):
-//!    z = r + e − d·lead·T + v, H = [1, −lead·T], R = σ_z² (`encoder_sigma_mm`).
+//!    z = r + (1 + g₊)·a_e + (1 + g₋)·b_e − d·lead·T + v, H = (1, −lead·T, a_e, b_e),
+//!    R = σ_z² (`encoder_sigma_mm`).
 //!    Innovation y, S = H·P·Hᵀ + R; a reading with |y| > max(`gate_sigma`·√S, `gate_min_mm`)
 //!    is implausible and not used; after `lose_lock_after` of them in a row the filter reports
 //!    it has lost lock ([`Lock::Lost`]) and goes on predicting from the motor alone until
 //!    [`FusedEstimator::reset`].
 //!
-//! Output: r̂ at the encoder's instant (r + e − d·lead·T), its standard deviation √(H·P·Hᵀ),
-//! the rod speed G·n_end − d, the drift, the lock state and the counters.
+//! Output: r̂ at the encoder's instant (H·s), its standard deviation √(H·P·Hᵀ), the rod speed
+//! (1 + g)·G·n_end − d, the drift, the lock state and the counters; the gain errors by
+//! [`FusedEstimator::gain_errors`].
 //!
 //! The filter is the standard load-side estimator of an indirect drive from its motor encoder
 //! (Chen & Tomizuka, IEEE/ASME Trans. Mechatronics 19(1), 2014, "Direct Joint Space State
@@ -55,6 +61,11 @@ pub struct FusionConfig {
     /// The drift's random walk, mm/s per √s (how fast leakage and gain error may change):
     /// 1 mm/s/√s.
     pub drift_rate_sigma: f64,
+    /// The gain errors' random walk, per √s (the metering changes with the load): 0.02.
+    pub gain_rate_sigma: f64,
+    /// The gain errors' standard deviation at the start (a loaded single-rod cylinder retracts
+    /// metered by its cap side, at 75 % of the model's speed): 0.2.
+    pub initial_gain_sigma: f64,
     /// An innovation beyond this many standard deviations is an implausible reading: 6.
     pub gate_sigma: f64,
     /// ... but never one smaller than this, mm (a few counts): 0.6 mm.
@@ -74,6 +85,8 @@ impl Default for FusionConfig {
             travel_sigma_mm: 0.002,
             gain_sigma: 0.02,
             drift_rate_sigma: 1.0,
+            gain_rate_sigma: 0.02,
+            initial_gain_sigma: 0.2,
             gate_sigma: 6.0,
             gate_min_mm: 0.6,
             lose_lock_after: 25,
@@ -109,6 +122,22 @@ impl FusionConfig {
             1e-4,
             1000.0,
             "mm/s/√s",
+        )?;
+        check_range(
+            prefix,
+            "gain_rate_sigma",
+            self.gain_rate_sigma,
+            0.0,
+            10.0,
+            "1/√s",
+        )?;
+        check_range(
+            prefix,
+            "initial_gain_sigma",
+            self.initial_gain_sigma,
+            0.0,
+            1.0,
+            "",
         )?;
         check_range(prefix, "gate_sigma", self.gate_sigma, 2.0, 100.0, "")?;
         check_range(prefix, "gate_min_mm", self.gate_min_mm, 0.0, 100.0, "mm")?;
@@ -174,6 +203,33 @@ pub struct FusedEstimate {
     pub rebases: u64,
 }
 
+type Vec4 = nalgebra::SVector<f64, 4>;
+type Mat4 = nalgebra::SMatrix<f64, 4, 4>;
+
+/// State indices: rod (mm), drift (mm/s), gain errors extending and retracting.
+const R: usize = 0;
+const D: usize = 1;
+const G_EXT: usize = 2;
+const G_RET: usize = 3;
+/// The gain errors are kept within ±this (a pump that moves the rod at half or 1.5 times the
+/// model's displacement over area is no longer the rig the profile describes).
+const GAIN_LIMIT: f64 = 0.5;
+
+/// Rod travel of a motor motion split by direction, mm at the model's gains: (extending,
+/// retracting).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Travel {
+    ext_mm: f64,
+    ret_mm: f64,
+}
+
+impl Travel {
+    /// The travel with the gain errors of `x`, mm.
+    fn with_gains(self, x: &Vec4) -> f64 {
+        (1.0 + x[G_EXT]) * self.ext_mm + (1.0 + x[G_RET]) * self.ret_mm
+    }
+}
+
 /// The estimator; see the module doc. Calling contract per control period:
 /// [`FusedEstimator::motor`] with each new motor sample, then [`FusedEstimator::correct`] with
 /// the period's encoder reading (rod mm, tick) or none, then read the result.
@@ -187,16 +243,15 @@ pub struct FusedEstimator {
     period_s: f64,
     started: bool,
     last: Option<MotorSample>,
-    r_mm: f64,
-    d_mm_s: f64,
-    p: [[f64; 2]; 2],
+    x: Vec4,
+    p: Mat4,
     lock: Lock,
     rejected_in_row: u64,
     rejected: u64,
     rebases: u64,
     /// Lead of the last extrapolation (encoder tick − motor tick), s.
     lead_s: f64,
-    extrapolated_mm: f64,
+    lead: Travel,
 }
 
 impl FusedEstimator {
@@ -217,34 +272,40 @@ impl FusedEstimator {
             period_s,
             started: false,
             last: None,
-            r_mm: 0.0,
-            d_mm_s: 0.0,
-            p: [[0.0; 2]; 2],
+            x: Vec4::zeros(),
+            p: Mat4::zeros(),
             lock: Lock::Waiting,
             rejected_in_row: 0,
             rejected: 0,
             rebases: 0,
             lead_s: 0.0,
-            extrapolated_mm: 0.0,
+            lead: Travel::default(),
         }
     }
 
-    /// Forgets the state: the next motor sample and reading start the filter again at the
-    /// reading (tracking restarts, or the wearer re-arms after a lost lock).
+    /// Forgets the rod and the drift: the next motor sample and reading start the filter
+    /// again at the reading (tracking restarts, or after a lost lock). The gain errors it
+    /// learnt are kept: they belong to the rig, not to the run.
     pub fn reset(&mut self) {
         self.started = false;
         self.last = None;
         self.lock = Lock::Waiting;
         self.rejected_in_row = 0;
-        self.d_mm_s = 0.0;
+        self.x[D] = 0.0;
     }
 
-    /// Rod travel of `turns` motor turns, mm.
-    fn travel_mm(&self, turns: f64) -> f64 {
+    /// Rod travel of `turns` motor turns at the model's gains, mm.
+    fn travel(&self, turns: f64) -> Travel {
         if turns >= 0.0 {
-            turns * self.gain_extend_mm_per_turn
+            Travel {
+                ext_mm: turns * self.gain_extend_mm_per_turn,
+                ret_mm: 0.0,
+            }
         } else {
-            turns * self.gain_retract_mm_per_turn
+            Travel {
+                ext_mm: 0.0,
+                ret_mm: turns * self.gain_retract_mm_per_turn,
+            }
         }
     }
 
@@ -284,19 +345,23 @@ impl FusedEstimator {
             by_speed
         };
         self.last = Some(*s);
-        let travel = self.travel_mm(turns);
+        let travel = self.travel(turns);
         if self.started {
-            self.r_mm += travel - self.d_mm_s * dt;
-            let [[p00, p01], [_, p11]] = self.p;
-            // F P Fᵀ with F = [[1, −dt], [0, 1]]
-            let n00 = p00 - 2.0 * dt * p01 + dt * dt * p11;
-            let n01 = p01 - dt * p11;
-            let q_r =
-                self.cfg.travel_sigma_mm.powi(2) * periods + (self.cfg.gain_sigma * travel).powi(2);
-            let q_d = self.cfg.drift_rate_sigma.powi(2) * dt;
-            self.p = [[n00 + q_r, n01], [n01, p11 + q_d]];
+            let mut f = Mat4::identity();
+            f[(R, D)] = -dt;
+            f[(R, G_EXT)] = travel.ext_mm;
+            f[(R, G_RET)] = travel.ret_mm;
+            self.x[R] += travel.with_gains(&self.x) - self.x[D] * dt;
+            let moved = travel.ext_mm + travel.ret_mm;
+            let mut q = Mat4::zeros();
+            q[(R, R)] =
+                self.cfg.travel_sigma_mm.powi(2) * periods + (self.cfg.gain_sigma * moved).powi(2);
+            q[(D, D)] = self.cfg.drift_rate_sigma.powi(2) * dt;
+            q[(G_EXT, G_EXT)] = self.cfg.gain_rate_sigma.powi(2) * dt;
+            q[(G_RET, G_RET)] = self.cfg.gain_rate_sigma.powi(2) * dt;
+            self.p = f * self.p * f.transpose() + q;
         }
-        Some(travel)
+        Some(travel.with_gains(&self.x))
     }
 
     /// The period's AMT203-V reading (`rod_mm` at `tick`, `None`: no new reading): the
@@ -306,16 +371,31 @@ impl FusedEstimator {
         let last = self.last?;
         let lead_periods = tick.saturating_sub(last.tick) as f64;
         self.lead_s = lead_periods * self.period_s;
-        self.extrapolated_mm = self.travel_mm(self.turns_of_speeds(&last, lead_periods));
+        self.lead = self.travel(self.turns_of_speeds(&last, lead_periods));
         let z = rod_mm.filter(|z| z.is_finite());
         if !self.started {
             let z = z?;
             // start at the reading: r is at the motor's instant, the reading at the encoder's
-            self.r_mm = z - self.extrapolated_mm;
-            self.d_mm_s = 0.0;
-            let s2 = self.cfg.encoder_sigma_mm.powi(2);
+            self.x[D] = 0.0;
+            self.x[R] = 0.0;
+            self.x[R] = z - self.predicted_mm();
+            let mut p = Mat4::zeros();
+            p[(R, R)] = self.cfg.encoder_sigma_mm.powi(2);
             // the drift starts unknown within the leakage's order (a few mm/s)
-            self.p = [[s2, 0.0], [0.0, 4.0]];
+            p[(D, D)] = 4.0;
+            // the gain errors within the metering of a loaded single-rod cylinder (±25 %)
+            let g0 = self.cfg.initial_gain_sigma.powi(2);
+            p[(G_EXT, G_EXT)] = if self.p[(G_EXT, G_EXT)] > 0.0 {
+                self.p[(G_EXT, G_EXT)]
+            } else {
+                g0
+            };
+            p[(G_RET, G_RET)] = if self.p[(G_RET, G_RET)] > 0.0 {
+                self.p[(G_RET, G_RET)]
+            } else {
+                g0
+            };
+            self.p = p;
             self.started = true;
             self.lock = Lock::Locked;
             return Some(self.estimate());
@@ -326,13 +406,15 @@ impl FusedEstimator {
         Some(self.estimate())
     }
 
+    /// H of the reading: z = r + (1 + g)·lead travel − d·lead.
+    fn h(&self) -> Vec4 {
+        Vec4::new(1.0, -self.lead_s, self.lead.ext_mm, self.lead.ret_mm)
+    }
+
     fn update(&mut self, z: f64) {
-        let h1 = -self.lead_s;
-        let [[p00, p01], [_, p11]] = self.p;
-        // P Hᵀ and S = H P Hᵀ + R with H = [1, h1]
-        let ph0 = p00 + p01 * h1;
-        let ph1 = p01 + p11 * h1;
-        let s = ph0 + h1 * ph1 + self.cfg.encoder_sigma_mm.powi(2);
+        let h = self.h();
+        let ph = self.p * h;
+        let s = h.dot(&ph) + self.cfg.encoder_sigma_mm.powi(2);
         let y = z - self.predicted_mm();
         let gate = (self.cfg.gate_sigma * s.sqrt()).max(self.cfg.gate_min_mm);
         if !(y.abs() <= gate) {
@@ -348,36 +430,40 @@ impl FusedEstimator {
             // lock is found again only by a reset (a person decides)
             return;
         }
-        let (k0, k1) = (ph0 / s, ph1 / s);
-        self.r_mm += k0 * y;
-        self.d_mm_s += k1 * y;
-        // Joseph-free form, kept symmetric: P − K S Kᵀ
-        let n00 = p00 - k0 * k0 * s;
-        let n01 = p01 - k0 * k1 * s;
-        let n11 = p11 - k1 * k1 * s;
-        self.p = [[n00.max(0.0), n01], [n01, n11.max(0.0)]];
+        let k = ph / s;
+        self.x += k * y;
+        for g in [G_EXT, G_RET] {
+            self.x[g] = self.x[g].clamp(-GAIN_LIMIT, GAIN_LIMIT);
+        }
+        // P − K S Kᵀ, kept symmetric
+        let p = self.p - k * k.transpose() * s;
+        self.p = (p + p.transpose()) * 0.5;
+        for i in 0..4 {
+            self.p[(i, i)] = self.p[(i, i)].max(0.0);
+        }
     }
 
     fn predicted_mm(&self) -> f64 {
-        self.r_mm + self.extrapolated_mm - self.d_mm_s * self.lead_s
+        self.x[R] + self.lead.with_gains(&self.x) - self.x[D] * self.lead_s
+    }
+
+    /// The gain errors learnt, (extending, retracting): the rod moves (1 + g) times the
+    /// model's displacement over area per motor turn.
+    pub fn gain_errors(&self) -> (f64, f64) {
+        (self.x[G_EXT], self.x[G_RET])
     }
 
     /// The estimate at the last reading's instant.
     pub fn estimate(&self) -> FusedEstimate {
-        let h1 = -self.lead_s;
-        let [[p00, p01], [_, p11]] = self.p;
-        let var = p00 + 2.0 * h1 * p01 + h1 * h1 * p11;
+        let h = self.h();
+        let var = h.dot(&(self.p * h));
         let speed = self.last.map_or(0.0, |s| s.speed_rpm);
-        let gain = if speed >= 0.0 {
-            self.gain_extend_mm_per_turn
-        } else {
-            self.gain_retract_mm_per_turn
-        } / 60.0;
+        let per_s = self.travel(speed / 60.0);
         FusedEstimate {
             rod_mm: self.predicted_mm(),
             sigma_mm: var.max(0.0).sqrt(),
-            rod_mm_s: gain * speed - self.d_mm_s,
-            drift_mm_s: self.d_mm_s,
+            rod_mm_s: per_s.with_gains(&self.x) - self.x[D],
+            drift_mm_s: self.x[D],
             lock: self.lock,
             rejected: self.rejected,
             rebases: self.rebases,

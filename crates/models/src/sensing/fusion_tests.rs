@@ -109,7 +109,12 @@ fn the_measurement_update_is_the_kalman_gain_by_hand() {
 
 /// The rod of a leaking pump: true travel = motor travel − leak·t; the AMT203-V quantises to
 /// `quantum_mm` with a seeded flicker. Returns (RMS error, final drift) after `seconds`.
-fn leak_run(leak_mm_s: f64, seconds: f64, quantum_mm: f64) -> (f64, f64, FusedEstimate) {
+fn leak_run(
+    leak_mm_s: f64,
+    retract_ratio: f64,
+    seconds: f64,
+    quantum_mm: f64,
+) -> (f64, f64, FusedEstimator) {
     let mut f = estimator();
     let mut noise = crate::disturbance::noise::Noise::new(3, 1);
     let (mut rod, mut inc, mut sq, mut n) = (100.0_f64, 0i64, 0.0, 0u64);
@@ -133,17 +138,18 @@ fn leak_run(leak_mm_s: f64, seconds: f64, quantum_mm: f64) -> (f64, f64, FusedEs
         let g = if turns >= 0.0 {
             turn_extend_mm()
         } else {
-            turn_retract_mm()
+            retract_ratio * turn_retract_mm()
         };
         rod += turns * g - leak_mm_s * T;
     }
     let e = last.expect("ran");
-    ((sq / n as f64).sqrt(), e.drift_mm_s, e)
+    ((sq / n as f64).sqrt(), e.drift_mm_s, f)
 }
 
 #[test]
 fn it_learns_the_leak_and_reads_far_finer_than_a_count() {
-    let (rms, drift, e) = leak_run(1.0, 30.0, 0.15);
+    let (rms, drift, f) = leak_run(1.0, 1.0, 30.0, 0.15);
+    let e = f.estimate();
     eprintln!(
         "fused RMS {rms:.4} mm, drift {drift:.3} mm/s, σ {:.4} mm",
         e.sigma_mm
@@ -153,6 +159,17 @@ fn it_learns_the_leak_and_reads_far_finer_than_a_count() {
     assert!((drift - 1.0).abs() < 0.3, "drift {drift} mm/s");
     assert_eq!((e.lock, e.rejected), (Lock::Locked, 0));
     assert!(e.sigma_mm < 0.03, "{}", e.sigma_mm);
+}
+
+#[test]
+fn it_learns_that_a_loaded_cylinder_retracts_metered_by_its_cap_side() {
+    // the rod retracts at 75 % of Dₘ/A2 (and leaks 0.5 mm/s)
+    let (rms, _, f) = leak_run(0.5, 0.75, 60.0, 0.15);
+    let (g_ext, g_ret) = f.gain_errors();
+    eprintln!("metered: RMS {rms:.4} mm, gains {g_ext:+.3} {g_ret:+.3}");
+    assert!((g_ret + 0.25).abs() < 0.05, "retracting gain error {g_ret}");
+    assert!(g_ext.abs() < 0.05, "extending gain error {g_ext}");
+    assert!(rms < 0.02, "RMS {rms} mm");
 }
 
 #[test]
