@@ -111,6 +111,26 @@ pub struct TuneArgs {
     /// Override a profile value in every scenario run, e.g. --set run.duration_s=20 (repeatable).
     #[arg(long = "set", value_name = "KEY=VALUE")]
     pub set: Vec<String>,
+    /// Evaluate every candidate on N random rigs drawn around each followable scenario (leg
+    /// mass, friction, air, wear, oil temperature, delay, encoder noise and latency: docs/CONTROL.md
+    /// "Random rigs"), the same rigs for every candidate; 0: the scenarios as written.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub rigs: usize,
+    /// The seed of the random rigs.
+    #[arg(long, value_name = "S", default_value_t = 1)]
+    pub rig_seed: u64,
+    /// With --rigs: the objective's RMS term is this quantile of the true RMS over every
+    /// scenario × rig, in (0, 1] (1: the worst rig).
+    #[arg(long, value_name = "Q", default_value_t = 0.9)]
+    pub quantile: f64,
+    /// Scenarios the search never sees, reported for the tuned and the default gains
+    /// (default: DIR/validation when it exists).
+    #[arg(long, value_name = "DIR")]
+    pub validation: Option<PathBuf>,
+    /// Report the 90th percentile of the true RMS over the followable scenarios × N random rigs
+    /// of another seed than the search's (--rig-seed + 1000000); 0: no check.
+    #[arg(long, value_name = "N", default_value_t = 50)]
+    pub check_rigs: usize,
     /// No progress line.
     #[arg(long, short)]
     pub quiet: bool,
@@ -136,4 +156,11 @@ pub struct BatchArgs {
     /// With --scenarios: worker threads (default: every core).
     #[arg(long)]
     pub threads: Option<usize>,
+    /// With --scenarios: also run every scenario × controller on N random rigs drawn around it
+    /// (those of `polyknee tune --rigs`) and print the quantiles 50/90/max of the true RMS.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub rigs: usize,
+    /// With --rigs: the seed of the rigs (`polyknee tune`'s check uses its --rig-seed + 1000000).
+    #[arg(long, value_name = "S", default_value_t = 1)]
+    pub rig_seed: u64,
 }

@@ -23,7 +23,22 @@ pub fn cmd_batch_scenarios(a: &BatchArgs, dir: &std::path::Path) -> Result<(), C
     let list =
         polyknee_common::profile::Scenario::load_dir_on(dir, a.run.profile.as_deref(), &sets)
             .map_err(CliError::tool)?;
-    let jobs = scenarios::jobs(&list, &a.controllers, &sets)?;
+    if a.rigs > polyknee_supervisor::rigs::MAX_RIGS {
+        return Err(CliError::Usage(format!(
+            "--rigs {}: at most {} rigs per scenario; pick fewer, e.g. --rigs 50",
+            a.rigs,
+            polyknee_supervisor::rigs::MAX_RIGS
+        )));
+    }
+    let mut jobs = scenarios::jobs(&list, &a.controllers, &sets)?;
+    let nominal = jobs.len();
+    jobs.extend(scenarios::rig_jobs(
+        &list,
+        &a.controllers,
+        &sets,
+        a.rigs,
+        a.rig_seed,
+    )?);
     if let Some(j) = jobs.iter().find(|j| j.profile.run.forever()) {
         return Err(CliError::Usage(format!(
             "scenario `{}` runs forever: give it a run.duration_s, or --duration SECONDS",
@@ -54,8 +69,14 @@ pub fn cmd_batch_scenarios(a: &BatchArgs, dir: &std::path::Path) -> Result<(), C
     if bar {
         eprintln!();
     }
-    let results: Vec<_> = out.iter().map(|(r, _)| r.clone()).collect();
+    let all: Vec<_> = out.iter().map(|(r, _)| r.clone()).collect();
+    let (results, rig_results) = all.split_at(nominal.min(all.len()));
+    let results = results.to_vec();
     print!("{}", scenarios::table(&results));
+    if a.rigs > 0 {
+        let figures = scenarios::rig_figures(rig_results);
+        print!("{}", scenarios::rig_table(&figures, a.rig_seed));
+    }
     let sum: f64 = out.iter().map(|(_, w)| w).sum();
     println!(
         "{} runs on {threads} threads in {wall:.2} s wall (the runs one by one: {sum:.2} s)",
@@ -94,6 +115,11 @@ pub fn cmd_batch(a: &BatchArgs) -> Result<(), CliError> {
         return Err(
             "--json and --plot go with --scenarios DIR (one profile: --summary, `polyknee plot`)"
                 .into(),
+        );
+    }
+    if a.rigs > 0 {
+        return Err(
+            "--rigs goes with --scenarios DIR (random rigs are drawn around each scenario)".into(),
         );
     }
     let args = &a.run;

@@ -65,6 +65,11 @@ pub fn cmd_tune(a: &TuneArgs) -> Result<(), CliError> {
         seed: a.seed,
         threads,
         overrides: a.set.clone(),
+        rigs: a.rigs,
+        rig_seed: a.rig_seed,
+        quantile: a.quantile,
+        validation: a.validation.clone(),
+        check_rigs: a.check_rigs,
     };
     let bar = !a.quiet && std::io::stderr().is_terminal();
     let progress = |p: tune::Progress| {
@@ -104,19 +109,66 @@ pub fn cmd_tune(a: &TuneArgs) -> Result<(), CliError> {
         println!("{k:<40} {d:>14.6} {t:>14.6}");
     }
     println!(
-        "objective {:.5} deg (default {:.5}); worst-case true RMS error {:.5} deg (default {:.5})",
+        "objective {:.5} deg (default {:.5}){}",
         r.best.objective,
         r.defaults.objective,
-        r.best.worst_rms_true_error_deg,
-        r.defaults.worst_rms_true_error_deg
+        if r.options.rigs == 0 {
+            String::new()
+        } else {
+            format!(
+                " on {} rigs per scenario (seed {}), RMS term the {} quantile {:.5} deg (default {:.5})",
+                r.options.rigs,
+                r.options.rig_seed,
+                r.options.quantile,
+                r.best.rms_term_deg,
+                r.defaults.rms_term_deg
+            )
+        }
     );
-    let mut all = r.best.results.clone();
+    let mut all = r.nominal.results.clone();
     all.extend(r.reported.iter().cloned());
     print!("{}", scenarios::table(&all));
+    if !r.validation_results.is_empty() {
+        println!("validation set (never searched):");
+        print!("{}", scenarios::table(&r.validation_results));
+    }
+    print!("{}", generalisation_table(&r));
     if let Some(p) = &a.out {
         let text = tune::overlay::render(&r)?;
         std::fs::write(p, text).map_err(CliError::write(p))?;
         println!("tuned profile overlay written to {}", p.display());
     }
     Ok(())
+}
+
+/// The tuning-set, validation-set and random-rig figures side by side.
+fn generalisation_table(r: &polyknee_supervisor::tune::TuneReport) -> String {
+    let f = |v: Option<f64>| v.map_or_else(|| "-".to_string(), |x| format!("{x:.5}"));
+    let validation = match &r.validation_dir {
+        Some(d) => format!(
+            "validation worst true RMS [deg] ({}, {} scenarios)",
+            d.display(),
+            r.validation_scenarios.len()
+        ),
+        None => "validation worst true RMS [deg] (no --validation DIR)".to_string(),
+    };
+    let check = format!(
+        "random rigs p90 true RMS [deg] ({} rigs, seed {})",
+        r.options.check_rigs,
+        r.options.check_rig_seed()
+    );
+    let rows = [
+        ("tuning set worst true RMS [deg]".to_string(), r.tuning_set),
+        (validation, r.validation),
+        (check, r.check),
+    ];
+    let mut s = format!("{:<64} {:>10} {:>10}\n", "", "tuned", "default");
+    for (name, v) in rows {
+        s.push_str(&format!(
+            "{name:<64} {:>10} {:>10}\n",
+            f(v.tuned_deg),
+            f(v.default_deg)
+        ));
+    }
+    s
 }

@@ -15,7 +15,8 @@
 //! - [`replay`]: an MCAP recording back into rows.
 //! - [`regress`]: `polyknee replay`, one service's core fed a recording's inputs, its outputs
 //!   compared tick by tick with the recorded ones.
-//! - [`tune`]: `polyknee tune`, gains searched by CMA-ES over a scenario library.
+//! - [`tune`]: `polyknee tune`, gains searched by CMA-ES over a scenario library;
+//!   [`rigs`]: the random rigs drawn around a scenario (domain randomisation).
 //! - [`notify`]: systemd readiness, watchdog and stop notifications of `polyknee run`;
 //!   [`units`]: `polyknee units`, the systemd units of a profile.
 //!
@@ -31,6 +32,7 @@ pub mod notify;
 pub use polyknee_runlog as record;
 pub mod regress;
 pub use polyknee_recording::rows as replay;
+pub mod rigs;
 pub mod run;
 pub mod rundir;
 pub mod scenarios;

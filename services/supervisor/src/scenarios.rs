@@ -4,6 +4,10 @@
 //!
 //! The figures depend on the scenario, the controller and the seed only: the same inputs give
 //! the same table and the same JSON, whatever the number of threads and their order.
+//!
+//! With `--rigs N` ([`rig_jobs`], [`rig_table`]) every scenario × controller also runs on N
+//! random rigs drawn around the scenario ([`crate::rigs`], the rigs of `polyknee tune --rigs`),
+//! reported as quantiles of the true RMS.
 
 use std::sync::Mutex;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -108,8 +112,10 @@ type Outcome = Result<(ScenarioResult, f64), ScenarioRunError>;
 pub struct Job {
     /// The scenario.
     pub scenario: Scenario,
-    /// The profile with the controller chosen.
+    /// The profile with the controller chosen (and the rig's overrides).
     pub profile: Profile,
+    /// The rig's index ([`crate::rigs::draw`]), `None` for the scenario as written.
+    pub rig: Option<usize>,
 }
 
 /// The scenario × controller jobs, in scenario order then `controllers` order. A controller
@@ -129,10 +135,139 @@ pub fn jobs(
             out.push(Job {
                 scenario: s.clone(),
                 profile: reloaded.profile,
+                rig: None,
             });
         }
     }
     Ok(out)
+}
+
+/// The scenario × controller × rig jobs of `rigs` random rigs of `seed` around each scenario
+/// ([`crate::rigs::draw`] on the scenario's profile, its overrides after `extra`), in scenario,
+/// controller, then rig order.
+pub fn rig_jobs(
+    scenarios: &[Scenario],
+    controllers: &[String],
+    extra: &[String],
+    rigs: usize,
+    seed: u64,
+) -> Result<Vec<Job>, String> {
+    let mut out = Vec::new();
+    for s in scenarios {
+        let draws = crate::rigs::draws(&s.profile, &s.name, seed, rigs);
+        for c in controllers {
+            for (i, rig) in draws.iter().enumerate() {
+                let mut sets = extra.to_vec();
+                sets.extend(rig.iter().cloned());
+                sets.push(format!("controller.kind=\"{c}\""));
+                let reloaded = Scenario::load_on(&s.path, s.default_base.as_deref(), &sets)
+                    .map_err(|e| format!("rig {i} of seed {seed}: {e}"))?;
+                out.push(Job {
+                    scenario: s.clone(),
+                    profile: reloaded.profile,
+                    rig: Some(i),
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The true RMS of one scenario × controller over its random rigs.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RigFigures {
+    /// Scenario name.
+    pub scenario: String,
+    /// Controller.
+    pub controller: String,
+    /// Whether the scenario expects the actuator to follow.
+    pub expect_follow: bool,
+    /// Rigs run.
+    pub rigs: usize,
+    /// Median true RMS, deg.
+    pub p50_rms_true_error_deg: f64,
+    /// 90th percentile, deg.
+    pub p90_rms_true_error_deg: f64,
+    /// Worst rig, deg.
+    pub max_rms_true_error_deg: f64,
+}
+
+/// The figures of `results` (of [`rig_jobs`], same order) per scenario × controller, and per
+/// controller over every followable scenario × rig (scenario `*`).
+pub fn rig_figures(results: &[ScenarioResult]) -> Vec<RigFigures> {
+    use crate::rigs::quantile;
+    let figure = |scenario: &str, controller: &str, follow: bool, v: &[f64]| RigFigures {
+        scenario: scenario.into(),
+        controller: controller.into(),
+        expect_follow: follow,
+        rigs: v.len(),
+        p50_rms_true_error_deg: quantile(v, 0.5),
+        p90_rms_true_error_deg: quantile(v, 0.9),
+        max_rms_true_error_deg: quantile(v, 1.0),
+    };
+    let mut out = Vec::new();
+    let mut start = 0;
+    while start < results.len() {
+        let r = &results[start];
+        let end = results[start..]
+            .iter()
+            .position(|x| x.scenario != r.scenario || x.controller != r.controller)
+            .map_or(results.len(), |n| start + n);
+        let v: Vec<f64> = results[start..end]
+            .iter()
+            .map(|x| x.rms_true_error_deg)
+            .collect();
+        out.push(figure(&r.scenario, &r.controller, r.expect_follow, &v));
+        start = end;
+    }
+    let mut controllers: Vec<&str> = Vec::new();
+    for r in results {
+        if !controllers.contains(&r.controller.as_str()) {
+            controllers.push(&r.controller);
+        }
+    }
+    for c in controllers {
+        let v: Vec<f64> = results
+            .iter()
+            .filter(|r| r.controller == c && r.expect_follow)
+            .map(|r| r.rms_true_error_deg)
+            .collect();
+        if !v.is_empty() {
+            out.push(figure("*", c, true, &v));
+        }
+    }
+    out
+}
+
+/// The table of [`rig_figures`]: one line per scenario × controller, then per controller over
+/// every followable scenario × rig (`*`).
+pub fn rig_table(figures: &[RigFigures], seed: u64) -> String {
+    let mut s = format!(
+        "{:<16} {:<7} {:>5} {:>10} {:>10} {:>10}  true RMS over random rigs of seed {seed} [deg]\n",
+        "scenario", "ctrl", "rigs", "p50", "p90", "max"
+    );
+    for f in figures {
+        let name = if f.scenario == "*" {
+            "* followable"
+        } else {
+            &f.scenario
+        };
+        s.push_str(&format!(
+            "{:<16} {:<7} {:>5} {:>10.5} {:>10.5} {:>10.5}{}\n",
+            name,
+            f.controller,
+            f.rigs,
+            f.p50_rms_true_error_deg,
+            f.p90_rms_true_error_deg,
+            f.max_rms_true_error_deg,
+            if f.expect_follow {
+                ""
+            } else {
+                "  expected to saturate"
+            }
+        ));
+    }
+    s
 }
 
 /// Runs every job on `threads` threads (at least 1); `progress(done, total)` is called after

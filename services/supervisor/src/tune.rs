@@ -4,13 +4,21 @@
 //!
 //! - [`space`]: the searched gains per controller, their bounds and scales;
 //! - [`objective`]: J, the robust objective (worst-case true RMS error plus penalties);
-//! - [`overlay`]: the TOML file written.
+//! - [`overlay`]: the TOML file written;
+//! - [`generalise`]: the figures on scenarios and rigs the search never saw (the validation
+//!   set, `--validation DIR`; random rigs of another seed, `--check-rigs N`).
+//!
+//! With `--rigs N` each candidate runs on N random rigs around every followable scenario
+//! ([`crate::rigs`]), the same rigs for every candidate (common random numbers), and the RMS term
+//! of J is their `--quantile`; without, the scenarios as written and the worst case.
 //!
 //! Deterministic: the optimiser's seed fixes every candidate, each candidate's runs depend on
-//! the scenarios only, and results are gathered in candidate order whatever the threads do.
+//! the scenarios (and the rig seed) only, and results are gathered in candidate order whatever
+//! the threads do.
 //! Scenarios that are expected to saturate (`expect_follow = false`) are reported, not
 //! optimised: no gain moves a pump at its speed limit.
 
+pub mod generalise;
 pub mod objective;
 pub mod overlay;
 pub mod space;
@@ -21,8 +29,11 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use cmaes::{CMAESOptions, DVector};
 use polyknee_common::profile::Scenario;
 
-pub use objective::{Evaluation, evaluate};
+pub use generalise::SideBySide;
+pub use objective::{Evaluation, evaluate, evaluate_on};
 pub use space::Gain;
+
+use crate::rigs::{MAX_RIGS, RigSpec};
 
 /// The optimiser's initial step, in unit-box coordinates (a fifth of every range).
 const INITIAL_STEP: f64 = 0.2;
@@ -42,6 +53,61 @@ pub struct TuneOptions {
     pub threads: usize,
     /// `--set` overrides applied to every scenario run.
     pub overrides: Vec<String>,
+    /// Random rigs per followable scenario each candidate runs on (`--rigs`; 0: the scenarios
+    /// as written, the worst case: today's objective exactly).
+    pub rigs: usize,
+    /// The seed of the rigs (`--rig-seed`).
+    pub rig_seed: u64,
+    /// The quantile of the true RMS over every scenario × rig that J takes, in (0, 1]
+    /// (`--quantile`; used when `rigs` > 0).
+    pub quantile: f64,
+    /// The validation scenario directory (`--validation`); `None`: `validation/` inside the
+    /// scenario directory when there is one, else no validation.
+    pub validation: Option<PathBuf>,
+    /// Random rigs per followable scenario of the check, drawn with [`TuneOptions::check_rig_seed`]
+    /// (`--check-rigs`; 0: no check).
+    pub check_rigs: usize,
+}
+
+/// The check's rig seed is the search's plus this (other rigs than the search's).
+pub const CHECK_SEED_OFFSET: u64 = 1_000_000;
+
+/// The quantile the check reports (the 90th percentile).
+pub const CHECK_QUANTILE: f64 = 0.9;
+
+impl TuneOptions {
+    /// The defaults of `polyknee tune` for `controller` over `scenarios_dir`: budget 200, seed 1,
+    /// one thread, no overrides, no rigs (rig seed 1, quantile 0.9), the default validation
+    /// directory, a check on 50 rigs.
+    pub fn new(controller: &str, scenarios_dir: &std::path::Path) -> Self {
+        Self {
+            controller: controller.into(),
+            scenarios_dir: scenarios_dir.to_path_buf(),
+            budget: 200,
+            seed: 1,
+            threads: 1,
+            overrides: Vec::new(),
+            rigs: 0,
+            rig_seed: 1,
+            quantile: 0.9,
+            validation: None,
+            check_rigs: 50,
+        }
+    }
+
+    /// The rigs of the objective.
+    pub fn rig_spec(&self) -> RigSpec {
+        RigSpec {
+            count: self.rigs,
+            seed: self.rig_seed,
+            quantile: self.quantile,
+        }
+    }
+
+    /// The check's rig seed: the search's plus [`CHECK_SEED_OFFSET`].
+    pub fn check_rig_seed(&self) -> u64 {
+        self.rig_seed.wrapping_add(CHECK_SEED_OFFSET)
+    }
 }
 
 /// A bad request: the message names the input and the fix.
@@ -58,6 +124,34 @@ pub enum TuneError {
     /// The scenario directory cannot be used.
     #[error("{0}")]
     Scenarios(String),
+    /// More rigs than [`MAX_RIGS`] (`flag` is `--rigs` or `--check-rigs`).
+    #[error(
+        "{flag} {count}: at most {MAX_RIGS} rigs per scenario (every one is a run per candidate); pick fewer, e.g. {flag} 8"
+    )]
+    TooManyRigs {
+        /// The flag.
+        flag: &'static str,
+        /// The count asked for.
+        count: usize,
+    },
+    /// A quantile outside (0, 1].
+    #[error(
+        "--quantile {0}: give a quantile in (0, 1], e.g. 0.9 (the 90th percentile; 1: the worst rig)"
+    )]
+    Quantile(f64),
+    /// `--validation DIR` is not a directory.
+    #[error(
+        "--validation `{0}`: no such directory; give a directory of scenario files (e.g. scenarios/validation) or leave the flag out"
+    )]
+    ValidationMissing(String),
+    /// `--validation DIR` is the tuning directory itself.
+    #[error(
+        "--validation `{0}` is the scenario directory searched over; give scenarios the search does not see (e.g. scenarios/validation)"
+    )]
+    ValidationIsTuning(String),
+    /// The validation directory cannot be used.
+    #[error("--validation: {0}")]
+    Validation(String),
     /// No scenario of the directory is expected to follow.
     #[error(
         "`{0}`: no scenario in it is expected to follow its reference (every one has expect_follow = false): nothing to optimise"
@@ -66,6 +160,10 @@ pub enum TuneError {
     /// The default gains do not run.
     #[error("the default gains do not run: {0}")]
     Defaults(String),
+    /// The tuned or the default gains do not run on the tuning set as written, the validation
+    /// set or the check's rigs.
+    #[error("checking the gains on scenarios or rigs the search did not see: {0}")]
+    Check(String),
     /// The optimiser refused its options.
     #[error("optimiser: {0}")]
     Optimiser(String),
@@ -93,10 +191,25 @@ pub struct TuneReport {
     pub gains: Vec<(&'static str, f64)>,
     /// The default gains of the scenarios' profile, same order.
     pub default_gains: Vec<(&'static str, f64)>,
-    /// The best gains over the followable scenarios.
+    /// The best gains over the followable scenarios (on the rigs with `--rigs`).
     pub best: Evaluation,
     /// The default gains over the same.
     pub defaults: Evaluation,
+    /// The best gains on the followable scenarios as written (no rigs: `best` without them).
+    pub nominal: Evaluation,
+    /// Worst-case true RMS over the tuning set as written, tuned and default gains.
+    pub tuning_set: SideBySide,
+    /// The validation directory used, if any.
+    pub validation_dir: Option<PathBuf>,
+    /// Its followable scenarios' names.
+    pub validation_scenarios: Vec<String>,
+    /// The best gains on them (empty without validation).
+    pub validation_results: Vec<crate::scenarios::ScenarioResult>,
+    /// Worst-case true RMS over them, tuned and default gains.
+    pub validation: SideBySide,
+    /// 90th percentile of the true RMS over the tuning set × `check_rigs` rigs of the check's
+    /// seed, tuned and default gains.
+    pub check: SideBySide,
     /// The best gains on the scenarios only reported (expected to saturate).
     pub reported: Vec<crate::scenarios::ScenarioResult>,
     /// The followable scenarios' names.
@@ -155,8 +268,8 @@ struct Searched {
     stopped_early: bool,
 }
 
-/// The CMA-ES search over `gains` (unit box, starting at `z0`) on `follow`, in parallel on
-/// `opts.threads` threads.
+/// The CMA-ES search over `gains` (unit box, starting at `z0`) on `follow` (and its rigs), the
+/// candidates of a generation in parallel on the current rayon pool.
 fn search(
     opts: &TuneOptions,
     gains: &[space::Gain],
@@ -166,19 +279,22 @@ fn search(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<Searched, TuneError> {
     let evaluations = AtomicUsize::new(0);
+    let rigs = opts.rig_spec();
     let objective = |x: &DVector<f64>| -> f64 {
         evaluations.fetch_add(1, Ordering::Relaxed);
         let z: Vec<f64> = x.iter().copied().collect();
         let penalty = objective::BOUNDS_DEG * outside(&z);
-        match evaluate(follow, &opts.controller, &opts.overrides, &sets(gains, &z)) {
+        match evaluate_on(
+            follow,
+            &opts.controller,
+            &opts.overrides,
+            &sets(gains, &z),
+            &rigs,
+        ) {
             Ok(e) => e.objective + penalty,
             Err(_) => objective::FAILED + penalty,
         }
     };
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(opts.threads.max(1))
-        .build()
-        .map_err(|e| TuneError::Optimiser(e.to_string()))?;
     let t0 = std::time::Instant::now();
     let mut cma = CMAESOptions::new(z0, INITIAL_STEP)
         .seed(opts.seed)
@@ -186,7 +302,7 @@ fn search(
         .build(objective)
         .map_err(|e| TuneError::Optimiser(format!("{e:?}")))?;
     let mut stopped_early = false;
-    let best_z = pool.install(|| {
+    let best_z = {
         loop {
             let done = cma.next_parallel();
             let best = cma.overall_best_individual().map(|b| b.value);
@@ -206,7 +322,7 @@ fn search(
         }
         cma.overall_best_individual()
             .map(|b| b.point.iter().copied().collect::<Vec<f64>>())
-    });
+    };
     drop(cma);
     Ok(Searched {
         best_z,
@@ -215,37 +331,78 @@ fn search(
     })
 }
 
+/// Refuses rig options the search cannot use.
+fn check_rig_options(opts: &TuneOptions) -> Result<(), TuneError> {
+    for (flag, count) in [("--rigs", opts.rigs), ("--check-rigs", opts.check_rigs)] {
+        if count > MAX_RIGS {
+            return Err(TuneError::TooManyRigs { flag, count });
+        }
+    }
+    if !(opts.quantile > 0.0 && opts.quantile <= 1.0) {
+        return Err(TuneError::Quantile(opts.quantile));
+    }
+    Ok(())
+}
+
 /// Runs the search; `stop()` is asked after every generation (true: keep the best so far),
-/// `progress` is told after every generation.
+/// `progress` is told after every generation. Every run goes on a pool of `opts.threads`.
 pub fn tune(
     opts: &TuneOptions,
     stop: &(dyn Fn() -> bool + Sync),
     progress: &(dyn Fn(Progress) + Sync),
 ) -> Result<TuneReport, TuneError> {
-    let gains = space::gains(&opts.controller)
-        .ok_or_else(|| TuneError::UnknownController(opts.controller.clone()))?;
+    if space::gains(&opts.controller).is_none() {
+        return Err(TuneError::UnknownController(opts.controller.clone()));
+    }
     if opts.budget == 0 {
         return Err(TuneError::ZeroBudget);
     }
-    let Library { follow, saturate } = Library::load(opts)?;
+    check_rig_options(opts)?;
+    let library = Library::load(opts)?;
+    let validation = generalise::Validation::load(opts)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(opts.threads.max(1))
+        .build()
+        .map_err(|e| TuneError::Optimiser(e.to_string()))?;
+    pool.install(|| tune_on(opts, &library, validation.as_ref(), stop, progress))
+}
+
+/// [`tune`] on its loaded scenarios, on the current pool.
+fn tune_on(
+    opts: &TuneOptions,
+    library: &Library,
+    validation: Option<&generalise::Validation>,
+    stop: &(dyn Fn() -> bool + Sync),
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<TuneReport, TuneError> {
+    let Library { follow, saturate } = library;
     let base = &follow[0].profile;
+    let gains = space::space(&opts.controller, base)
+        .ok_or_else(|| TuneError::UnknownController(opts.controller.clone()))?;
+    let rigs = opts.rig_spec();
     let default_gains: Vec<(&'static str, f64)> = gains
         .iter()
         .map(|g| (g.key, space::current(base, g.key).unwrap_or(f64::NAN)))
         .collect();
-    let defaults =
-        evaluate(&follow, &opts.controller, &opts.overrides, &[]).map_err(TuneError::Defaults)?;
+    let defaults = evaluate_on(follow, &opts.controller, &opts.overrides, &[], &rigs)
+        .map_err(TuneError::Defaults)?;
     let z0: Vec<f64> = gains
         .iter()
         .zip(&default_gains)
         .map(|(g, &(_, v))| g.unit(v))
         .collect();
-    let searched = search(opts, gains, &follow, z0, stop, progress)?;
+    let searched = search(opts, &gains, follow, z0, stop, progress)?;
     // The defaults compete too: the file never holds gains worse than what it replaces.
     let found = match searched.best_z {
         Some(z) => {
-            let e = evaluate(&follow, &opts.controller, &opts.overrides, &sets(gains, &z))
-                .map_err(TuneError::Defaults)?;
+            let e = evaluate_on(
+                follow,
+                &opts.controller,
+                &opts.overrides,
+                &sets(&gains, &z),
+                &rigs,
+            )
+            .map_err(TuneError::Defaults)?;
             (e.objective < defaults.objective).then_some((z, e))
         }
         None => None,
@@ -261,13 +418,23 @@ pub fn tune(
         ),
         None => (default_gains.clone(), defaults.clone()),
     };
-    let reported = reported_on(opts, &saturate, &best_gains);
+    let reported = reported_on(opts, saturate, &best_gains);
+    let figures = generalise::figures(opts, follow, validation, &best_gains, &best, &defaults)?;
     Ok(TuneReport {
         options: opts.clone(),
         gains: best_gains,
         default_gains,
         best,
         defaults,
+        nominal: figures.nominal,
+        tuning_set: figures.tuning_set,
+        validation_dir: validation.map(|v| v.dir.clone()),
+        validation_scenarios: validation
+            .map(|v| v.follow.iter().map(|s| s.name.clone()).collect())
+            .unwrap_or_default(),
+        validation_results: figures.validation_results,
+        validation: figures.validation,
+        check: figures.check,
         reported,
         scenarios: follow.iter().map(|s| s.name.clone()).collect(),
         reported_only: saturate.iter().map(|s| s.name.clone()).collect(),

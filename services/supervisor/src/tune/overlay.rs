@@ -43,10 +43,25 @@ pub fn provenance(r: &TuneReport) -> TunedInfo {
         scenarios: r.scenarios.clone(),
         overrides: r.options.overrides.clone(),
         reported_only: r.reported_only.clone(),
+        rigs: r.options.rigs as u64,
+        rig_seed: r.options.rig_seed,
+        quantile: r.options.quantile,
         objective: r.best.objective,
         default_objective: r.defaults.objective,
-        worst_rms_true_error_deg: r.best.worst_rms_true_error_deg,
-        default_worst_rms_true_error_deg: r.defaults.worst_rms_true_error_deg,
+        worst_rms_true_error_deg: r.tuning_set.tuned_deg.unwrap_or(f64::NAN),
+        default_worst_rms_true_error_deg: r.tuning_set.default_deg.unwrap_or(f64::NAN),
+        validation_dir: r
+            .validation_dir
+            .as_ref()
+            .map(|d| d.display().to_string())
+            .unwrap_or_default(),
+        validation_scenarios: r.validation_scenarios.clone(),
+        validation_worst_rms_true_error_deg: r.validation.tuned_deg.unwrap_or(0.0),
+        default_validation_worst_rms_true_error_deg: r.validation.default_deg.unwrap_or(0.0),
+        check_rigs: r.options.check_rigs as u64,
+        check_rig_seed: r.options.check_rig_seed(),
+        check_rigs_p90_rms_true_error_deg: r.check.tuned_deg.unwrap_or(0.0),
+        default_check_rigs_p90_rms_true_error_deg: r.check.default_deg.unwrap_or(0.0),
         polyknee_version: env!("CARGO_PKG_VERSION").into(),
     }
 }
@@ -72,15 +87,23 @@ pub fn render(r: &TuneReport) -> Result<String, String> {
     let info = toml::Value::try_from(provenance(r)).map_err(|e| e.to_string())?;
     root.insert("tuned".into(), info);
     let body = toml::to_string(&root).map_err(|e| e.to_string())?;
+    let rigs = if r.options.rigs == 0 {
+        String::new()
+    } else {
+        format!(
+            " --rigs {} --rig-seed {} --quantile {}",
+            r.options.rigs, r.options.rig_seed, r.options.quantile
+        )
+    };
     Ok(format!(
-        "# Written by `polyknee tune --controller {c} --scenarios {} --budget {} --seed {}`.\n\
+        "# Written by `polyknee tune --controller {c} --scenarios {} --budget {} --seed {}{rigs}`.\n\
          # Worst-case true RMS error over the followable scenarios: {:.5} deg (default gains {:.5} deg).\n\
          # Use it as a profile (`polyknee run --profile FILE`) or under every scenario\n\
          # (`polyknee batch --profile FILE --scenarios DIR`); keys not written take the defaults.\n{body}",
         r.options.scenarios_dir.display(),
         r.options.budget,
         r.options.seed,
-        r.best.worst_rms_true_error_deg,
-        r.defaults.worst_rms_true_error_deg,
+        r.tuning_set.tuned_deg.unwrap_or(f64::NAN),
+        r.tuning_set.default_deg.unwrap_or(f64::NAN),
     ))
 }

@@ -3,6 +3,11 @@
 //! The optimiser works in the unit box: coordinate z ∈ [0, 1] maps to `lo + (hi − lo)·z`, or on
 //! a log scale to `lo·(hi/lo)^z` for gains that span decades. Every bound lies inside the
 //! key's validated range (`SmcConfig::validate`, `PidConfig::validate`, …).
+//!
+//! The space of a search is [`space`]: the law's gains ([`gains`], per controller word) then
+//! the gains of the feedback the profile runs ([`feedback_gains`]; none today). A feedback mode
+//! with parameters worth searching adds its `Gain` table, one arm in [`feedback_gains`] and its
+//! keys in [`current`].
 
 use polyknee_common::profile::Profile;
 
@@ -155,7 +160,23 @@ pub fn gains(controller: &str) -> Option<&'static [Gain]> {
     }
 }
 
-/// The value of `key` in `profile` (the keys of [`gains`]).
+/// The gains searched for the feedback `profile` runs (the controller's position signal): none
+/// for the encoder. Their keys must be in [`current`].
+pub fn feedback_gains(profile: &Profile) -> &'static [Gain] {
+    let _ = profile; // the feedback mode's table goes here, keyed on the profile's feedback
+    &[]
+}
+
+/// The whole space of a search of `controller` on `profile` (the scenarios' profile with the
+/// `--set` overrides): the law's gains, then the feedback's; `None` for a controller it cannot
+/// tune.
+pub fn space(controller: &str, profile: &Profile) -> Option<Vec<Gain>> {
+    let mut all = gains(controller)?.to_vec();
+    all.extend_from_slice(feedback_gains(profile));
+    Some(all)
+}
+
+/// The value of `key` in `profile` (the keys of [`space`]).
 pub fn current(profile: &Profile, key: &str) -> Option<f64> {
     let c = &profile.controller;
     Some(match key {
@@ -212,5 +233,7 @@ mod tests {
             }
         }
         assert!(gains("open-loop").is_none());
+        assert!(space("open-loop", &p).is_none());
+        assert_eq!(space("smc", &p).as_deref(), gains("smc"));
     }
 }
