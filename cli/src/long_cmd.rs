@@ -162,10 +162,15 @@ fn generalisation_table(r: &polyknee_supervisor::tune::TuneReport) -> String {
         (validation, r.validation),
         (check, r.check),
     ];
-    let mut s = format!("{:<64} {:>10} {:>10}\n", "", "tuned", "default");
+    let w = rows
+        .iter()
+        .map(|(n, _)| n.chars().count())
+        .max()
+        .unwrap_or(0);
+    let mut s = format!("{:<w$} {:>10} {:>10}\n", "", "tuned", "default");
     for (name, v) in rows {
         s.push_str(&format!(
-            "{name:<64} {:>10} {:>10}\n",
+            "{name:<w$} {:>10} {:>10}\n",
             f(v.tuned_deg),
             f(v.default_deg)
         ));
