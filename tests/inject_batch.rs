@@ -121,6 +121,35 @@ fn encoder_spike_batch_equals_lockstep() {
     batch_equals_lockstep("ispk", "encoder:spike@5");
 }
 
+/// The drive's position in the sim-wire CSV (`motor_position_inc`, column 15, from TPDO2)
+/// follows the true rod (`true_rod_mm`, column 7), the torque (column 16) is a number; the
+/// run is 8 s of the paper sine (the rod retracts and extends). See: #23.
+fn motor_position_follows_the_rod(csv: &str) {
+    let rows: Vec<(f64, i32, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (
+                f[7].parse().expect("true_rod_mm"),
+                f[15].parse().expect("motor_position_inc"),
+                f[16].parse().expect("motor_torque_mnm"),
+            )
+        })
+        .collect();
+    assert!(rows.iter().all(|r| r.2.is_finite()), "motor_torque_mnm");
+    let (first, last) = (rows[0], rows[rows.len() - 1]);
+    let mut moved = 0;
+    for w in rows.chunks(250).collect::<Vec<_>>().windows(2) {
+        let (a, b) = (w[0][0], w[1][0]);
+        if (b.0 - a.0).abs() > 2.0 {
+            moved += 1;
+            assert_eq!(b.0 > a.0, b.1.wrapping_sub(a.1) > 0, "{a:?} → {b:?}");
+        }
+    }
+    assert!(moved > 4 && first.1 != last.1, "{first:?} {last:?}");
+}
+
 #[test]
 fn sim_wire_batch_equals_lockstep_without_a_fault() {
     let t = TestRun::new("wcln");
@@ -132,6 +161,7 @@ fn sim_wire_batch_equals_lockstep_without_a_fault() {
     if let Some((i, b, l)) = first_difference(&b, &l) {
         panic!("sim-wire: batch and lockstep differ first at row {i}:\nbatch    {b}\nlockstep {l}");
     }
+    motor_position_follows_the_rod(&b);
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }
 

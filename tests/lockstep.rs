@@ -194,10 +194,12 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
         a.lines().next(),
         Some(
             "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,\
-             motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags"
+             motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags,motor_position_inc,\
+             motor_torque_mnm"
         ),
         "CSV header"
     );
+    assert_motor_position_follows_the_rod(&a);
     // the batch runner closes the same cores in one process: the same rows
     let out_c = t
         .polyknee()
@@ -217,6 +219,52 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
     }
     assert_eq!(c.lines().count(), 6002, "rows of the batch run");
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
+}
+
+/// The drive's motor position in a CSV (`motor_position_inc`, column 15) follows the true rod
+/// (`true_rod_mm`, column 7): over every half second in which the rod moved by more than 2 mm
+/// it moved the same way (increments grow as the rod extends), and the torque column is a
+/// number. See: #23.
+fn assert_motor_position_follows_the_rod(csv: &str) {
+    let rows: Vec<(f64, i32, f64)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let rod: f64 = f[7].parse().expect("true_rod_mm");
+            let pos: i32 = f[15].parse().expect("motor_position_inc");
+            let torque: f64 = f[16].parse().expect("motor_torque_mnm");
+            (rod, pos, torque)
+        })
+        .collect();
+    assert!(rows.iter().any(|r| r.1 != 0), "motor_position_inc is all 0");
+    assert!(
+        rows.iter().all(|r| r.2.is_finite()),
+        "motor_torque_mnm not a number"
+    );
+    let (mut extending, mut retracting) = (0, 0);
+    for w in rows.chunks(250).collect::<Vec<_>>().windows(2) {
+        let (a, b) = (w[0][0], w[1][0]);
+        let (d_rod, d_pos) = (b.0 - a.0, b.1.wrapping_sub(a.1));
+        if d_rod.abs() < 2.0 {
+            continue;
+        }
+        assert_eq!(
+            d_rod > 0.0,
+            d_pos > 0,
+            "rod {:.3} → {:.3} mm but motor position {} → {} inc",
+            a.0,
+            b.0,
+            a.1,
+            b.1
+        );
+        if d_rod > 0.0 {
+            extending += 1;
+        } else {
+            retracting += 1;
+        }
+    }
+    assert!(extending > 0 && retracting > 0, "{extending} {retracting}");
 }
 
 #[test]

@@ -43,9 +43,9 @@ pub use polyknee_models::disturbance;
 pub use polyknee_models::hydraulics;
 /// The four-bar linkage: crate `polyknee-models`.
 pub use polyknee_models::kinematics;
-/// Reference generators: crate `polyknee-models`.
-pub use polyknee_models::trajectory;
 /// The drive's measurements and the fused estimator: crate `polyknee-models`.
 pub use polyknee_models::sensing;
+/// Reference generators: crate `polyknee-models`.
+pub use polyknee_models::trajectory;
 /// Profile validation helpers: crate `polyknee-validate`.
 pub use polyknee_validate as validate;

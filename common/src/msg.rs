@@ -238,6 +238,14 @@ pub mod drive_state {
     pub const FAULT: u32 = 3;
 }
 
+/// Bits of [`MotorState::sensing`]: which of the drive's measurements the state carries.
+pub mod motor_sensing {
+    /// [`MotorState::position_inc`] holds the drive's position actual (0x6064).
+    pub const POSITION: u32 = 1;
+    /// [`MotorState::torque_mnm`] holds the drive's torque actual (0x6077).
+    pub const TORQUE: u32 = 2;
+}
+
 /// `polyknee/motor/state`: what the drive reports after applying a command for one period.
 #[repr(C)]
 #[derive(
@@ -253,7 +261,7 @@ pub mod drive_state {
 #[cfg_attr(
     feature = "zero-copy",
     derive(ZeroCopySend),
-    type_name("polyknee::MotorState/v1")
+    type_name("polyknee::MotorState/v2")
 )]
 pub struct MotorState {
     /// Header; `tick` is the tick of the command that was applied.
@@ -268,6 +276,18 @@ pub struct MotorState {
     pub drive_state: u32,
     /// Drive fault code (0 = none).
     pub fault_code: u32,
+    /// Motor position actual (0x6064), increments of the motor encoder
+    /// (`sensing.motor_counts_per_turn` per motor turn, positive extending the rod), sampled at
+    /// the SYNC of the period the command applies to (its start); wraps as the drive's INT32
+    /// does (compare with `wrapping_sub`). Valid when `sensing` has
+    /// [`motor_sensing::POSITION`].
+    pub position_inc: i32,
+    /// Bit set of [`motor_sensing`]: which of `position_inc` and `torque_mnm` this state
+    /// carries (0 before the drive's first TPDO2, or from a backend without them).
+    pub sensing: u32,
+    /// Motor torque actual, mN·m (0x6077 ‰ × `sensing.rated_torque_mnm` / 1000), sampled with
+    /// `position_inc`. Valid when `sensing` has [`motor_sensing::TORQUE`].
+    pub torque_mnm: f64,
     /// Commands rejected by the guard so far (NaN, out of range, unknown mode).
     pub rejected_commands: u64,
     /// Periods spent holding because the command was stale.
@@ -289,7 +309,7 @@ pub struct MotorState {
 #[cfg_attr(
     feature = "zero-copy",
     derive(ZeroCopySend),
-    type_name("polyknee::PlantState/v2")
+    type_name("polyknee::PlantState/v3")
 )]
 pub struct PlantState {
     /// Header; `tick` is the tick at which this state holds.
@@ -320,6 +340,11 @@ pub struct PlantState {
     pub drive_state: u32,
     /// Motor speed driving the pump, rpm (the simulated drive's, when there is one).
     pub motor_rpm: f64,
+    /// Motor-side turns of the pump's shaft since the plant started (the integral of the speed
+    /// the pump saw, after the drive line), turns; positive extends the rod.
+    pub motor_turns: f64,
+    /// True motor torque, mN·m (`SensingConfig::sim_torque_mnm` of p1 − p2 at `motor_rpm`).
+    pub motor_torque_mnm: f64,
 }
 
 /// Codes of [`PlantState::drive_state`] for the simulated EPOS4 (CiA 402 states).
@@ -356,6 +381,9 @@ pub mod controller_flags {
     pub const REFERENCE_CLAMPED: u32 = 1;
     /// The encoder did not change while the motor moved the rod: taken as frozen, holding.
     pub const ENCODER_FROZEN: u32 = 2;
+    /// Fused feedback: the AMT203-V and the motor's encoder disagreed beyond the estimator's
+    /// gate for `controller.fusion.lose_lock_after` readings: holding, the estimator restarts.
+    pub const FUSION_LOST: u32 = 4;
 }
 
 /// `polyknee/controller/status`: internals of the control law for one tick.
@@ -789,8 +817,8 @@ type_names! {
     EncoderSample => "polyknee::EncoderSample/v1";
     ReferenceSample => "polyknee::ReferenceSample/v1";
     MotorCommand => "polyknee::MotorCommand/v1";
-    MotorState => "polyknee::MotorState/v1";
-    PlantState => "polyknee::PlantState/v2";
+    MotorState => "polyknee::MotorState/v2";
+    PlantState => "polyknee::PlantState/v3";
     ControllerStatus => "polyknee::ControllerStatus/v2";
     Health => "polyknee::Health/v2";
     RunControl => "polyknee::RunControl/v2";

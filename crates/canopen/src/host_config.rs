@@ -65,6 +65,12 @@ pub struct DriveHostConfig {
     /// drive is heard again, with `reset_fault_at_start` on; 0..=20 (default 5; 0: off, the
     /// drive stays in Fault until the end).
     pub link_recovery_attempts: u32,
+    /// Map and enable TPDO2 (0x1801/0x1A01, COB-ID 0x280 + node: position actual 0x6064,
+    /// torque actual 0x6077, error code 0x603F) in the start-up script (default true). false:
+    /// the script leaves TPDO2 alone, for a drive that refuses the mapping; the motor's state
+    /// then carries no position or torque (`MotorState::sensing` = 0) and fused feedback is
+    /// refused.
+    pub map_tpdo2: bool,
 }
 
 impl Default for DriveHostConfig {
@@ -92,6 +98,7 @@ impl Default for DriveHostConfig {
             reset_fault_at_start: true,
             fault_reset_attempts: 3,
             link_recovery_attempts: 5,
+            map_tpdo2: true,
         }
     }
 }

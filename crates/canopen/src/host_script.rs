@@ -243,13 +243,15 @@ pub(crate) fn startup_script(cfg: &DriveHostConfig, node: NodeId) -> Vec<Step> {
         true,
         &TPDO1_MAP,
     );
-    remap(
-        &mut s,
-        0x1801,
-        node.tpdo(PdoNum::P2).into(),
-        true,
-        &TPDO2_MAP,
-    );
+    if cfg.map_tpdo2 {
+        remap(
+            &mut s,
+            0x1801,
+            node.tpdo(PdoNum::P2).into(),
+            true,
+            &TPDO2_MAP,
+        );
+    }
     let unused = "unused RPDOs are disabled so that no other sender can command the axis";
     for p in [PdoNum::P2, PdoNum::P3, PdoNum::P4] {
         let cob = INVALID | u32::from(node.rpdo(p));

@@ -1,6 +1,10 @@
 //! The drive. The model-level motor is here; the EPOS4 over CANopen implements the same trait.
 
 use polyknee_common::hydraulics::{MotorConfig, MotorModel};
+use polyknee_common::msg::PlantState;
+use polyknee_common::sensing::SensingConfig;
+
+use crate::sensors::SimSensors;
 
 /// What the drive reports after one period.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -14,6 +18,12 @@ pub struct DriveReport {
     /// The drive's own state as a `msg::drive_state` code (RUNNING = power stage enabled,
     /// DISABLED, FAULT), `None` when the backend has no separate drive (the model motor).
     pub drive_state: Option<u32>,
+    /// Position actual 0x6064 at the SYNC of the period (its start), increments of the motor
+    /// encoder (`sensing.motor_counts_per_turn` per turn; wraps as INT32); `None` when the
+    /// backend has none (no TPDO2 seen yet, or not mapped).
+    pub position_inc: Option<i32>,
+    /// Torque actual 0x6077 at the same instant, mN·m; `None` as `position_inc`.
+    pub torque_mnm: Option<f64>,
 }
 
 /// A motor drive that follows a speed command.
@@ -47,23 +57,48 @@ pub trait MotorBackend {
     fn start_run(&mut self, _start_ns: u64) {}
     /// Leaves the drive safe at the end (disable, stop); default: nothing.
     fn shutdown(&mut self) {}
+    /// Simulation: the newest plant state (ground truth), for a model-level drive whose motor
+    /// encoder sits on the simulated pump's shaft; call it before the period it applies to.
+    /// Default: nothing (a real drive reads its own encoder).
+    fn sense_plant(&mut self, _plant: &PlantState) {}
+    /// Whether this backend reads the plant through [`MotorBackend::sense_plant`] (its shell
+    /// then subscribes to the plant's state). Default: false.
+    fn senses_plant(&self) -> bool {
+        false
+    }
 }
 
 /// The model-level motor: the drive's velocity loop, speed and acceleration limits
-/// (see [`MotorModel`]).
+/// (see [`MotorModel`]), and its encoder and torque reading taken from the newest plant state
+/// ([`MotorBackend::sense_plant`]; none before the first).
 #[derive(Debug, Clone)]
 pub struct SimMotor {
     model: MotorModel,
     substep_s: f64,
+    sensors: SimSensors,
+    plant: Option<PlantState>,
 }
 
 impl SimMotor {
-    /// A simulated motor integrated with substeps of at most `substep_s`.
-    pub fn new(cfg: &MotorConfig, substep_s: f64) -> Self {
+    /// A simulated motor integrated with substeps of at most `substep_s`, its sensors those of
+    /// `sensing` with the noise seed `seed` (`run.seed`).
+    pub fn new(cfg: &MotorConfig, substep_s: f64, sensing: &SensingConfig, seed: u64) -> Self {
         Self {
             model: MotorModel::new(cfg),
             substep_s,
+            sensors: SimSensors::new(sensing, seed),
+            plant: None,
         }
+    }
+
+    /// The motor of `profile` (`[motor]`, `hydraulics.step_us`, `[sensing]`, `run.seed`).
+    pub fn of_profile(p: &polyknee_common::profile::Profile) -> Self {
+        Self::new(
+            &p.motor,
+            p.hydraulics.step_us * 1e-6,
+            &p.sensing,
+            p.run.seed,
+        )
     }
 }
 
@@ -79,11 +114,22 @@ impl MotorBackend for SimMotor {
         // disabled: no torque; the EHA's hydraulic lock stops the pump, modelled as a zero command
         let cmd = if enabled { speed_rpm } else { 0.0 };
         self.model.advance(cmd, dt_s, self.substep_s);
+        let reading = self.plant.as_ref().map(|p| self.sensors.read(p));
         Some(DriveReport {
             speed_start_rpm: start,
             speed_rpm: self.model.speed_rpm(),
             fault_code: 0,
             drive_state: None,
+            position_inc: reading.map(|r| r.position_inc),
+            torque_mnm: reading.map(|r| self.sensors.torque_mnm(&r)),
         })
+    }
+
+    fn sense_plant(&mut self, plant: &PlantState) {
+        self.plant = Some(*plant);
+    }
+
+    fn senses_plant(&self) -> bool {
+        true
     }
 }

@@ -16,9 +16,14 @@ use polyknee_common::canopen::host_config::DriveHostConfig;
 use polyknee_common::canopen::{CanError, CanFrame, CanTransport, Cia402State};
 use polyknee_common::msg::drive_state;
 use polyknee_common::profile::Profile;
+use polyknee_common::sensing::SensingConfig;
 use polyknee_runtime::clock::now_ns;
 
 use crate::backend::{DriveReport, MotorBackend};
+
+mod tpdo2;
+pub use tpdo2::TPDO2_MISSING_SYNCS;
+use tpdo2::Tpdo2Watch;
 
 /// A transport the backend can block on until a frame arrives.
 pub trait CanLink: CanTransport {
@@ -173,11 +178,15 @@ pub const ANSWER_WAIT: Duration = Duration::from_millis(500);
 /// How long an idle cycle (before a run) waits for the TPDO answering its SYNC, wall time.
 const IDLE_ANSWER_WAIT: Duration = Duration::from_millis(1);
 
-/// A lockstep period waiting for the TPDO of its SYNC.
+/// A lockstep period waiting for the TPDOs of its SYNC.
 #[derive(Debug, Clone, Copy)]
 struct Awaiting {
     /// The count of TPDO1s seen that answers the SYNC.
     want: u64,
+    /// The count of TPDO2s seen that answers the SYNC (`None`: TPDO2 not awaited).
+    want2: Option<u64>,
+    /// TPDO1s seen before the SYNC.
+    tpdo1_before: u64,
     /// The period's (virtual) time, ns.
     now_ns: u64,
     /// When the wait began (wall).
@@ -199,8 +208,13 @@ pub struct Epos4<T> {
     last_now_ns: u64,
     /// Lockstep: the period whose TPDO is awaited.
     awaiting: Option<Awaiting>,
-    /// A SYNC sent (idle, or a period given up on) whose TPDO may still come.
+    /// A SYNC sent (idle, or a period given up on) whose TPDO1 may still come.
     sync_unanswered: bool,
+    /// The drive's TPDO2 (position and torque actual) as this driver follows it.
+    tpdo2: Tpdo2Watch,
+    /// `sensing.rated_torque_mnm` and the rest of `[sensing]` (0x6077 is ‰ of the rated
+    /// torque).
+    sensing: SensingConfig,
     /// Times the drive was re-enabled after a link fault.
     pub link_recoveries: u64,
     /// The last [`MAX_FAULTS_KEPT`] faults the host reported (EMCY, lost heartbeat, SDO
@@ -213,14 +227,22 @@ pub struct Epos4<T> {
 impl<T: CanLink> Epos4<T> {
     /// Configures and enables the drive: the start-up script by SDO, NMT start, host heartbeat,
     /// CiA 402 to Operation Enabled. Fails with the drive's own reason (SDO abort, EMCY, no
-    /// answer) after at most `timeout`.
+    /// answer) after at most `timeout`. `sensing` gives the scale of the drive's torque actual
+    /// (`sensing.rated_torque_mnm`).
     pub fn connect(
         cfg: &DriveHostConfig,
+        sensing: &SensingConfig,
         bus: T,
         period_ns: u64,
         timeout: Duration,
     ) -> Result<Self, Epos4Error> {
         let host = DriveHost::new(cfg)?;
+        if !cfg.map_tpdo2 {
+            tracing::warn!(
+                "motor: drive.map_tpdo2 = false: TPDO2 of node {} is not mapped; the motor's state carries no position or torque actual (sensing = 0)",
+                cfg.node_id
+            );
+        }
         let mut me = Self {
             host,
             bus,
@@ -230,6 +252,8 @@ impl<T: CanLink> Epos4<T> {
             last_now_ns: 0,
             awaiting: None,
             sync_unanswered: false,
+            tpdo2: Tpdo2Watch::new(cfg),
+            sensing: sensing.clone(),
             link_recoveries: 0,
             faults: Vec::new(),
             faults_dropped: 0,
@@ -245,7 +269,7 @@ impl<T: CanLink> Epos4<T> {
                 HostPhase::Running => return Ok(me),
                 HostPhase::Enabling | HostPhase::FaultResetting if now >= next_cycle => {
                     me.host.set_target_rpm(0.0);
-                    me.host.cycle(now);
+                    me.cycle(now);
                     me.flush()?;
                     next_cycle = now + period_ns;
                 }
@@ -307,7 +331,25 @@ impl<T: CanLink> Epos4<T> {
         if f.id() == 0x180 + u16::from(self.node_id) {
             self.tpdo1_seen += 1;
         }
+        self.tpdo2.on_frame(self.node_id, f);
         self.host.handle_frame(now, f);
+    }
+
+    /// One host cycle (RPDO1 and SYNC), counted.
+    fn cycle(&mut self, now: u64) {
+        self.host.cycle(now);
+        self.tpdo2.syncs += 1;
+    }
+
+    /// After the answer to a SYNC sent with the drive Running: the missing-TPDO2 check.
+    fn check_tpdo2(&mut self, tpdo1_before: u64) {
+        if self.host.status().phase != HostPhase::Running || self.tpdo1_seen == tpdo1_before {
+            return;
+        }
+        if let Some(text) = self.tpdo2.after_answered_sync(self.node_id) {
+            tracing::error!("{text}");
+            self.record_fault(text);
+        }
     }
 
     /// Feeds every received frame and the timers to the host, sends what it wants to send.
@@ -358,7 +400,10 @@ impl<T: CanLink> Epos4<T> {
         let st = self.host.status();
         let v = f64::from(st.velocity_rpm);
         let faulted = st.phase == HostPhase::Faulted;
+        let sensed = self.tpdo2.fresh();
         DriveReport {
+            position_inc: sensed.then_some(st.position_inc),
+            torque_mnm: sensed.then(|| self.sensing.mnm_of_permille(st.torque_permille)),
             speed_start_rpm: v,
             speed_rpm: v,
             // 0x603F from TPDO2 (or the last EMCY) whenever the drive has one; 1 for a host-side
@@ -368,6 +413,40 @@ impl<T: CanLink> Epos4<T> {
                 c => u32::from(c),
             },
             drive_state: Some(reported_state(st.phase, st.state)),
+        }
+    }
+
+    /// Whether the TPDOs awaited by `a` came.
+    fn answered(&self, a: &Awaiting) -> bool {
+        self.tpdo1_seen >= a.want && a.want2.is_none_or(|w| self.tpdo2.seen >= w)
+    }
+
+    /// A lockstep period gave up on its TPDOs ([`ANSWER_WAIT`]): says which did not come; if
+    /// they come after all they are not the next SYNC's answers. A TPDO2 that never came at
+    /// all is missing from then on (reported once, no longer awaited).
+    fn give_up_waiting(&mut self, a: &Awaiting) {
+        let ms = ANSWER_WAIT.as_millis();
+        if self.tpdo1_seen < a.want {
+            tracing::warn!(
+                "motor: no TPDO from node {} within {ms} ms of SYNC",
+                self.node_id
+            );
+            self.sync_unanswered = true;
+        }
+        let Some(want2) = a.want2.filter(|w| self.tpdo2.seen < *w) else {
+            return;
+        };
+        if self.tpdo2.seen == 0 && self.tpdo1_seen >= a.want {
+            let text = self.tpdo2.give_up(self.node_id);
+            tracing::error!("{text}");
+            self.record_fault(text);
+        } else {
+            tracing::warn!(
+                "motor: no TPDO2 from node {} within {ms} ms of SYNC ({} of {want2} seen)",
+                self.node_id,
+                self.tpdo2.seen
+            );
+            self.tpdo2.unanswered = true;
         }
     }
 
@@ -383,7 +462,7 @@ impl<T: CanLink> Epos4<T> {
             if self.pump(now).is_err() || self.host.status().phase == HostPhase::Stopped {
                 return;
             }
-            self.host.cycle(now);
+            self.cycle(now);
             let _ = self.flush();
             self.bus.wait(Duration::from_millis(1));
         }
@@ -400,26 +479,37 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
     ) -> Option<DriveReport> {
         let now = self.now(now_ns_in);
         let seen = self.tpdo1_seen;
+        let seen2 = self.tpdo2.seen;
         self.host
             .set_target_rpm(if enabled { speed_rpm } else { 0.0 });
-        self.host.cycle(now);
+        self.cycle(now);
         if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
             tracing::error!("{e}");
         }
         if !self.lockstep {
+            // real time: the TPDOs of the previous SYNCs (this one's come during the period)
+            self.check_tpdo2(seen);
             return Some(self.report());
         }
-        // lockstep: the TPDO of this SYNC is awaited (virtual time stays `now`), after the one
-        // of an earlier SYNC still in flight
+        // lockstep: the TPDO1 and TPDO2 of this SYNC are awaited (virtual time stays `now`),
+        // each after the one of an earlier SYNC still in flight
         let want = seen + 1 + u64::from(std::mem::take(&mut self.sync_unanswered));
-        if self.tpdo1_seen >= want {
-            return Some(self.report());
-        }
-        self.awaiting = Some(Awaiting {
+        let want2 = self
+            .tpdo2
+            .awaited()
+            .then(|| seen2 + 1 + u64::from(std::mem::take(&mut self.tpdo2.unanswered)));
+        let a = Awaiting {
             want,
+            want2,
+            tpdo1_before: seen,
             now_ns: now,
             since: Instant::now(),
-        });
+        };
+        if self.answered(&a) {
+            self.check_tpdo2(seen);
+            return Some(self.report());
+        }
+        self.awaiting = Some(a);
         None
     }
 
@@ -427,18 +517,13 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
         let a = self.awaiting?;
         if let Err(e) = self.pump(a.now_ns) {
             tracing::error!("{e}");
-        } else if self.tpdo1_seen < a.want {
+        } else if !self.answered(&a) {
             if a.since.elapsed() < ANSWER_WAIT {
                 return None;
             }
-            tracing::warn!(
-                "motor: no TPDO from node {} within {} ms of SYNC",
-                self.node_id,
-                ANSWER_WAIT.as_millis()
-            );
-            // if it comes after all, it is not the next SYNC's answer
-            self.sync_unanswered = true;
+            self.give_up_waiting(&a);
         }
+        self.check_tpdo2(a.tpdo1_before);
         self.awaiting = None;
         Some(self.report())
     }
@@ -462,21 +547,25 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
     fn idle(&mut self, now_ns_in: u64) {
         let now = self.now(now_ns_in);
         let seen = self.tpdo1_seen;
+        let seen2 = self.tpdo2.seen;
         self.host.set_target_rpm(0.0);
-        self.host.cycle(now);
+        self.cycle(now);
         if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
             tracing::error!("{e}");
             return;
         }
-        // take the answer to this SYNC here (briefly): a lockstep run's first period must not
-        // take it for the answer to its own SYNC (every period would then report the TPDO of
-        // the one before); one still in flight is remembered
-        self.sync_unanswered = self.host.status().phase == HostPhase::Running;
-        if !self.sync_unanswered {
+        // take the answers to this SYNC here (briefly): a lockstep run's first period must not
+        // take them for the answers to its own SYNC (every period would then report the TPDOs
+        // of the one before); one still in flight is remembered
+        let running = self.host.status().phase == HostPhase::Running;
+        self.sync_unanswered = running;
+        self.tpdo2.unanswered = running && self.tpdo2.awaited();
+        if !running {
             return;
         }
         let t0 = Instant::now();
-        while self.tpdo1_seen == seen && t0.elapsed() < IDLE_ANSWER_WAIT {
+        let missing2 = |me: &Self| me.tpdo2.awaited() && me.tpdo2.seen == seen2;
+        while (self.tpdo1_seen == seen || missing2(self)) && t0.elapsed() < IDLE_ANSWER_WAIT {
             self.bus.wait(IDLE_ANSWER_WAIT);
             let now = self.now(now_ns());
             if let Err(e) = self.pump(now) {
@@ -485,6 +574,8 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
             }
         }
         self.sync_unanswered = self.tpdo1_seen == seen;
+        self.tpdo2.unanswered = missing2(self);
+        self.check_tpdo2(seen);
     }
 }
 

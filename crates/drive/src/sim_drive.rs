@@ -12,9 +12,11 @@ use polyknee_common::canopen::cannelloni::CannelloniConfig;
 use polyknee_common::canopen::device::{DeviceEvent, DriveDevice, DriveDeviceConfig};
 use polyknee_common::canopen::transport::MemoryEndpoint;
 use polyknee_common::canopen::{CanError, CanTransport, Cia402State};
-use polyknee_common::msg::sim_drive;
+use polyknee_common::msg::{PlantState, sim_drive};
 use polyknee_runtime::clock::now_ns;
 use polyknee_transport::cannelloni::UdpCannelloni;
+
+use crate::sensors::SimSensors;
 
 /// Why the simulated drive did not start.
 #[derive(Debug, thiserror::Error)]
@@ -129,6 +131,26 @@ impl SimDrive {
     pub fn state_code(&self) -> u32 {
         state_code(&lock(&self.device))
     }
+
+    /// Shows the drive the plant state about to be published ([`show_plant`]); its state
+    /// code.
+    pub fn show_plant(&self, sensors: &SimSensors, state: &mut PlantState) -> u32 {
+        show_plant(&mut lock(&self.device), sensors, state)
+    }
+}
+
+/// What a simulated drive reports of `state` from its next SYNC on: the motor's speed (0x606C),
+/// its position and torque actual (0x6064, 0x6077) as `sensors` read them, the same numbers
+/// the model-level motor reports; records the drive's [`sim_drive`] code in `state` and
+/// returns it.
+pub fn show_plant(dev: &mut DriveDevice, sensors: &SimSensors, state: &mut PlantState) -> u32 {
+    dev.set_actual_velocity_rpm(state.motor_rpm);
+    let r = sensors.read(state);
+    dev.set_actual_position_inc(r.position_inc);
+    dev.set_actual_torque_permille(r.torque_permille);
+    let code = state_code(dev);
+    state.drive_state = code;
+    code
 }
 
 /// One pass of a simulated drive on `bus` at `now_ns`: every frame that arrived, the drive's
@@ -237,6 +259,12 @@ impl LoopDrive {
     /// The drive's state as a [`sim_drive`] code.
     pub fn state_code(&self) -> u32 {
         state_code(&self.device)
+    }
+
+    /// Shows the drive the plant state about to be published ([`show_plant`]); its state
+    /// code.
+    pub fn show_plant(&mut self, sensors: &SimSensors, state: &mut PlantState) -> u32 {
+        show_plant(&mut self.device, sensors, state)
     }
 }
 

@@ -300,14 +300,18 @@ mod tests {
             speed_rpm: f64::from_bits(0x7ff8_0000_dead_beef),
             applied_rpm: 0.1 + 0.2,
             rejected_commands: u64::MAX,
+            position_inc: i32::MIN + 5,
+            sensing: polyknee_common::msg::motor_sensing::POSITION,
+            torque_mnm: -12.5,
             ..Default::default()
         };
         s.header.stamp_ns = 12_345_678_901_234;
         let mut bytes = Vec::new();
         assert!(encode_cdr(&s, &mut bytes).is_ok());
         // header (3 × u64) right after the 4-byte encapsulation header, then the fields in
-        // order at their natural alignment
-        assert_eq!(bytes.len(), 4 + 24 + 3 * 8 + 2 * 4 + 2 * 8);
+        // order at their natural alignment: 3 × f64, drive_state and fault_code (u32),
+        // position_inc (i32) and sensing (u32), torque_mnm (f64), 2 × u64
+        assert_eq!(bytes.len(), 4 + 24 + 3 * 8 + 2 * 4 + 2 * 4 + 8 + 2 * 8);
         assert_eq!(&bytes[20..28], &12_345_678_901_234u64.to_le_bytes());
         let back: MotorState = decode_cdr(&bytes).unwrap_or_default();
         assert_eq!(back.speed_rpm.to_bits(), s.speed_rpm.to_bits());
@@ -315,6 +319,19 @@ mod tests {
             (back.applied_rpm, back.rejected_commands, back.header),
             (s.applied_rpm, s.rejected_commands, s.header)
         );
+        assert_eq!(
+            (back.position_inc, back.sensing, back.torque_mnm),
+            (i32::MIN + 5, 1, -12.5)
+        );
+        // the generated ros2msg schema carries the drive's measurements
+        let text = ros2_schema::<MotorState>().text;
+        for field in ["int32 position_inc", "uint32 sensing", "float64 torque_mnm"] {
+            assert!(text.contains(field), "{field} in {text}");
+        }
+        let text = ros2_schema::<PlantState>().text;
+        for field in ["float64 motor_turns", "float64 motor_torque_mnm"] {
+            assert!(text.contains(field), "{field} in {text}");
+        }
     }
 
     #[test]

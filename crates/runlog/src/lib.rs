@@ -15,7 +15,7 @@ use std::io::Write;
 use std::path::Path;
 
 use polyknee_common::msg::{
-    ControllerStatus, EncoderSample, MotorState, PlantState, ReferenceSample,
+    ControllerStatus, EncoderSample, MotorState, PlantState, ReferenceSample, motor_sensing,
 };
 use serde::Serialize;
 
@@ -52,9 +52,16 @@ pub struct Row {
     pub saturated: u32,
     /// Controller flags (1 = reference clamped to the soft limits, 2 = encoder frozen).
     pub flags: u32,
+    /// The drive's motor position actual at the period's start (`MotorState::position_inc`),
+    /// increments (`sensing.motor_counts_per_turn` per motor turn, wrapping as INT32); 0 when
+    /// the motor state carries none.
+    pub motor_position_inc: i32,
+    /// The drive's torque actual (`MotorState::torque_mnm`), mN·m; NaN when the motor state
+    /// carries none.
+    pub motor_torque_mnm: f64,
 }
 
-const HEADER: &str = "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags";
+const HEADER: &str = "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags,motor_position_inc,motor_torque_mnm";
 
 impl Row {
     /// Builds the row of one tick from the samples of that tick.
@@ -82,6 +89,12 @@ impl Row {
             s_mm_s2: st.s,
             saturated: st.saturated,
             flags: st.flags,
+            motor_position_inc: motor
+                .filter(|m| m.sensing & motor_sensing::POSITION != 0)
+                .map_or(0, |m| m.position_inc),
+            motor_torque_mnm: motor
+                .filter(|m| m.sensing & motor_sensing::TORQUE != 0)
+                .map_or(f64::NAN, |m| m.torque_mnm),
         }
     }
 }
@@ -116,7 +129,7 @@ impl CsvWriter {
     pub fn push(&mut self, r: &Row) -> std::io::Result<()> {
         writeln!(
             self.out,
-            "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{},{}",
+            "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{},{},{},{:.3}",
             r.t_s,
             r.ref_knee_deg,
             r.knee_deg,
@@ -131,7 +144,9 @@ impl CsvWriter {
             r.p2_bar,
             r.s_mm_s2,
             r.saturated,
-            r.flags
+            r.flags,
+            r.motor_position_inc,
+            r.motor_torque_mnm
         )?;
         self.rows += 1;
         Ok(())

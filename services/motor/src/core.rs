@@ -30,6 +30,18 @@ fn merged_state(guard: u32, drive: Option<u32>, fault_code: u32) -> u32 {
     }
 }
 
+/// The [`motor_sensing`](polyknee_common::msg::motor_sensing) bits of what `r` carries.
+fn sensing_bits(r: &DriveReport) -> u32 {
+    use polyknee_common::msg::motor_sensing::{POSITION, TORQUE};
+    let position = if r.position_inc.is_some() {
+        POSITION
+    } else {
+        0
+    };
+    let torque = if r.torque_mnm.is_some() { TORQUE } else { 0 };
+    position | torque
+}
+
 impl<B: MotorBackend> MotorCore<B> {
     /// Core over `backend` with the guard of the profile's `[safety]`.
     pub fn new(backend: B, safety: &polyknee_common::profile::SafetyConfig) -> Self {
@@ -110,6 +122,9 @@ impl<B: MotorBackend> MotorCore<B> {
             applied_rpm: g.speed_rpm,
             drive_state: merged_state(g.drive_state, r.drive_state, r.fault_code),
             fault_code: r.fault_code,
+            position_inc: r.position_inc.unwrap_or(0),
+            sensing: sensing_bits(r),
+            torque_mnm: r.torque_mnm.unwrap_or(0.0),
             rejected_commands: self.guard.rejected,
             stale_holds: self.guard.stale_holds + self.guard.rom_holds,
         }
@@ -128,6 +143,11 @@ impl<B: MotorBackend> MotorCore<B> {
     /// Leaves the drive safe (see [`MotorBackend::shutdown`]).
     pub fn shutdown_backend(&mut self) {
         self.backend.shutdown();
+    }
+
+    /// The newest plant state, for a model-level drive (see [`MotorBackend::sense_plant`]).
+    pub fn sense_plant(&mut self, plant: &polyknee_common::msg::PlantState) {
+        self.backend.sense_plant(plant);
     }
 
     /// Keeps the drive alive between runs (see [`MotorBackend::idle`]).

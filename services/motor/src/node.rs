@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 use std::time::Duration;
 
 use polyknee_common::msg::{
-    EncoderSample, MotorCommand, MotorState, RunControl, encoder_status, service_state,
+    EncoderSample, MotorCommand, MotorState, PlantState, RunControl, encoder_status, service_state,
 };
 use polyknee_common::node::{Node, NodeReport, Wake};
 use polyknee_common::profile::Profile;
@@ -25,6 +25,11 @@ pub enum MotorInput {
     Command(MotorCommand),
     /// `polyknee/encoder` (the freshest knee angle, for the range-of-motion guard).
     Encoder(EncoderSample),
+    /// `polyknee/plant/state` (simulation only, for a model-level drive: its motor encoder
+    /// and torque read the pump's shaft; see [`MotorBackend::sense_plant`]). Lockstep: the
+    /// plant publishes state k before command k is made and not k+1 before motor state k, so
+    /// the period of command k reads state k.
+    Plant(PlantState),
 }
 
 /// The motor service's node: [`MotorCore`] (guard and drive), its command watchdog and the
@@ -158,6 +163,7 @@ impl<B: MotorBackend> Node for MotorNode<B> {
     fn handle_input(&mut self, input: MotorInput, now_ns: u64) {
         match input {
             MotorInput::Command(c) => self.pending.push((c, now_ns)),
+            MotorInput::Plant(p) => self.core.sense_plant(&p),
             MotorInput::Encoder(e) => {
                 self.enc_clock.on_sample(e.header.stamp_ns, now_ns);
                 if e.status == encoder_status::OK {

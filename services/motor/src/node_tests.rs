@@ -22,7 +22,7 @@ fn knee(tick: u64, deg: f64) -> MotorInput {
 
 fn node(lockstep: bool, start_ns: u64) -> (MotorNode<SimMotor>, Profile) {
     let p = Profile::default();
-    let mut n = MotorNode::new(&p, SimMotor::new(&p.motor, p.hydraulics.step_us * 1e-6));
+    let mut n = MotorNode::new(&p, SimMotor::of_profile(&p));
     let start = RunControl {
         lockstep: u32::from(lockstep),
         start_ns,
@@ -142,6 +142,8 @@ impl crate::backend::MotorBackend for LateDrive {
                 speed_rpm: 0.0,
                 fault_code: 0,
                 drive_state: Some(drive_state::RUNNING),
+                position_inc: None,
+                torque_mnm: None,
             }
         })
     }

@@ -1,9 +1,10 @@
 //! Wiring: `polyknee/motor/command` → [`MotorNode`] (guard, drive, the command's watchdog) →
-//! `polyknee/motor/state`.
+//! `polyknee/motor/state`; with the model-level motor also `polyknee/plant/state` in (its
+//! encoder and torque read the simulated pump's shaft).
 
 use std::time::Duration;
 
-use polyknee_common::msg::{EncoderSample, MotorCommand, MotorState, ServiceId};
+use polyknee_common::msg::{EncoderSample, MotorCommand, MotorState, PlantState, ServiceId};
 use polyknee_common::node::Node;
 use polyknee_common::profile::{CanTransportKind, MotorBackend as Backend};
 use polyknee_common::topics;
@@ -32,15 +33,25 @@ pub fn run(args: &ServiceArgs) -> Result<(), ServiceError> {
     let encoder = ctx
         .domain
         .subscriber(&ctx.node, &topics::ENCODER, topics::CONTROL_BUFFER)?;
+    // the model-level motor's encoder and torque read the simulated plant
+    let plant = match ctx.profile.services.motor {
+        Backend::Sim => Some(ctx.domain.subscriber(
+            &ctx.node,
+            &topics::PLANT_STATE,
+            topics::CONTROL_BUFFER,
+        )?),
+        Backend::Epos4 => None,
+    };
     let ports = Ports {
         commands,
         encoder,
+        plant,
         state,
     };
     let p = &ctx.profile;
     match p.services.motor {
         Backend::Sim => {
-            let b = SimMotor::new(&p.motor, p.hydraulics.step_us * 1e-6);
+            let b = SimMotor::of_profile(p);
             run_with(ctx, ports, b)
         }
         Backend::Epos4 => match p.can.transport {
@@ -84,9 +95,14 @@ fn epos4_on<T: CanLink>(
     let p = &ctx.profile;
     let drive_cfg =
         crate::epos4::drive_config(p).map_err(|e| ServiceError::Model(e.to_string()))?;
-    let drive =
-        crate::epos4::Epos4::connect(&drive_cfg, bus, p.run.period_ns(), Duration::from_secs(10))
-            .map_err(|e| ServiceError::Model(e.to_string()))?;
+    let drive = crate::epos4::Epos4::connect(
+        &drive_cfg,
+        &p.sensing,
+        bus,
+        p.run.period_ns(),
+        Duration::from_secs(10),
+    )
+    .map_err(|e| ServiceError::Model(e.to_string()))?;
     tracing::info!(
         "motor: EPOS4 node {} enabled (CSV) over {link}",
         p.drive.node_id
@@ -94,11 +110,15 @@ fn epos4_on<T: CanLink>(
     run_with(ctx, ports, drive)
 }
 
-/// The motor's ports: commands and the encoder in, its state out.
+/// The motor's ports: commands, the encoder (and the plant, for the model-level motor) in,
+/// its state out.
 pub struct Ports {
     commands: ipc::Sub<MotorCommand>,
     /// The freshest knee angle, for the range-of-motion guard (it does not wake the loop).
     encoder: ipc::Sub<EncoderSample>,
+    /// The simulated plant's state, for the model-level motor's sensors (it does not wake the
+    /// loop).
+    plant: Option<ipc::Sub<PlantState>>,
     state: ipc::Pub<MotorState>,
 }
 
@@ -106,6 +126,7 @@ pub struct Ports {
 struct Subs {
     commands: ipc::Sub<MotorCommand>,
     encoder: ipc::Sub<EncoderSample>,
+    plant: Option<ipc::Sub<PlantState>>,
 }
 
 impl<B: MotorBackend> Inputs<MotorNode<B>> for Subs {
@@ -114,6 +135,11 @@ impl<B: MotorBackend> Inputs<MotorNode<B>> for Subs {
             .drain(|c| node.handle_input(MotorInput::Command(c), now_ns()))?;
         self.encoder
             .drain(|e| node.handle_input(MotorInput::Encoder(e), now_ns()))?;
+        // after the commands: the plant published state k before command k was made, so once
+        // command k is taken, state k is here too
+        if let Some(plant) = &self.plant {
+            plant.drain(|p| node.handle_input(MotorInput::Plant(p), now_ns()))?;
+        }
         Ok(())
     }
     fn awaited(&self) -> Vec<&dyn ipc::Awaited> {
@@ -151,6 +177,7 @@ fn run_with<B: MotorBackend>(
     let subs = Subs {
         commands: ports.commands,
         encoder: ports.encoder,
+        plant: ports.plant,
     };
     let mut pubs = Pubs { state: ports.state };
     runner::run(&mut ctx, &mut node, &subs, &mut pubs, &start)

@@ -114,7 +114,10 @@ mod tests {
         let deadline = Duration::from_nanos(p.safety.command_deadline_periods * period_ns);
         let mut w = CommandWatch::new(deadline, p.run.period_s());
         w.arm(0, period_ns);
-        let core = MotorCore::new(SimMotor::new(&p.motor, 1e-4), &p.safety);
+        let core = MotorCore::new(
+            SimMotor::new(&p.motor, 1e-4, &p.sensing, p.run.seed),
+            &p.safety,
+        );
         (w, core)
     }
 

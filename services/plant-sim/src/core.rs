@@ -11,6 +11,7 @@ use polyknee_common::kinematics::{
 };
 use polyknee_common::msg::{Header, PlantState};
 use polyknee_common::profile::Profile;
+use polyknee_common::sensing::SensingConfig;
 use polyknee_common::trajectory::Trajectory;
 use polyknee_common::validate::ConfigError;
 
@@ -45,6 +46,48 @@ pub struct PlantSimCore {
     drive_line: DriveLine,
     encoder_latency: Latency,
     latency_tick: Option<u64>,
+    shaft: PumpShaft,
+}
+
+/// The pump's shaft as the motor's encoder and torque sensor see it: its turns (the integral
+/// of the speed the pump saw) and the torque the pressures ask of the motor.
+#[derive(Debug, Clone)]
+struct PumpShaft {
+    turns: f64,
+    sensing: SensingConfig,
+    displacement_mm3_per_rev: f64,
+    gear_ratio: f64,
+    rpm_clamp: f64,
+}
+
+impl PumpShaft {
+    /// The pump's speeds over a period of `dt_s` (after the drive line), rpm: the turns of
+    /// their trapezoid, each speed cleaned as the plant cleans it (non-finite → 0, clamped to
+    /// `hydraulics.motor_speed_clamp_rpm`).
+    fn turn(&mut self, dt_s: f64, start_rpm: f64, end_rpm: f64) {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return;
+        }
+        let clean = |r: f64| {
+            if r.is_finite() {
+                r.clamp(-self.rpm_clamp, self.rpm_clamp)
+            } else {
+                0.0
+            }
+        };
+        self.turns += 0.5 * (clean(start_rpm) + clean(end_rpm)) * dt_s / 60.0;
+    }
+
+    /// The motor's torque at `rpm` with chamber pressures `p1_bar` (cap side, pushed by
+    /// positive speed) and `p2_bar`, mN·m.
+    fn torque_mnm(&self, p1_bar: f64, p2_bar: f64, rpm: f64) -> f64 {
+        self.sensing.sim_torque_mnm(
+            p1_bar - p2_bar,
+            rpm,
+            self.displacement_mm3_per_rev,
+            self.gear_ratio,
+        )
+    }
 }
 
 /// The knee loads of `[disturbance]` (gravity, the wearer) on top of `hydraulics.load_force_n`.
@@ -130,6 +173,13 @@ impl PlantSimCore {
             drive_line: DriveLine::new(&d.drive),
             encoder_latency: Latency::new(d.encoder.read_latency_us * 1e-6, period_s),
             latency_tick: None,
+            shaft: PumpShaft {
+                turns: 0.0,
+                sensing: profile.sensing.clone(),
+                displacement_mm3_per_rev: profile.hydraulics.displacement_cc_per_rev * 1000.0,
+                gear_ratio: profile.hydraulics.gear_ratio,
+                rpm_clamp: profile.hydraulics.motor_speed_clamp_rpm,
+            },
         })
     }
 
@@ -144,6 +194,7 @@ impl PlantSimCore {
         }
         let (start, end) = self.drive_line.period(speed_start_rpm, speed_end_rpm);
         self.plant.advance(dt_s, start, end);
+        self.shaft.turn(dt_s, start, end);
         self.motor_rpm = end;
     }
 
@@ -194,6 +245,8 @@ impl PlantSimCore {
             end_stop: i32::from(s.end_stop),
             drive_state: self.drive_state,
             motor_rpm: self.motor_rpm,
+            motor_turns: self.shaft.turns,
+            motor_torque_mnm: self.shaft.torque_mnm(s.p1_bar, s.p2_bar, self.motor_rpm),
         }
     }
 }
@@ -293,6 +346,46 @@ mod tests {
         );
         assert!(s1.knee_deg < s0.knee_deg);
         assert!(s1.p1_bar > s1.p2_bar);
+    }
+
+    #[test]
+    fn motor_turns_integrate_the_speed_the_pump_saw_and_torque_follows_the_pressures() {
+        let mut delayed = Profile::default();
+        delayed.disturbance.drive.transport_delay_periods = 1;
+        let mut core = PlantSimCore::new(&delayed).unwrap();
+        assert_eq!(core.state(0).motor_turns, 0.0);
+        // the bus delay: the pump saw 0 rpm in the first period, then 0 → 600 rpm (a ramp),
+        // then 600 → 1200: turns = (0 + 0.5 · 600 + 0.5 · (600 + 1200)) rpm · 2 ms / 60 s
+        core.advance(0.002, 0.0, 600.0);
+        assert_eq!(core.state(1).motor_turns, 0.0);
+        core.advance(0.002, 600.0, 1200.0);
+        let s2 = core.state(2);
+        assert!(
+            (s2.motor_turns - 300.0 * 0.002 / 60.0).abs() < 1e-12,
+            "{}",
+            s2.motor_turns
+        );
+        core.advance(0.002, 1200.0, 1200.0);
+        let s3 = core.state(3);
+        let want = (300.0 + 900.0) * 0.002 / 60.0;
+        assert!((s3.motor_turns - want).abs() < 1e-12, "{}", s3.motor_turns);
+        // torque by hand from the state's own pressures: Δp · D / 2π / gear / η + friction
+        let (h, sn) = (&delayed.hydraulics, &delayed.sensing);
+        let dp_pa = (s3.p1_bar - s3.p2_bar) * 1e5;
+        let ideal_nm =
+            dp_pa * h.displacement_cc_per_rev * 1e-6 / (2.0 * std::f64::consts::PI) / h.gear_ratio;
+        let eta = if ideal_nm >= 0.0 {
+            1.0 / sn.sim_pump_efficiency
+        } else {
+            sn.sim_pump_efficiency
+        };
+        let want_mnm = ideal_nm * eta * 1e3 + sn.sim_friction_torque_mnm;
+        assert!(
+            (s3.motor_torque_mnm - want_mnm).abs() < 1e-9,
+            "{} vs {want_mnm}",
+            s3.motor_torque_mnm
+        );
+        assert!(s3.p1_bar > s3.p2_bar && s3.motor_torque_mnm > 0.0);
     }
 
     #[test]

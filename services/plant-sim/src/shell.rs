@@ -10,13 +10,14 @@ use crate::amt203_server::Amt203Server;
 use crate::core::PlantSimCore;
 use crate::node::{PlantDevices, PlantNode};
 use crate::sim_drive::SimDrive;
+use polyknee_drive::sensors::SimSensors;
 
 /// The simulated devices at the hardware interfaces (profile `services.sim_epos4`,
 /// `services.sim_amt203`).
 #[derive(Default)]
 pub struct Devices {
-    /// The EPOS4 on the cannelloni link.
-    pub drive: Option<SimDrive>,
+    /// The EPOS4 on the cannelloni link, and its position and torque sensors.
+    pub drive: Option<(SimDrive, SimSensors)>,
     /// The AMT203-V on the virtual SPI link, and the device it serves.
     pub encoder: Option<(
         Amt203Server,
@@ -28,10 +29,9 @@ impl Devices {
     fn open(p: &polyknee_common::profile::Profile) -> Result<Self, ServiceError> {
         let mut d = Devices::default();
         if p.services.sim_epos4 {
-            d.drive = Some(
-                SimDrive::spawn(&p.sim_drive, &p.can.cannelloni, p.run.lockstep)
-                    .map_err(|e| ServiceError::Model(e.to_string()))?,
-            );
+            let drive = SimDrive::spawn(&p.sim_drive, &p.can.cannelloni, p.run.lockstep)
+                .map_err(|e| ServiceError::Model(e.to_string()))?;
+            d.drive = Some((drive, SimSensors::new(&p.sensing, p.run.seed)));
             tracing::info!(
                 "plant-sim: simulated EPOS4 node {} on {}",
                 p.sim_drive.node_id,
@@ -56,11 +56,11 @@ impl Devices {
 
 impl PlantDevices for Devices {
     fn drive_command_rpm(&self) -> Option<f64> {
-        self.drive.as_ref().map(SimDrive::velocity_command_rpm)
+        self.drive.as_ref().map(|(d, _)| d.velocity_command_rpm())
     }
 
     fn set_virtual_time(&self, now_ns: u64) {
-        if let Some(d) = &self.drive {
+        if let Some((d, _)) = &self.drive {
             d.set_virtual_time(now_ns);
         }
     }
@@ -71,11 +71,8 @@ impl PlantDevices for Devices {
                 .unwrap_or_else(|p| p.into_inner())
                 .set_angle_deg(state.encoder_deg);
         }
-        if let Some(drive) = &self.drive {
-            drive.set_actual_velocity_rpm(state.motor_rpm);
-            let code = drive.state_code();
-            core.set_drive_state(code);
-            state.drive_state = code;
+        if let Some((drive, sensors)) = &self.drive {
+            core.set_drive_state(drive.show_plant(sensors, state));
         }
     }
 }

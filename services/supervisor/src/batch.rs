@@ -1,6 +1,6 @@
 //! The lockstep graph in one thread: the five service nodes, no processes and no IPC. Each
 //! sample goes to its topic's subscribers in the order the lockstep chain delivers it (plant →
-//! encoder → planner, controller, motor; planner → controller → motor → controller, plant), and
+//! motor (the model-level motor's sensors), encoder → planner, controller, motor; planner → controller → motor → controller, plant), and
 //! each node's outputs are taken as its process's runner takes them, so a batch run and a
 //! multi-process lockstep run of the same profile give the same rows. The rules of a tick
 //! (de-duplication, injection, publish order, the lockstep window) are the nodes' own
@@ -58,6 +58,8 @@ struct Graph<B, D> {
     planner: PlannerNode,
     controller: ControllerNode,
     motor: MotorNode<B>,
+    /// The motor subscribes to the plant's state (the model-level motor).
+    motor_senses_plant: bool,
 }
 
 /// The most passes a batch run waits on the drive for one answer (each pass lets it serve).
@@ -66,7 +68,9 @@ const DEVICE_PASSES: usize = 1000;
 impl<B: MotorBackend, D: PlantDevices> Graph<B, D> {
     fn new(profile: &Profile, motor: B, encoder: Source, devices: D) -> Result<Self, BatchError> {
         let core = PlantSimCore::new(profile)?;
+        let motor_senses_plant = motor.senses_plant();
         Ok(Self {
+            motor_senses_plant,
             plant: PlantNode::new(profile, core, devices),
             encoder: EncoderNode::new(profile, encoder)?,
             planner: PlannerNode::new(profile).map_err(BatchError::Planner)?,
@@ -107,6 +111,12 @@ impl<B: MotorBackend, D: PlantDevices> Graph<B, D> {
     /// queued in `next`.
     fn plant_state(&mut self, p: PlantState, at: &Clock, out: &mut Collect) {
         out.tick.plant = Some(p);
+        // the motor's subscriber has state k before command k comes (the motor shell drains
+        // it after the commands, before applying them)
+        if self.motor_senses_plant {
+            self.motor
+                .handle_input(MotorInput::Plant(p), at.of(p.header.tick));
+        }
         self.encoder.handle_input(p, at.of(p.header.tick));
         while let Some(e) = self.encoder.poll_output() {
             let now_ns = at.of(e.header.tick);
@@ -208,7 +218,7 @@ pub fn run_batch(profile: &Profile) -> Result<Vec<Row>, BatchError> {
     let encoder = wire::encoder(profile, &mut devices)?;
     match profile.services.motor {
         polyknee_common::profile::MotorBackend::Sim => {
-            let motor = SimMotor::new(&profile.motor, profile.hydraulics.step_us * 1e-6);
+            let motor = SimMotor::of_profile(profile);
             run_graph(profile, Graph::new(profile, motor, encoder, devices)?)
         }
         polyknee_common::profile::MotorBackend::Epos4 => {

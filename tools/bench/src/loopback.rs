@@ -74,9 +74,10 @@ pub fn can_loopback(rate_hz: u64, seconds: f64) -> Result<Latency, BenchError> {
         interpolation_period_ms: (period_ns / 1_000_000).clamp(1, 255) as u8,
         ..DriveHostConfig::default()
     };
-    let mut host = Epos4::connect(&cfg, bus, period_ns, Duration::from_secs(5))
+    let sensing = polyknee_common::sensing::SensingConfig::default();
+    let mut host = Epos4::connect(&cfg, &sensing, bus, period_ns, Duration::from_secs(5))
         .map_err(|e| BenchError::Drive(e.to_string()))?;
-    host.set_lockstep(true); // each period's answer is the TPDO of its SYNC
+    host.set_lockstep(true); // each period's answer is the TPDO1 and TPDO2 of its SYNC
     let n = (seconds * rate_hz as f64) as usize;
     let mut lat = Vec::with_capacity(n);
     let mut next = now_ns();

@@ -102,6 +102,16 @@ impl SensingConfig {
         1.0 / self.motor_counts_per_turn as f64
     }
 
+    /// The position actual (0x6064) the simulated drive reports after `turns` motor turns from
+    /// its start: `sim_start_inc` + ⌊turns × `motor_counts_per_turn`⌋, wrapped to INT32 as the
+    /// drive's counter wraps (a non-finite `turns` reads as 0 turns), increments.
+    pub fn sim_position_inc(&self, turns: f64) -> i32 {
+        let counts = (turns * self.motor_counts_per_turn as f64).floor();
+        let counts = if counts.is_finite() { counts as i64 } else { 0 };
+        // modulo 2³²: the drive's INT32 wraps, it does not saturate
+        self.sim_start_inc.wrapping_add(counts) as i32
+    }
+
     /// The torque per mille reading of `torque_mnm` (0x6077), saturated to INT16.
     pub fn permille_of_mnm(&self, torque_mnm: f64) -> i16 {
         let p = (torque_mnm / self.rated_torque_mnm * 1000.0).round();
@@ -130,9 +140,9 @@ impl SensingConfig {
         gear_ratio: f64,
     ) -> f64 {
         // bar·mm³ = 1e5 Pa · 1e-9 m³ = 1e-4 N·m; per radian and per gear turn; in mN·m
-        let ideal = dp_bar * displacement_mm3_per_rev * 1e-4 / (2.0 * std::f64::consts::PI)
-            / gear_ratio
-            * 1e3;
+        let ideal =
+            dp_bar * displacement_mm3_per_rev * 1e-4 / (2.0 * std::f64::consts::PI) / gear_ratio
+                * 1e3;
         let eta = self.sim_pump_efficiency;
         let hydraulic = if ideal * rpm >= 0.0 {
             ideal / eta
@@ -169,6 +179,31 @@ mod tests {
         assert_eq!(s.mnm_of_permille(100), 9.5);
         assert_eq!(s.permille_of_mnm(f64::NAN), 0);
         assert_eq!(s.permille_of_mnm(1e9), i16::MAX);
+    }
+
+    #[test]
+    fn position_is_floored_to_increments_and_wraps_as_int32() {
+        let s = SensingConfig {
+            sim_start_inc: 10,
+            ..SensingConfig::default()
+        };
+        assert_eq!(s.sim_position_inc(0.0), 10);
+        assert_eq!(s.sim_position_inc(1.0), 10 + 2048);
+        // ⌊0.4 × 2048⌋ = ⌊819.2⌋ = 819; ⌊−0.4 × 2048⌋ = −820
+        assert_eq!(s.sim_position_inc(0.4), 829);
+        assert_eq!(s.sim_position_inc(-0.4), 10 - 820);
+        assert_eq!(s.sim_position_inc(f64::NAN), 10);
+        let near = SensingConfig {
+            sim_start_inc: i64::from(i32::MAX) - 100,
+            ..SensingConfig::default()
+        };
+        // 1 turn past: 2048 − 100 − 1 increments past i32::MIN
+        assert_eq!(near.sim_position_inc(1.0), i32::MIN + 2048 - 101);
+        assert_eq!(
+            near.sim_position_inc(1.0)
+                .wrapping_sub(near.sim_position_inc(0.0)),
+            2048
+        );
     }
 
     #[test]

@@ -12,6 +12,7 @@ use polyknee_common::canopen::transport::{MemoryBus, MemoryEndpoint};
 use polyknee_common::canopen::{CanError, CanFrame, CanTransport};
 use polyknee_common::msg::PlantState;
 use polyknee_common::profile::{EncoderBackend, MotorBackend, Profile, SpiLink};
+use polyknee_drive::sensors::SimSensors;
 use polyknee_encoder::amt203::{NoDelay, SharedSimSpi};
 use polyknee_encoder::backend::Amt203Backend;
 use polyknee_encoder::node::Source;
@@ -46,7 +47,7 @@ impl CanLink for WireLink {
 /// The simulated devices plant-sim's node drives in a batch run.
 #[derive(Default)]
 pub struct Devices {
-    drive: Option<Rc<RefCell<LoopDrive>>>,
+    drive: Option<(Rc<RefCell<LoopDrive>>, SimSensors)>,
     encoder: Option<Rc<RefCell<Amt203Device>>>,
 }
 
@@ -54,11 +55,11 @@ impl PlantDevices for Devices {
     fn drive_command_rpm(&self) -> Option<f64> {
         self.drive
             .as_ref()
-            .map(|d| d.borrow().velocity_command_rpm())
+            .map(|(d, _)| d.borrow().velocity_command_rpm())
     }
 
     fn set_virtual_time(&self, now_ns: u64) {
-        if let Some(d) = &self.drive {
+        if let Some((d, _)) = &self.drive {
             d.borrow_mut().set_virtual_time(now_ns);
         }
     }
@@ -67,12 +68,8 @@ impl PlantDevices for Devices {
         if let Some(dev) = &self.encoder {
             dev.borrow_mut().set_angle_deg(state.encoder_deg);
         }
-        if let Some(d) = &self.drive {
-            let mut d = d.borrow_mut();
-            d.set_actual_velocity_rpm(state.motor_rpm);
-            let code = d.state_code();
-            core.set_drive_state(code);
-            state.drive_state = code;
+        if let Some((d, sensors)) = &self.drive {
+            core.set_drive_state(d.borrow_mut().show_plant(sensors, state));
         }
     }
 }
@@ -111,13 +108,22 @@ pub fn epos4(profile: &Profile, devices: &mut Devices) -> Result<Epos4<WireLink>
     // its boot-up goes out before the host is on the bus, as a drive powered before the
     // motor service starts
     drive.borrow_mut().serve();
-    devices.drive = Some(drive.clone());
+    devices.drive = Some((
+        drive.clone(),
+        SimSensors::new(&profile.sensing, profile.run.seed),
+    ));
     let cfg = polyknee_motor::epos4::drive_config(profile)
         .map_err(|e| BatchError::Drive(e.to_string()))?;
     let link = WireLink {
         bus: bus.endpoint(),
         drive,
     };
-    Epos4::connect(&cfg, link, profile.run.period_ns(), Duration::from_secs(10))
-        .map_err(|e| BatchError::Drive(e.to_string()))
+    Epos4::connect(
+        &cfg,
+        &profile.sensing,
+        link,
+        profile.run.period_ns(),
+        Duration::from_secs(10),
+    )
+    .map_err(|e| BatchError::Drive(e.to_string()))
 }

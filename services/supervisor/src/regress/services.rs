@@ -131,8 +131,9 @@ fn armed_at(runs: &[RunControl], stamp_ns: u64) -> bool {
 }
 
 /// Motor (model level): command k with the knee angle of the newest valid encoder sample up to
-/// tick k, armed as the supervisor said → motor state k; at the end, the shell's leaving hold
-/// (no command, no knee angle) when the recording has it.
+/// tick k and the plant states up to tick k (its sensors read the newest), armed as the
+/// supervisor said → motor state k; at the end, the shell's leaving hold (no command, no knee
+/// angle) when the recording has it.
 pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
     let p = &run.profile;
     if p.services.motor != MotorBackend::Sim {
@@ -143,6 +144,7 @@ pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
     }
     let commands = run.inputs::<MotorCommand>()?;
     let encoder = run.inputs::<EncoderSample>()?;
+    let plant = run.inputs::<PlantState>()?;
     let mut runs = run.inputs::<RunControl>()?;
     runs.sort_by_key(|r| r.header.stamp_ns);
     let recorded = run.outputs::<MotorState>()?;
@@ -156,10 +158,16 @@ pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
         armed: u32::from(armed_at(&runs, stamp_ns)),
         ..RunControl::default()
     };
-    let backend = SimMotor::new(&p.motor, p.hydraulics.step_us * 1e-6);
-    let mut node = MotorNode::new(p, backend);
+    let mut node = MotorNode::new(p, SimMotor::of_profile(p));
     node.handle_start(&start_of(run), 0);
-    let (mut next_enc, mut seq) = (0usize, 0u64);
+    let (mut next_enc, mut next_plant, mut seq) = (0usize, 0usize, 0u64);
+    // the plant states the shell had taken when it applied the period of `tick`
+    let mut plant_up_to = |node: &mut MotorNode<SimMotor>, tick: u64| {
+        while let Some(s) = plant.get(next_plant).filter(|s| s.header.tick <= tick) {
+            node.handle_input(MotorInput::Plant(*s), s.header.stamp_ns);
+            next_plant += 1;
+        }
+    };
     let topic = topics::MOTOR_STATE.name;
     let mut last = None;
     // a command after the last recorded state came as the run stopped (the controller's
@@ -171,6 +179,7 @@ pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
             node.handle_input(MotorInput::Encoder(*e), e.header.stamp_ns);
             next_enc += 1;
         }
+        plant_up_to(&mut node, tick);
         node.handle_control(&armed_then(stamp(tick, c.header.stamp_ns)), 0);
         node.handle_input(MotorInput::Command(*c), c.header.stamp_ns);
         while let Some(s) = node.poll_output() {
@@ -183,6 +192,7 @@ pub fn motor(run: &RecordedRun, cmp: &mut Comparer) -> Result<(), ReplayError> {
         .and_then(|t| t.checked_add(1))
         .filter(|t| recorded.contains_key(t))
     {
+        plant_up_to(&mut node, stop);
         node.handle_control(&armed_then(stamp(stop, u64::MAX)), 0);
         node.handle_stop(0);
         while let Some(s) = node.poll_output() {
