@@ -27,6 +27,8 @@ fn a_tuned_overlay_runs_through_the_five_processes_as_in_batch() {
             "6",
             "--seed",
             "2",
+            "--check-rigs",
+            "0",
         ])
         .args(["--set", "run.duration_s=11.0", "--quiet", "--scenarios"])
         .arg(&lib)

@@ -417,7 +417,7 @@ impl FusedEstimator {
         let s = h.dot(&ph) + self.cfg.encoder_sigma_mm.powi(2);
         let y = z - self.predicted_mm();
         let gate = (self.cfg.gate_sigma * s.sqrt()).max(self.cfg.gate_min_mm);
-        if !(y.abs() <= gate) {
+        if y.is_nan() || y.abs() > gate {
             self.rejected += 1;
             self.rejected_in_row += 1;
             if self.rejected_in_row >= self.cfg.lose_lock_after {
