@@ -133,3 +133,64 @@ impl MotorBackend for SimMotor {
         true
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plant(tick: u64, turns: f64, torque_mnm: f64) -> PlantState {
+        let mut p = PlantState {
+            motor_turns: turns,
+            motor_torque_mnm: torque_mnm,
+            ..PlantState::default()
+        };
+        p.header.tick = tick;
+        p
+    }
+
+    #[test]
+    fn the_model_motor_reads_the_plant_quantised_and_wraps_at_i32_max() {
+        let sensing = SensingConfig {
+            sim_start_inc: i64::from(i32::MAX) - 1000,
+            sim_torque_noise_mnm: 0.0,
+            ..SensingConfig::default()
+        };
+        let mut m = SimMotor::new(&MotorConfig::default(), 1e-4, &sensing, 7);
+        assert!(m.senses_plant());
+        // before the first plant state: nothing sensed
+        let r = m.apply(0, 100.0, true, 0.002).expect("report");
+        assert_eq!((r.position_inc, r.torque_mnm), (None, None));
+        // 0.3 turns: ⌊614.4⌋ = 614 increments; 28.5 mN·m = 300 ‰ of 95 mN·m
+        m.sense_plant(&plant(1, 0.3, 28.5));
+        let r = m.apply(0, 100.0, true, 0.002).expect("report");
+        assert_eq!(r.position_inc, Some(i32::MAX - 1000 + 614));
+        assert_eq!(r.torque_mnm, Some(28.5));
+        // one more turn: past i32::MAX, as the drive's INT32 wraps
+        m.sense_plant(&plant(2, 1.3, 28.52));
+        let r2 = m.apply(0, 100.0, true, 0.002).expect("report");
+        let p2 = r2.position_inc.expect("position");
+        assert!(p2 < 0, "{p2}");
+        assert_eq!(p2.wrapping_sub(i32::MAX - 1000 + 614), 2048);
+        assert_eq!(r2.torque_mnm, Some(28.5), "quantised to 0.095 mN·m");
+        // noise on: seeded, around the true torque
+        let noisy = SensingConfig {
+            sim_torque_noise_mnm: 1.0,
+            ..sensing
+        };
+        let mut a = SimMotor::new(&MotorConfig::default(), 1e-4, &noisy, 7);
+        let mut b = SimMotor::new(&MotorConfig::default(), 1e-4, &noisy, 7);
+        let (mut ta, mut tb) = (Vec::new(), Vec::new());
+        for k in 0..20 {
+            for (m, t) in [(&mut a, &mut ta), (&mut b, &mut tb)] {
+                m.sense_plant(&plant(k, 0.0, 28.5));
+                t.push(m.apply(0, 0.0, true, 0.002).and_then(|r| r.torque_mnm));
+            }
+        }
+        assert_eq!(ta, tb, "same seed, same readings");
+        assert!(
+            ta.iter().flatten().all(|t| (t - 28.5).abs() < 6.0),
+            "{ta:?}"
+        );
+        assert!(ta.windows(2).any(|w| w[0] != w[1]), "{ta:?}");
+    }
+}
