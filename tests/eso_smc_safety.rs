@@ -1,5 +1,6 @@
-//! The safety chain with `controller.kind = "eso-smc"` (issue 14 item 2): the cases of
-//! `faults.rs`, `inject_batch.rs` and `restart.rs` once with the new law. An injected NaN
+//! The safety chain with `controller.kind = "eso-smc"` (issue 14 item 2), on either feedback
+//! (`controller.feedback = "encoder"` and `"fused"`, issue 23): the cases of `faults.rs`,
+//! `inject_batch.rs` and `restart.rs` with the new law. An injected NaN
 //! command is rejected and the leg holds; a frozen encoder is detected and held; a spike is
 //! rejected and tracking goes on; batch injects as lockstep does; a killed controller is
 //! restarted and tracking recovers. Each test has its own iceoryx2 domain (`TestRun`) and waits
@@ -11,15 +12,26 @@ use polyknee_common::msg::ServiceId;
 use polyknee_tests::{TICKS_PER_S, TestRun, read_csv, signal, text, wait_for_pid};
 
 const KIND: &str = "controller.kind=\"eso-smc\"";
+/// Every feedback the law runs on, each with the knee travel a frozen encoder may cost to the
+/// end of the run (detection, the stop, the hold), deg: fused, caught from the motor's encoder
+/// within 0.5° and stopped within 1.7° (services/supervisor/tests/freeze.rs, issue 23); the
+/// encoder alone, the command-predicted 3 mm of rod (docs/SAFETY.md).
+const FEEDBACKS: [(&str, f64); 2] = [("encoder", 4.0), ("fused", 2.0)];
+
+/// The `--set` of `feedback`.
+fn feedback_set(feedback: &str) -> String {
+    format!("controller.feedback=\"{feedback}\"")
+}
 const T: usize = 0;
 const TRUE_KNEE: usize = 3;
 const MOTOR_RPM: usize = 8;
 
-/// A 12 s lockstep run with eso-smc and `extra`; the summary and the CSV rows.
-fn lockstep(tag: &str, extra: &[&str]) -> (serde_json::Value, Vec<Vec<f64>>) {
-    let t = TestRun::new(tag);
+/// A 12 s lockstep run with eso-smc on `feedback` and `extra`; the summary and the CSV rows.
+fn lockstep(tag: &str, feedback: &str, extra: &[&str]) -> (serde_json::Value, Vec<Vec<f64>>) {
+    let t = TestRun::new(&format!("{tag}{}", &feedback[..1]));
     let csv = t.dir.join("run.csv");
     let csv_s = csv.display().to_string();
+    let fb = feedback_set(feedback);
     let mut args = vec![
         "--lockstep",
         "--duration",
@@ -28,6 +40,8 @@ fn lockstep(tag: &str, extra: &[&str]) -> (serde_json::Value, Vec<Vec<f64>>) {
         &csv_s,
         "--set",
         KIND,
+        "--set",
+        &fb,
     ];
     args.extend_from_slice(extra);
     let (out, summary) = t.run(&args);
@@ -46,7 +60,13 @@ fn at(rows: &[Vec<f64>], t_s: f64) -> &Vec<f64> {
 
 #[test]
 fn eso_smc_tracks_and_its_nan_commands_are_rejected_and_held() {
-    let (s, rows) = lockstep("esonan", &["--inject", "controller:nan@5"]);
+    for (feedback, _) in FEEDBACKS {
+        nan_commands_are_rejected_and_held(feedback);
+    }
+}
+
+fn nan_commands_are_rejected_and_held(feedback: &str) {
+    let (s, rows) = lockstep("esonan", feedback, &["--inject", "controller:nan@5"]);
     assert!(s["rejected_commands"].as_u64().unwrap_or(0) > 1000, "{s}");
     assert!(
         s["faults_by_service"]["motor"].as_u64().unwrap_or(0) > 1000,
@@ -58,7 +78,10 @@ fn eso_smc_tracks_and_its_nan_commands_are_rejected_and_held() {
         .filter(|r| r[T] > 1.0 && r[T] < 5.0)
         .map(|r| (r[1] - r[TRUE_KNEE]).abs())
         .fold(0.0, f64::max);
-    assert!(before < 0.5, "eso-smc before the fault: {before} deg");
+    assert!(
+        before < 0.5,
+        "eso-smc ({feedback}) before the fault: {before} deg"
+    );
     let k0 = at(&rows, 5.0)[TRUE_KNEE];
     for row in rows.iter().filter(|row| row[T] > 5.0) {
         assert!((row[TRUE_KNEE] - k0).abs() < 1.0, "leg moved: {row:?}");
@@ -70,7 +93,13 @@ fn eso_smc_tracks_and_its_nan_commands_are_rejected_and_held() {
 
 #[test]
 fn eso_smc_holds_on_a_frozen_encoder() {
-    let (s, rows) = lockstep("esofrz", &["--inject", "encoder:freeze@3"]);
+    for (feedback, bound_deg) in FEEDBACKS {
+        holds_on_a_frozen_encoder(feedback, bound_deg);
+    }
+}
+
+fn holds_on_a_frozen_encoder(feedback: &str, bound_deg: f64) {
+    let (s, rows) = lockstep("esofrz", feedback, &["--inject", "encoder:freeze@3"]);
     assert!(
         s["faults_by_service"]["controller"].as_u64().unwrap_or(0) >= 1,
         "{s}"
@@ -85,26 +114,50 @@ fn eso_smc_holds_on_a_frozen_encoder() {
         .filter(|row| row[T] > 3.0)
         .map(|row| (row[TRUE_KNEE] - k0).abs())
         .fold(0.0, f64::max);
-    assert!(worst < 4.0, "the leg moved {worst} deg on a frozen encoder");
+    assert!(
+        worst < bound_deg,
+        "{feedback}: the leg moved {worst} deg on a frozen encoder (bound {bound_deg})"
+    );
     assert!(at(&rows, 11.0)[MOTOR_RPM].abs() < 1.0, "motor not stopped");
 }
 
 #[test]
 fn eso_smc_rejects_a_spike_and_goes_on_tracking() {
-    let (s, _) = lockstep("esospk", &["--inject", "encoder:spike@4"]);
-    assert_eq!(s["faults_by_service"]["encoder"], 1, "{s}");
-    let max = s["max_abs_error_deg"].as_f64().expect("max");
-    assert!(max <= 0.2, "tracking after the spike: {max} deg");
+    for (feedback, _) in FEEDBACKS {
+        let (s, _) = lockstep("esospk", feedback, &["--inject", "encoder:spike@4"]);
+        assert_eq!(s["faults_by_service"]["encoder"], 1, "{s}");
+        let max = s["max_abs_error_deg"].as_f64().expect("max");
+        assert!(
+            max <= 0.2,
+            "{feedback}: tracking after the spike: {max} deg"
+        );
+    }
 }
 
 #[test]
 fn eso_smc_batch_injects_as_lockstep_does() {
-    let t = TestRun::new("esoinj");
+    for (feedback, _) in FEEDBACKS {
+        batch_injects_as_lockstep_does(feedback);
+    }
+}
+
+fn batch_injects_as_lockstep_does(feedback: &str) {
+    let t = TestRun::new(&format!("esoinj{}", &feedback[..1]));
     let csv = |name: &str| t.dir.join(name);
     let b = csv("batch.csv");
+    let fb = feedback_set(feedback);
     let out = t
         .polyknee()
-        .args(["batch", "--quiet", "--duration", "8", "--set", KIND])
+        .args([
+            "batch",
+            "--quiet",
+            "--duration",
+            "8",
+            "--set",
+            KIND,
+            "--set",
+            &fb,
+        ])
         .args(["--inject", "controller:nan@5", "--csv"])
         .arg(&b)
         .output()
@@ -119,6 +172,8 @@ fn eso_smc_batch_injects_as_lockstep_does() {
         "8",
         "--set",
         KIND,
+        "--set",
+        &fb,
         "--inject",
         "controller:nan@5",
         "--csv",
@@ -136,15 +191,24 @@ fn eso_smc_batch_injects_as_lockstep_does() {
         .enumerate()
         .find(|(_, (x, y))| x != y)
     {
-        panic!("batch and lockstep differ first at row {i}:\nbatch    {x}\nlockstep {y}");
+        panic!(
+            "{feedback}: batch and lockstep differ first at row {i}:\nbatch    {x}\nlockstep {y}"
+        );
     }
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }
 
 #[test]
 fn a_killed_eso_smc_controller_is_restarted_and_tracking_recovers() {
+    for (feedback, _) in FEEDBACKS {
+        killed_controller_is_restarted(feedback);
+    }
+}
+
+fn killed_controller_is_restarted(feedback: &str) {
     const SIGKILL: i32 = 9;
-    let t = TestRun::new("esors");
+    let t = TestRun::new(&format!("esors{}", &feedback[..1]));
+    let fb = feedback_set(feedback);
     let work = t.dir.join("work");
     let summary = t.dir.join("summary.json");
     let summary_arg = summary.display().to_string();
@@ -157,6 +221,8 @@ fn a_killed_eso_smc_controller_is_restarted_and_tracking_recovers() {
             "run.settle_s=7.5",
             "--set",
             KIND,
+            "--set",
+            &fb,
             "--summary",
             &summary_arg,
         ],
@@ -183,6 +249,9 @@ fn a_killed_eso_smc_controller_is_restarted_and_tracking_recovers() {
     assert_eq!(s["controller"], "eso-smc", "{s}");
     assert_eq!(s["restarts_by_service"]["controller"], 1, "{s}");
     let max = s["max_abs_error_deg"].as_f64().expect("max");
-    assert!(max < 1.0, "tracking did not recover: {max} deg\n{s}");
+    assert!(
+        max < 1.0,
+        "{feedback}: tracking did not recover: {max} deg\n{s}"
+    );
     assert!(t.leftovers().is_empty(), "stale files: {:?}", t.leftovers());
 }

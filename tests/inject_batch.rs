@@ -181,6 +181,23 @@ fn sim_wire_encoder_spike_batch_equals_lockstep() {
 }
 
 #[test]
+fn fused_frozen_encoder_batch_equals_lockstep() {
+    batch_equals_lockstep_on(
+        "ffrz",
+        "encoder:freeze@5",
+        &["--set", "controller.feedback=fused"],
+    );
+}
+
+#[test]
+fn sim_wire_fused_spike_batch_equals_lockstep() {
+    let mut profile = wire_profile();
+    profile.extend(["--set".to_string(), "controller.feedback=fused".to_string()]);
+    let profile: Vec<&str> = profile.iter().map(String::as_str).collect();
+    batch_equals_lockstep_on("wfspk", "encoder:spike@5", &profile);
+}
+
+#[test]
 fn malformed_inject_is_refused_naming_the_argument_and_the_fix() {
     let t = TestRun::new("ibad");
     for cmd in ["batch", "run"] {

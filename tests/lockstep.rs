@@ -195,7 +195,7 @@ fn two_lockstep_runs_are_identical_and_equal_the_batch_run() {
         Some(
             "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,\
              motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags,motor_position_inc,\
-             motor_torque_mnm"
+             motor_torque_mnm,fused_rod_mm"
         ),
         "CSV header"
     );

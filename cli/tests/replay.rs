@@ -48,6 +48,32 @@ fn every_core_replays_the_committed_recording_with_no_difference() {
     }
 }
 
+/// The same run on fused feedback (`controller.feedback = "fused"`, issue 23).
+fn fused_recording() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/data/replay/lockstep-fused")
+}
+
+#[test]
+fn every_core_replays_the_fused_recording_and_the_encoder_alone_differs() {
+    for service in Service::ALL {
+        let r = replay_dir(service, &fused_recording(), &[])
+            .unwrap_or_else(|e| panic!("{service}: {e}"));
+        assert_eq!(
+            r.differing, 0,
+            "{service} on fused feedback: {} of {} ticks differ, the first at tick {:?}",
+            r.differing, r.ticks, r.first_differing_tick
+        );
+        assert!(r.ticks >= 801, "{service}: only {} ticks compared", r.ticks);
+    }
+    // the recorded motor positions drive the estimator: without it the controller differs
+    let set = ["controller.feedback=encoder".to_string()];
+    let r = replay_dir(Service::Controller, &fused_recording(), &set).expect("replays");
+    assert!(
+        r.differing > 0,
+        "the encoder alone replayed the fused run: {r:?}"
+    );
+}
+
 #[test]
 fn a_changed_gain_differs_from_the_tick_it_acts_on_and_only_in_the_controller() {
     let set = ["controller.smc.lambda_per_s=31".to_string()];

@@ -401,7 +401,7 @@ pub mod controller_flags {
 #[cfg_attr(
     feature = "zero-copy",
     derive(ZeroCopySend),
-    type_name("polyknee::ControllerStatus/v2")
+    type_name("polyknee::ControllerStatus/v3")
 )]
 pub struct ControllerStatus {
     /// Header.
@@ -432,6 +432,11 @@ pub struct ControllerStatus {
     pub flags: u32,
     /// Deadline misses of the encoder input so far.
     pub deadline_misses: u64,
+    /// Fused feedback (`controller.feedback = "fused"`): the estimator's rod length at the
+    /// encoder's instant, mm (NaN on the encoder alone, or before its first estimate).
+    pub fused_rod_mm: f64,
+    /// Its standard deviation, mm (NaN as `fused_rod_mm`).
+    pub fused_sigma_mm: f64,
 }
 
 /// Service identities used in [`Health::service`].

@@ -178,6 +178,38 @@ mod tests {
     }
 
     #[test]
+    fn fused_feedback_without_tpdo2_is_refused_naming_both_keys() {
+        let sets = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let e = Profile::from_toml_str(
+            "",
+            "x.toml",
+            &sets(&[
+                "controller.feedback=fused",
+                "services.motor=epos4",
+                "drive.map_tpdo2=false",
+            ]),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("`controller.feedback`") && e.contains("drive.map_tpdo2 = false"),
+            "{e}"
+        );
+        // the drive maps it (the default), or the encoder alone: fine
+        for ok in [
+            sets(&["controller.feedback=fused", "services.motor=epos4"]),
+            sets(&["services.motor=epos4", "drive.map_tpdo2=false"]),
+            sets(&["controller.feedback=fused"]),
+        ] {
+            assert!(Profile::from_toml_str("", "x.toml", &ok).is_ok(), "{ok:?}");
+        }
+        let e = Profile::from_toml_str("", "x.toml", &sets(&["controller.feedback=both"]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`controller.feedback`"), "{e}");
+    }
+
+    #[test]
     fn a_duration_word_other_than_forever_names_the_key_and_the_fix() {
         let e = Profile::from_toml_str("[run]\nduration_s = \"long\"\n", "x.toml", &[])
             .unwrap_err()

@@ -120,6 +120,17 @@ impl Profile {
                 ),
             ));
         }
+        if self.controller.feedback == crate::control::Feedback::Fused
+            && self.services.motor == MotorBackend::Epos4
+            && !self.drive.map_tpdo2
+        {
+            return Err(crate::validate::relation_error(
+                "controller",
+                "feedback",
+                "\"fused\"".into(),
+                "\"encoder\" when `drive.map_tpdo2 = false` (fused feedback needs the drive's position actual 0x6064 from TPDO2): map TPDO2 or use the encoder alone",
+            ));
+        }
         self.control_model()
             .validate("controller (model from hydraulics and motor)")?;
         FourBar::new(&self.kinematics).map_err(|e| ConfigError {

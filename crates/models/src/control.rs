@@ -70,6 +70,7 @@ pub use rejoin::Rejoin;
 pub use smc::{Smc, SmcConfig, SmcTerms, sat, switching_gain};
 
 pub use crate::reference::Reference;
+use crate::sensing::fusion::FusionConfig;
 use crate::validate::{ConfigError, check_range, key, relation_error};
 
 /// Which law runs.
@@ -131,6 +132,33 @@ pub struct ControllerConfig {
     pub eso_smc: EsoSmcConfig,
     /// Observer tuning.
     pub observer: ObserverConfig,
+    /// What the law's rod length comes from (`"encoder"`: the AMT203-V; `"fused"`: the
+    /// AMT203-V fused with the drive's motor encoder, [`crate::sensing::fusion`]).
+    pub feedback: Feedback,
+    /// The fused estimator's tuning (`[controller.fusion]`, used with `feedback = "fused"`).
+    pub fusion: FusionConfig,
+}
+
+/// The feedback the law runs on (`controller.feedback`).
+#[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Feedback {
+    /// The AMT203-V's knee angle through the linkage, as in the paper (`"encoder"`).
+    #[default]
+    Encoder,
+    /// The AMT203-V fused with the motor's encoder (`"fused"`, beyond the paper).
+    Fused,
+}
+
+impl Feedback {
+    /// The word a profile writes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Feedback::Encoder => "encoder",
+            Feedback::Fused => "fused",
+        }
+    }
 }
 
 /// Smallest offset between the measured rod length and the reference at a restart of
@@ -147,6 +175,8 @@ impl Default for ControllerConfig {
             pid: PidConfig::default(),
             eso_smc: EsoSmcConfig::default(),
             observer: ObserverConfig::default(),
+            feedback: Feedback::default(),
+            fusion: FusionConfig::default(),
         }
     }
 }
@@ -166,8 +196,18 @@ impl ControllerConfig {
         self.smc.validate(&key(prefix, "smc"))?;
         self.pid.validate(&key(prefix, "pid"))?;
         self.eso_smc.validate(&key(prefix, "eso_smc"))?;
-        self.observer.validate(&key(prefix, "observer"))
+        self.observer.validate(&key(prefix, "observer"))?;
+        self.fusion.validate(&key(prefix, "fusion"))
     }
+}
+
+/// Rod speeds measured by a fused estimator ([`crate::sensing::fusion::FusedEstimate`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MeasuredRate {
+    /// Rod speed, mm/s.
+    pub rod_mm_s: f64,
+    /// The part the motor drives, mm/s.
+    pub driven_mm_s: f64,
 }
 
 /// One period's result. Fields a law does not compute are 0 (e.g. `s`, `k` for PID).
@@ -301,6 +341,19 @@ impl Controller {
     /// One control period: measured rod length and the reference for the same instant →
     /// motor speed command. Non-finite inputs give a hold (see the module doc).
     pub fn step(&mut self, measured_rod_mm: f64, reference: &Reference) -> ControlOutput {
+        self.step_measured(measured_rod_mm, None, reference)
+    }
+
+    /// [`Controller::step`] with the rod speed measured by a fused estimator
+    /// (`controller.fusion.rate_to_law`): the SMC and eso-smc take it in place of their
+    /// observer's drive model; PID and open loop ignore it. A non-finite rate is not used.
+    pub fn step_measured(
+        &mut self,
+        measured_rod_mm: f64,
+        rate: Option<MeasuredRate>,
+        reference: &Reference,
+    ) -> ControlOutput {
+        let rate = rate.filter(|r| r.rod_mm_s.is_finite() && r.driven_mm_s.is_finite());
         let measured_ok = measured_rod_mm.is_finite();
         if measured_ok && !self.observer.is_initialized() {
             self.reset(measured_rod_mm);
@@ -316,6 +369,10 @@ impl Controller {
                 rod_mm_s2: e.rod_mm_s2,
                 bias_mm_s: e.bias_mm_s,
             };
+        }
+        if let Some(m) = rate {
+            est.rod_mm_s = m.rod_mm_s;
+            est.bias_mm_s = m.rod_mm_s - m.driven_mm_s;
         }
         let mut out = ControlOutput {
             speed_rpm: 0.0,
@@ -355,7 +412,13 @@ impl Controller {
             }
             Law::OpenLoop { speed_rpm } => out.speed_rpm = *speed_rpm,
             Law::EsoSmc(law, eso) => {
-                let t = law.control(&eso.estimate(), reference);
+                let mut e = eso.estimate();
+                if let Some(m) = rate {
+                    e.rod_mm_s = m.rod_mm_s;
+                    e.driven_mm_s = m.driven_mm_s;
+                    e.bias_mm_s = m.rod_mm_s - m.driven_mm_s;
+                }
+                let t = law.control(&e, reference);
                 out.speed_rpm = t.speed_rpm;
                 out.s = t.s;
                 out.u_hat = t.u_hat;

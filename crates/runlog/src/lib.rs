@@ -59,9 +59,12 @@ pub struct Row {
     /// The drive's torque actual (`MotorState::torque_mnm`), mN·m; NaN when the motor state
     /// carries none.
     pub motor_torque_mnm: f64,
+    /// The fused estimator's rod length (`ControllerStatus::fused_rod_mm`), mm; NaN on the
+    /// encoder alone.
+    pub fused_rod_mm: f64,
 }
 
-const HEADER: &str = "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags,motor_position_inc,motor_torque_mnm";
+const HEADER: &str = "t_s,ref_knee_deg,knee_deg,true_knee_deg,error_deg,ref_rod_mm,rod_mm,true_rod_mm,motor_rpm,cmd_rpm,p1_bar,p2_bar,s_mm_s2,saturated,flags,motor_position_inc,motor_torque_mnm,fused_rod_mm";
 
 impl Row {
     /// Builds the row of one tick from the samples of that tick.
@@ -95,6 +98,7 @@ impl Row {
             motor_torque_mnm: motor
                 .filter(|m| m.sensing & motor_sensing::TORQUE != 0)
                 .map_or(f64::NAN, |m| m.torque_mnm),
+            fused_rod_mm: st.fused_rod_mm,
         }
     }
 }
@@ -129,7 +133,7 @@ impl CsvWriter {
     pub fn push(&mut self, r: &Row) -> std::io::Result<()> {
         writeln!(
             self.out,
-            "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{},{},{},{:.3}",
+            "{:.4},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.5},{:.3},{:.3},{:.4},{:.4},{:.4},{},{},{},{:.3},{:.5}",
             r.t_s,
             r.ref_knee_deg,
             r.knee_deg,
@@ -146,7 +150,8 @@ impl CsvWriter {
             r.saturated,
             r.flags,
             r.motor_position_inc,
-            r.motor_torque_mnm
+            r.motor_torque_mnm,
+            r.fused_rod_mm
         )?;
         self.rows += 1;
         Ok(())

@@ -1,6 +1,8 @@
 //! One control period over plain values. No I/O, no clock.
 
-use polyknee_common::control::{ControlOutput, Controller, ControllerKind, REJOIN_MIN_MM, Rejoin};
+use polyknee_common::control::{
+    ControlOutput, Controller, ControllerKind, Feedback, MeasuredRate, REJOIN_MIN_MM, Rejoin,
+};
 use polyknee_common::kinematics::rod_mm_from_knee_deg;
 use polyknee_common::msg::{
     ControllerStatus, EncoderSample, Header, MotorCommand, MotorState, ReferenceSample,
@@ -9,6 +11,7 @@ use polyknee_common::msg::{
 use polyknee_common::profile::Profile;
 use polyknee_common::validate::ConfigError;
 
+use crate::fused::{Fused, FusedFeedback};
 use crate::pairing::Pairing;
 
 /// The controller service's core: the control law plus hold logic.
@@ -47,6 +50,10 @@ pub struct ControllerCore {
     /// Periods ridden through without a reset (missed samples of short gaps).
     pub ridden_through_periods: u64,
     flags: u32,
+    /// `controller.feedback = "fused"`: the estimator and its freeze check.
+    pub fused: Option<FusedFeedback>,
+    /// `controller.fusion.rate_to_law`: the law takes the fused rod speed.
+    rate_to_law: bool,
 }
 
 /// The longest gap in the measurements, s, that control rides through: the observer is carried
@@ -98,6 +105,9 @@ impl ControllerCore {
             rejoins: 0,
             ridden_through_periods: 0,
             flags: 0,
+            fused: (profile.controller.feedback == Feedback::Fused)
+                .then(|| FusedFeedback::new(profile)),
+            rate_to_law: profile.controller.fusion.rate_to_law,
         })
     }
 
@@ -114,15 +124,50 @@ impl ControllerCore {
         // resumes tracking where it was
         let transient = encoder_status::NO_READING | encoder_status::IMPLAUSIBLE;
         if enc.status != encoder_status::OK && enc.status & !transient == 0 {
+            if let Some(f) = &mut self.fused {
+                f.skip(tick);
+            }
             return self.stale_hold(tick, controller_state::HOLD_INVALID);
         }
         if enc.status != encoder_status::OK || !enc.rod_mm.is_finite() {
+            if let Some(f) = &mut self.fused {
+                f.skip(tick);
+            }
             return self.hold(tick, controller_state::HOLD_INVALID);
         }
         if self.frozen(enc) {
             self.flags = controller_flags::ENCODER_FROZEN;
             return self.hold(tick, controller_state::HOLD_INVALID);
         }
+        let mut rate = None;
+        let measured_rod_mm = match self.fused.as_mut().map(|f| f.measure(enc)) {
+            None | Some(Fused::EncoderOnly) => enc.rod_mm,
+            Some(Fused::Rod(rod_mm, e)) => {
+                rate = self.rate_to_law.then_some(MeasuredRate {
+                    rod_mm_s: e.rod_mm_s,
+                    driven_mm_s: e.driven_mm_s,
+                });
+                rod_mm
+            }
+            Some(Fused::Frozen(travel_mm)) => {
+                self.flags = controller_flags::ENCODER_FROZEN;
+                if self.tracking {
+                    self.frozen_events += 1;
+                    tracing::warn!(
+                        "controller: encoder frozen at {} counts while the motor's encoder measured {travel_mm:.2} mm of rod travel: holding",
+                        enc.counts
+                    );
+                }
+                return self.hold(tick, controller_state::HOLD_INVALID);
+            }
+            Some(Fused::LostLock) => {
+                self.flags = controller_flags::FUSION_LOST;
+                tracing::warn!(
+                    "controller: the AMT203-V and the motor's encoder disagree beyond the gate (controller.fusion.gate_sigma, gate_min_mm): holding, the estimator starts again from the encoder"
+                );
+                return self.hold(tick, controller_state::HOLD_INVALID);
+            }
+        };
         let reference = &self.clamp(reference);
         let missed = self
             .last_tick
@@ -134,7 +179,7 @@ impl ControllerCore {
         if self.tracking {
             self.ride_through(missed);
         } else {
-            self.restart_tracking(enc.rod_mm, reference.rod_mm, t_s);
+            self.restart_tracking(measured_rod_mm, reference.rod_mm, t_s);
         }
         self.last_tick = Some(tick);
         let mut r = reference.reference();
@@ -144,7 +189,7 @@ impl ControllerCore {
                 None => self.rejoin = None,
             }
         }
-        let out = self.controller.step(enc.rod_mm, &r);
+        let out = self.controller.step_measured(measured_rod_mm, rate, &r);
         if out.hold || !out.speed_rpm.is_finite() {
             return self.hold(tick, controller_state::HOLD_INVALID);
         }
@@ -242,6 +287,9 @@ impl ControllerCore {
     /// TPDO's velocity), which would otherwise count as rod travel while the leg stands and
     /// latch a frozen-encoder hold that outlives the link fault.
     pub fn on_motor_state(&mut self, ms: &MotorState) {
+        if let Some(f) = &mut self.fused {
+            f.on_motor_state(ms);
+        }
         let follows = matches!(ms.drive_state, drive_state::RUNNING | drive_state::HOLDING);
         if !follows {
             self.motor_rpm = None;
@@ -291,6 +339,11 @@ impl ControllerCore {
         (MotorCommand::hold(tick), self.status(tick, state, &out))
     }
 
+    /// The fused estimator's last estimate (fused feedback only).
+    fn fused_last(&self) -> Option<polyknee_common::sensing::fusion::FusedEstimate> {
+        self.fused.as_ref().and_then(|f| f.last)
+    }
+
     fn status(&self, tick: u64, state: u32, o: &ControlOutput) -> ControllerStatus {
         ControllerStatus {
             header: Header {
@@ -310,6 +363,8 @@ impl ControllerCore {
             saturated: u32::from(o.saturated),
             flags: self.flags,
             deadline_misses: self.inputs.deadline_misses(),
+            fused_rod_mm: self.fused_last().map_or(f64::NAN, |e| e.rod_mm),
+            fused_sigma_mm: self.fused_last().map_or(f64::NAN, |e| e.sigma_mm),
         }
     }
 }

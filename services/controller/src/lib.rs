@@ -7,12 +7,15 @@
 //! command, never a guess.
 //!
 //! - [`core::ControllerCore`]: one control period over plain values; no I/O.
+//! - [`fused::FusedFeedback`]: `controller.feedback = "fused"`, the AMT203-V fused with the
+//!   motor's encoder, and the frozen-encoder check on the travel it measured; no I/O.
 //! - [`pairing::Pairing`]: encoder sample and reference paired by tick, their deadlines and the
 //!   stale hold, time passed in; no I/O.
 //! - [`shell::run`]: ports, clock, heartbeat.
 #![warn(missing_docs)]
 
 pub mod core;
+pub mod fused;
 pub mod node;
 pub mod pairing;
 pub mod shell;

@@ -66,12 +66,20 @@ pub struct FusionConfig {
     /// The gain errors' standard deviation at the start (a loaded single-rod cylinder retracts
     /// metered by its cap side, at 75 % of the model's speed): 0.2.
     pub initial_gain_sigma: f64,
+    /// The leakage-per-torque state's random walk, mm/s per mN·m per √s (0.001).
+    pub leak_rate_sigma: f64,
+    /// Its standard deviation at the start, mm/s per mN·m (0.02: the paper's leakage
+    /// coefficients at the pressures a 200 W motor makes, ≈ 0.01).
+    pub initial_leak_sigma: f64,
     /// An innovation beyond this many standard deviations is an implausible reading: 6.
     pub gate_sigma: f64,
     /// ... but never one smaller than this, mm (a few counts): 0.6 mm.
     pub gate_min_mm: f64,
     /// Implausible readings in a row after which the filter has lost lock: 25 (50 ms at 500 Hz).
     pub lose_lock_after: u64,
+    /// The law takes the rod speed from the estimator (the motor's measured speed through the
+    /// learnt gains, less the drift) instead of its own observer's model of the drive (false).
+    pub rate_to_law: bool,
     /// Motor-measured rod travel with the AMT203-V's counts unchanged that makes the encoder
     /// frozen, mm (0.8 mm ≈ 0.5° of knee, five counts: a live encoder's counts change within
     /// one or two).
@@ -87,10 +95,13 @@ impl Default for FusionConfig {
             drift_rate_sigma: 1.0,
             gain_rate_sigma: 0.02,
             initial_gain_sigma: 0.2,
+            leak_rate_sigma: 0.001,
+            initial_leak_sigma: 0.02,
             gate_sigma: 6.0,
             gate_min_mm: 0.6,
             lose_lock_after: 25,
             freeze_travel_mm: 0.8,
+            rate_to_law: false,
         }
     }
 }
@@ -139,6 +150,22 @@ impl FusionConfig {
             1.0,
             "",
         )?;
+        check_range(
+            prefix,
+            "leak_rate_sigma",
+            self.leak_rate_sigma,
+            0.0,
+            10.0,
+            "mm/s per mN·m per √s",
+        )?;
+        check_range(
+            prefix,
+            "initial_leak_sigma",
+            self.initial_leak_sigma,
+            0.0,
+            10.0,
+            "mm/s per mN·m",
+        )?;
         check_range(prefix, "gate_sigma", self.gate_sigma, 2.0, 100.0, "")?;
         check_range(prefix, "gate_min_mm", self.gate_min_mm, 0.0, 100.0, "mm")?;
         check_range_u64(
@@ -171,6 +198,9 @@ pub struct MotorSample {
     pub speed_start_rpm: f64,
     /// Speed at the end of the period, rpm.
     pub speed_rpm: f64,
+    /// Torque actual 0x6077, mN·m, when the drive reports it: the pump's pressure difference
+    /// that drives the leakage.
+    pub torque_mnm: Option<f64>,
 }
 
 /// Whether the filter still follows the AMT203-V.
@@ -193,6 +223,8 @@ pub struct FusedEstimate {
     pub sigma_mm: f64,
     /// Rod speed, mm/s.
     pub rod_mm_s: f64,
+    /// The part of it the motor drives, (1 + g)·G·n, mm/s.
+    pub driven_mm_s: f64,
     /// The drift d, mm/s (rod speed the motor does not drive).
     pub drift_mm_s: f64,
     /// Lock state.
@@ -203,14 +235,18 @@ pub struct FusedEstimate {
     pub rebases: u64,
 }
 
-type Vec4 = nalgebra::SVector<f64, 4>;
-type Mat4 = nalgebra::SMatrix<f64, 4, 4>;
+/// The number of states.
+const N: usize = 5;
+type Vec4 = nalgebra::SVector<f64, N>;
+type Mat4 = nalgebra::SMatrix<f64, N, N>;
 
-/// State indices: rod (mm), drift (mm/s), gain errors extending and retracting.
+/// State indices: rod (mm), drift (mm/s), gain errors extending and retracting, leakage per
+/// torque (mm/s per mN·m).
 const R: usize = 0;
 const D: usize = 1;
 const G_EXT: usize = 2;
 const G_RET: usize = 3;
+const LEAK: usize = 4;
 /// The gain errors are kept within ±this (a pump that moves the rod at half or 1.5 times the
 /// model's displacement over area is no longer the rig the profile describes).
 const GAIN_LIMIT: f64 = 0.5;
@@ -346,12 +382,14 @@ impl FusedEstimator {
         };
         self.last = Some(*s);
         let travel = self.travel(turns);
+        let tau = last.torque_mnm.filter(|t| t.is_finite()).unwrap_or(0.0);
         if self.started {
             let mut f = Mat4::identity();
             f[(R, D)] = -dt;
             f[(R, G_EXT)] = travel.ext_mm;
             f[(R, G_RET)] = travel.ret_mm;
-            self.x[R] += travel.with_gains(&self.x) - self.x[D] * dt;
+            f[(R, LEAK)] = -tau * dt;
+            self.x[R] += travel.with_gains(&self.x) - (self.x[D] + self.x[LEAK] * tau) * dt;
             let moved = travel.ext_mm + travel.ret_mm;
             let mut q = Mat4::zeros();
             q[(R, R)] =
@@ -359,6 +397,7 @@ impl FusedEstimator {
             q[(D, D)] = self.cfg.drift_rate_sigma.powi(2) * dt;
             q[(G_EXT, G_EXT)] = self.cfg.gain_rate_sigma.powi(2) * dt;
             q[(G_RET, G_RET)] = self.cfg.gain_rate_sigma.powi(2) * dt;
+            q[(LEAK, LEAK)] = self.cfg.leak_rate_sigma.powi(2) * dt;
             self.p = f * self.p * f.transpose() + q;
         }
         Some(travel.with_gains(&self.x))
@@ -395,6 +434,11 @@ impl FusedEstimator {
             } else {
                 g0
             };
+            p[(LEAK, LEAK)] = if self.p[(LEAK, LEAK)] > 0.0 {
+                self.p[(LEAK, LEAK)]
+            } else {
+                self.cfg.initial_leak_sigma.powi(2)
+            };
             self.p = p;
             self.started = true;
             self.lock = Lock::Locked;
@@ -406,9 +450,23 @@ impl FusedEstimator {
         Some(self.estimate())
     }
 
-    /// H of the reading: z = r + (1 + g)·lead travel − d·lead.
+    /// The torque of the newest motor sample, mN·m (0 without one).
+    fn lead_torque_mnm(&self) -> f64 {
+        self.last
+            .and_then(|s| s.torque_mnm)
+            .filter(|t| t.is_finite())
+            .unwrap_or(0.0)
+    }
+
+    /// H of the reading: z = r + (1 + g)·lead travel − (d + c·τ)·lead.
     fn h(&self) -> Vec4 {
-        Vec4::new(1.0, -self.lead_s, self.lead.ext_mm, self.lead.ret_mm)
+        Vec4::from([
+            1.0,
+            -self.lead_s,
+            self.lead.ext_mm,
+            self.lead.ret_mm,
+            -self.lead_torque_mnm() * self.lead_s,
+        ])
     }
 
     fn update(&mut self, z: f64) {
@@ -438,13 +496,19 @@ impl FusedEstimator {
         // P − K S Kᵀ, kept symmetric
         let p = self.p - k * k.transpose() * s;
         self.p = (p + p.transpose()) * 0.5;
-        for i in 0..4 {
+        for i in 0..N {
             self.p[(i, i)] = self.p[(i, i)].max(0.0);
         }
     }
 
     fn predicted_mm(&self) -> f64 {
-        self.x[R] + self.lead.with_gains(&self.x) - self.x[D] * self.lead_s
+        self.x[R] + self.lead.with_gains(&self.x)
+            - (self.x[D] + self.x[LEAK] * self.lead_torque_mnm()) * self.lead_s
+    }
+
+    /// The leakage learnt: rod speed per mN·m of motor torque, mm/s per mN·m.
+    pub fn leak_mm_s_per_mnm(&self) -> f64 {
+        self.x[LEAK]
     }
 
     /// The gain errors learnt, (extending, retracting): the rod moves (1 + g) times the
@@ -462,7 +526,8 @@ impl FusedEstimator {
         FusedEstimate {
             rod_mm: self.predicted_mm(),
             sigma_mm: var.max(0.0).sqrt(),
-            rod_mm_s: per_s.with_gains(&self.x) - self.x[D],
+            rod_mm_s: per_s.with_gains(&self.x) - self.x[D] - self.x[LEAK] * self.lead_torque_mnm(),
+            driven_mm_s: per_s.with_gains(&self.x),
             drift_mm_s: self.x[D],
             lock: self.lock,
             rejected: self.rejected,
@@ -471,8 +536,8 @@ impl FusedEstimator {
     }
 }
 
-/// The frozen-encoder cross-check: the motor measured rod travel while the AMT203-V's counts
-/// stood still. A live encoder changes its count within one or two counts of travel (its
+/// The frozen-encoder cross-check: the motor measured net rod travel while the AMT203-V's
+/// counts stood still. A live encoder changes its count within one or two counts of travel (its
 /// flicker even sooner); `freeze_travel_mm` of travel without a change is a frozen one.
 #[derive(Debug, Clone)]
 pub struct FreezeWatch {
@@ -491,23 +556,24 @@ impl FreezeWatch {
         }
     }
 
-    /// One period: the encoder's `counts` and the rod travel the motor measured since the last
-    /// period, mm; true while the encoder is frozen.
+    /// One period: the encoder's `counts` and the signed rod travel the motor measured since
+    /// the last period, mm; true while the encoder is frozen. The travel counts net: a motor
+    /// that dithers back and forth inside one count (a hold, a reversal) moves no count.
     pub fn step(&mut self, counts: u32, motor_travel_mm: f64) -> bool {
         if self.last_counts == Some(counts) {
             if motor_travel_mm.is_finite() {
-                self.travel_mm += motor_travel_mm.abs();
+                self.travel_mm += motor_travel_mm;
             }
         } else {
             self.last_counts = Some(counts);
             self.travel_mm = 0.0;
         }
-        self.travel_mm > self.limit_mm
+        self.travel_mm.abs() > self.limit_mm
     }
 
-    /// Travel since the count last changed, mm.
+    /// Net travel since the count last changed, mm (its magnitude).
     pub fn travel_mm(&self) -> f64 {
-        self.travel_mm
+        self.travel_mm.abs()
     }
 
     /// Starts over (a new run, or tracking restarts).

@@ -17,6 +17,7 @@ fn sample(tick: u64, position_inc: i32, rpm: f64) -> MotorSample {
         position_inc,
         speed_start_rpm: rpm,
         speed_rpm: rpm,
+        torque_mnm: None,
     }
 }
 
@@ -231,6 +232,10 @@ fn the_freeze_watch_trips_on_travel_without_a_count() {
     assert!(!w.step(1001, 0.1));
     assert_eq!(w.travel_mm(), 0.0);
     assert!(!w.step(1001, f64::NAN));
+    // back and forth inside a count is no travel
+    for i in 0..100 {
+        assert!(!w.step(1001, if i % 2 == 0 { 0.5 } else { -0.5 }));
+    }
     w.reset();
     assert_eq!(w.travel_mm(), 0.0);
 }
@@ -254,4 +259,46 @@ fn validate_names_the_key() {
     };
     let e = bad.validate("controller.fusion").unwrap_err().to_string();
     assert!(e.contains("`controller.fusion.lose_lock_after`"), "{e}");
+}
+
+#[test]
+fn it_learns_a_leakage_that_follows_the_torque() {
+    // the rod leaks 0.05 mm/s per mN·m of motor torque; the torque follows the motion's load.
+    // A slow drift leaves the torque-borne part to c (with a fast one, d takes it too)
+    let cfg = FusionConfig {
+        drift_rate_sigma: 0.02,
+        ..FusionConfig::default()
+    };
+    let mut f = FusedEstimator::new(&cfg, &model(), CPT, T);
+    let mut noise = crate::disturbance::noise::Noise::new(9, 1);
+    let (mut rod, mut inc, mut sq, mut n) = (100.0_f64, 0i64, 0.0, 0u64);
+    let leak = 0.05;
+    for k in 0..30_000u64 {
+        let t = k as f64 * T;
+        let rpm = 1500.0 * (2.0 * std::f64::consts::PI * 0.2 * t).sin();
+        let torque = 20.0 + 15.0 * (2.0 * std::f64::consts::PI * 0.1 * t).cos();
+        f.motor(&MotorSample {
+            torque_mnm: Some(torque),
+            ..sample(k.saturating_sub(1), inc as i32, rpm)
+        });
+        let read = ((rod / 0.15) + 0.5 * noise.gaussian()).round() * 0.15;
+        let e = f.correct(k, Some(read)).expect("started");
+        if k > 20_000 {
+            sq += (e.rod_mm - rod).powi(2);
+            n += 1;
+        }
+        let turns = rpm / 60.0 * T;
+        inc += (turns * CPT as f64).round() as i64;
+        let g = if turns >= 0.0 {
+            turn_extend_mm()
+        } else {
+            turn_retract_mm()
+        };
+        rod += turns * g - leak * torque * T;
+    }
+    let rms = (sq / n as f64).sqrt();
+    let c = f.leak_mm_s_per_mnm();
+    eprintln!("leak by torque: RMS {rms:.4} mm, c {c:.4} mm/s per mN·m");
+    assert!((c - leak).abs() < 0.01, "learnt {c} mm/s per mN·m");
+    assert!(rms < 0.02, "RMS {rms} mm");
 }

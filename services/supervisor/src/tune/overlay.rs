@@ -6,6 +6,7 @@
 //! (`polyknee batch --profile FILE --scenarios DIR`). No clock, no host name: the same search
 //! writes the same bytes.
 
+use polyknee_common::control::Feedback;
 use polyknee_common::profile::TunedInfo;
 
 use super::TuneReport;
@@ -81,6 +82,18 @@ pub fn render(r: &TuneReport) -> Result<String, String> {
         )),
     );
     insert(&mut root, "controller.kind", toml::Value::String(c.clone()));
+    // the estimator's gains are searched only on fused feedback (space::feedback_gains): the
+    // overlay runs them on it
+    if r.gains
+        .iter()
+        .any(|(k, _)| k.starts_with("controller.fusion."))
+    {
+        insert(
+            &mut root,
+            "controller.feedback",
+            toml::Value::String(Feedback::Fused.name().into()),
+        );
+    }
     for (k, v) in &r.gains {
         insert(&mut root, k, toml::Value::Float(*v));
     }

@@ -5,10 +5,10 @@
 //! key's validated range (`SmcConfig::validate`, `PidConfig::validate`, …).
 //!
 //! The space of a search is [`space`]: the law's gains ([`gains`], per controller word) then
-//! the gains of the feedback the profile runs ([`feedback_gains`]; none today). A feedback mode
-//! with parameters worth searching adds its `Gain` table, one arm in [`feedback_gains`] and its
-//! keys in [`current`].
+//! the gains of the feedback the profile runs ([`feedback_gains`]: none on the encoder, the
+//! fused estimator's process noises with `controller.feedback = "fused"`).
 
+use polyknee_common::control::Feedback;
 use polyknee_common::profile::Profile;
 
 /// One searched gain.
@@ -147,6 +147,30 @@ const ESO_SMC: &[Gain] = &[
     },
 ];
 
+/// The fused estimator's process noises (`controller.feedback = "fused"`). Its measurement
+/// noise `encoder_sigma_mm` stays fixed: the filter's gains depend on the process noises
+/// relative to it, so searching all four would search one direction twice.
+const FUSED: &[Gain] = &[
+    Gain {
+        key: "controller.fusion.travel_sigma_mm",
+        lo: 1e-4,
+        hi: 0.02,
+        log: true,
+    },
+    Gain {
+        key: "controller.fusion.drift_rate_sigma",
+        lo: 0.01,
+        hi: 10.0,
+        log: true,
+    },
+    Gain {
+        key: "controller.fusion.gain_rate_sigma",
+        lo: 1e-3,
+        hi: 0.5,
+        log: true,
+    },
+];
+
 /// The controllers `polyknee tune` knows, in the order `--help` lists them.
 pub const TUNABLE: &[&str] = &["smc", "pid", "eso-smc"];
 
@@ -161,10 +185,13 @@ pub fn gains(controller: &str) -> Option<&'static [Gain]> {
 }
 
 /// The gains searched for the feedback `profile` runs (the controller's position signal): none
-/// for the encoder. Their keys must be in [`current`].
+/// for the encoder, the estimator's process noises for fused feedback. Their keys must be in
+/// [`current`].
 pub fn feedback_gains(profile: &Profile) -> &'static [Gain] {
-    let _ = profile; // the feedback mode's table goes here, keyed on the profile's feedback
-    &[]
+    match profile.controller.feedback {
+        Feedback::Encoder => &[],
+        Feedback::Fused => FUSED,
+    }
 }
 
 /// The whole space of a search of `controller` on `profile` (the scenarios' profile with the
@@ -195,6 +222,9 @@ pub fn current(profile: &Profile, key: &str) -> Option<f64> {
         "controller.eso_smc.disturbance_mm_s3" => c.eso_smc.disturbance_mm_s3,
         "controller.eso_smc.eso_bandwidth_hz" => c.eso_smc.eso_bandwidth_hz,
         "controller.eso_smc.gain_adaptation_per_s" => c.eso_smc.gain_adaptation_per_s,
+        "controller.fusion.travel_sigma_mm" => c.fusion.travel_sigma_mm,
+        "controller.fusion.drift_rate_sigma" => c.fusion.drift_rate_sigma,
+        "controller.fusion.gain_rate_sigma" => c.fusion.gain_rate_sigma,
         _ => return None,
     })
 }
@@ -205,7 +235,7 @@ mod tests {
 
     #[test]
     fn unit_and_value_are_inverse_inside_the_bounds_and_clamp_outside() {
-        for g in SMC.iter().chain(PID).chain(ESO_SMC) {
+        for g in SMC.iter().chain(PID).chain(ESO_SMC).chain(FUSED) {
             for z in [0.0, 0.25, 0.5, 1.0] {
                 let v = g.value(z);
                 assert!((g.unit(v) - z).abs() < 1e-12, "{} at {z}", g.key);
@@ -235,5 +265,17 @@ mod tests {
         assert!(gains("open-loop").is_none());
         assert!(space("open-loop", &p).is_none());
         assert_eq!(space("smc", &p).as_deref(), gains("smc"));
+        // fused feedback adds the estimator's process noises, inside their bounds too
+        let fused = Profile::load(None, &["controller.feedback=fused".into()]).unwrap();
+        let all = space("eso-smc", &fused).unwrap();
+        assert_eq!(all.len(), ESO_SMC.len() + FUSED.len());
+        for g in FUSED {
+            let v = current(&fused, g.key).unwrap_or_else(|| panic!("{}", g.key));
+            assert!(g.lo <= v && v <= g.hi, "{} = {v}", g.key);
+            for b in [g.lo, g.hi] {
+                Profile::load(None, &[format!("{}={b:?}", g.key)])
+                    .unwrap_or_else(|e| panic!("{} = {b}: {e}", g.key));
+            }
+        }
     }
 }
