@@ -175,6 +175,12 @@ pub fn drive_config(p: &Profile) -> Result<DriveHostConfig, DriveConfigError> {
 /// host has (and says so), wall time.
 pub const ANSWER_WAIT: Duration = Duration::from_millis(500);
 
+/// How long the start of a run waits for the idle cycles' answers still in flight, wall time.
+const START_DRAIN_WAIT: Duration = Duration::from_millis(100);
+
+/// The most SYNCs whose answers are counted in flight.
+const MAX_IN_FLIGHT: u64 = 8;
+
 /// How long an idle cycle (before a run) waits for the TPDO answering its SYNC, wall time.
 const IDLE_ANSWER_WAIT: Duration = Duration::from_millis(1);
 
@@ -208,8 +214,11 @@ pub struct Epos4<T> {
     last_now_ns: u64,
     /// Lockstep: the period whose TPDO is awaited.
     awaiting: Option<Awaiting>,
-    /// A SYNC sent (idle, or a period given up on) whose TPDO1 may still come.
-    sync_unanswered: bool,
+    /// SYNCs sent whose TPDO1 has not come yet (idle cycles with the drive Running, and every
+    /// lockstep period): the answer to the next SYNC is the TPDO1 after those. A late answer
+    /// (a busy machine deschedules the drive's thread for a few ms) is then never taken for a
+    /// later SYNC's.
+    in_flight: u64,
     /// The drive's TPDO2 (position and torque actual) as this driver follows it.
     tpdo2: Tpdo2Watch,
     /// `sensing.rated_torque_mnm` and the rest of `[sensing]` (0x6077 is ‰ of the rated
@@ -251,7 +260,7 @@ impl<T: CanLink> Epos4<T> {
             tpdo1_seen: 0,
             last_now_ns: 0,
             awaiting: None,
-            sync_unanswered: false,
+            in_flight: 0,
             tpdo2: Tpdo2Watch::new(cfg),
             sensing: sensing.clone(),
             link_recoveries: 0,
@@ -330,6 +339,7 @@ impl<T: CanLink> Epos4<T> {
     fn handle(&mut self, now: u64, f: &CanFrame) {
         if f.id() == 0x180 + u16::from(self.node_id) {
             self.tpdo1_seen += 1;
+            self.in_flight = self.in_flight.saturating_sub(1);
         }
         self.tpdo2.on_frame(self.node_id, f);
         self.host.handle_frame(now, f);
@@ -339,6 +349,16 @@ impl<T: CanLink> Epos4<T> {
     fn cycle(&mut self, now: u64) {
         self.host.cycle(now);
         self.tpdo2.syncs += 1;
+    }
+
+    /// A SYNC just sent will be answered (the drive Running, or a lockstep period that waits
+    /// for it): its TPDOs are in flight, after those already in flight. At most
+    /// [`MAX_IN_FLIGHT`] are counted (a drive that stopped answering is the host's to find).
+    fn expect_answer(&mut self) {
+        self.in_flight = (self.in_flight + 1).min(MAX_IN_FLIGHT);
+        if self.tpdo2.awaited() {
+            self.tpdo2.in_flight = (self.tpdo2.in_flight + 1).min(MAX_IN_FLIGHT);
+        }
     }
 
     /// After the answer to a SYNC sent with the drive Running: the missing-TPDO2 check.
@@ -427,11 +447,11 @@ impl<T: CanLink> Epos4<T> {
     fn give_up_waiting(&mut self, a: &Awaiting) {
         let ms = ANSWER_WAIT.as_millis();
         if self.tpdo1_seen < a.want {
+            // still counted in flight: if it comes after all it is not the next SYNC's
             tracing::warn!(
                 "motor: no TPDO from node {} within {ms} ms of SYNC",
                 self.node_id
             );
-            self.sync_unanswered = true;
         }
         let Some(want2) = a.want2.filter(|w| self.tpdo2.seen < *w) else {
             return;
@@ -446,7 +466,6 @@ impl<T: CanLink> Epos4<T> {
                 self.node_id,
                 self.tpdo2.seen
             );
-            self.tpdo2.unanswered = true;
         }
     }
 
@@ -479,25 +498,28 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
     ) -> Option<DriveReport> {
         let now = self.now(now_ns_in);
         let seen = self.tpdo1_seen;
-        let seen2 = self.tpdo2.seen;
         self.host
             .set_target_rpm(if enabled { speed_rpm } else { 0.0 });
         self.cycle(now);
-        if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
-            tracing::error!("{e}");
-        }
         if !self.lockstep {
+            if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
+                tracing::error!("{e}");
+            }
             // real time: the TPDOs of the previous SYNCs (this one's come during the period)
             self.check_tpdo2(seen);
             return Some(self.report());
         }
         // lockstep: the TPDO1 and TPDO2 of this SYNC are awaited (virtual time stays `now`),
-        // each after the one of an earlier SYNC still in flight
-        let want = seen + 1 + u64::from(std::mem::take(&mut self.sync_unanswered));
+        // after those of earlier SYNCs still in flight
+        self.expect_answer();
+        let want = self.tpdo1_seen + self.in_flight;
         let want2 = self
             .tpdo2
             .awaited()
-            .then(|| seen2 + 1 + u64::from(std::mem::take(&mut self.tpdo2.unanswered)));
+            .then(|| self.tpdo2.seen + self.tpdo2.in_flight);
+        if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
+            tracing::error!("{e}");
+        }
         let a = Awaiting {
             want,
             want2,
@@ -538,6 +560,21 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
 
     fn start_run(&mut self, start_ns: u64) {
         self.bus.start_run(start_ns);
+        // the idle cycles' answers still in flight come in now (at most START_DRAIN_WAIT, wall
+        // time): the run's first SYNC then starts the count afresh, and a drive that left a
+        // counted SYNC unanswered costs no period a wait
+        let t0 = Instant::now();
+        while (self.in_flight > 0 || self.tpdo2.in_flight > 0) && t0.elapsed() < START_DRAIN_WAIT
+        {
+            self.bus.wait(IDLE_ANSWER_WAIT);
+            let now = self.now(now_ns());
+            if let Err(e) = self.pump(now) {
+                tracing::error!("{e}");
+                break;
+            }
+        }
+        self.in_flight = 0;
+        self.tpdo2.in_flight = 0;
     }
 
     fn shutdown(&mut self) {
@@ -549,20 +586,34 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
         let seen = self.tpdo1_seen;
         let seen2 = self.tpdo2.seen;
         self.host.set_target_rpm(0.0);
+        // the answers to this SYNC are counted in flight before it goes out (those of earlier
+        // ones stay counted), so a lockstep run's first period does not take a late one for
+        // the answer to its own SYNC (every period would then report the TPDOs of the one
+        // before); with no PDOs flowing nothing is in flight
+        let running = self.host.status().phase == HostPhase::Running;
+        // the drive answers SYNC with its TPDOs whenever it is NMT operational
+        let answers = matches!(
+            self.host.status().phase,
+            HostPhase::Enabling
+                | HostPhase::Running
+                | HostPhase::QuickStopping
+                | HostPhase::FaultResetting
+        );
         self.cycle(now);
+        if answers {
+            self.expect_answer();
+        } else {
+            self.in_flight = 0;
+            self.tpdo2.in_flight = 0;
+        }
         if let Err(e) = self.flush().and_then(|_| self.pump(now)) {
             tracing::error!("{e}");
             return;
         }
-        // take the answers to this SYNC here (briefly): a lockstep run's first period must not
-        // take them for the answers to its own SYNC (every period would then report the TPDOs
-        // of the one before); one still in flight is remembered
-        let running = self.host.status().phase == HostPhase::Running;
-        self.sync_unanswered = running;
-        self.tpdo2.unanswered = running && self.tpdo2.awaited();
         if !running {
             return;
         }
+        // take the answers to this SYNC here (briefly)
         let t0 = Instant::now();
         let missing2 = |me: &Self| me.tpdo2.awaited() && me.tpdo2.seen == seen2;
         while (self.tpdo1_seen == seen || missing2(self)) && t0.elapsed() < IDLE_ANSWER_WAIT {
@@ -573,8 +624,6 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
                 return;
             }
         }
-        self.sync_unanswered = self.tpdo1_seen == seen;
-        self.tpdo2.unanswered = missing2(self);
         self.check_tpdo2(seen);
     }
 }

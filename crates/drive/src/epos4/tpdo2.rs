@@ -28,8 +28,8 @@ pub(super) struct Tpdo2Watch {
     pub(super) enabled_syncs: u64,
     /// Judged missing (reported once): no longer awaited.
     pub(super) missing: bool,
-    /// A SYNC sent whose TPDO2 may still come.
-    pub(super) unanswered: bool,
+    /// SYNCs sent whose TPDO2 has not come yet (awaited ones only).
+    pub(super) in_flight: u64,
     /// SYNCs a TPDO2 stays fresh for (`drive.feedback_timeout_cycles`).
     pub(super) fresh_syncs: u64,
 }
@@ -44,7 +44,7 @@ impl Tpdo2Watch {
             valid_at_sync: None,
             enabled_syncs: 0,
             missing: false,
-            unanswered: false,
+            in_flight: 0,
             fresh_syncs: u64::from(cfg.feedback_timeout_cycles),
         }
     }
@@ -55,6 +55,7 @@ impl Tpdo2Watch {
             return;
         }
         self.seen += 1;
+        self.in_flight = self.in_flight.saturating_sub(1);
         if self.node.is_some_and(|n| Tpdo2::parse(f, n).is_ok()) {
             self.valid_at_sync = Some(self.syncs);
         }
@@ -88,7 +89,7 @@ impl Tpdo2Watch {
     /// TPDO2 is missing: no longer awaited; the error text.
     pub(super) fn give_up(&mut self, node_id: u8) -> String {
         self.missing = true;
-        self.unanswered = false;
+        self.in_flight = 0;
         format!(
             "motor: node {node_id} answers SYNC with TPDO1 but sent no TPDO2 (COB-ID 0x{:03X}, mapping 0x1A01: position actual 0x6064, torque actual 0x6077, error code 0x603F) in {} enabled periods: the motor's state carries no position or torque (sensing = 0); check the drive's TPDO2 mapping and that 0x1801:01 is enabled, or set drive.map_tpdo2 = false for a drive that refuses it (then controller.feedback = \"fused\" is refused)",
             0x280 + u16::from(node_id),
