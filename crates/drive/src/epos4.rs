@@ -564,8 +564,7 @@ impl<T: CanLink> MotorBackend for Epos4<T> {
         // time): the run's first SYNC then starts the count afresh, and a drive that left a
         // counted SYNC unanswered costs no period a wait
         let t0 = Instant::now();
-        while (self.in_flight > 0 || self.tpdo2.in_flight > 0) && t0.elapsed() < START_DRAIN_WAIT
-        {
+        while (self.in_flight > 0 || self.tpdo2.in_flight > 0) && t0.elapsed() < START_DRAIN_WAIT {
             self.bus.wait(IDLE_ANSWER_WAIT);
             let now = self.now(now_ns());
             if let Err(e) = self.pump(now) {
