@@ -105,7 +105,7 @@ fn fused_feedback_catches_a_freeze_within_a_degree_and_never_fires_on_a_live_enc
                 "| {} | {at:.2} | {rate:.1} | {fused:.2} / {fused_stop:.2} | {encoder:.2} / {encoder_stop:.2} |",
                 s.name
             ));
-            if !(fused <= FUSED_BOUND_DEG) {
+            if fused.is_nan() || fused > FUSED_BOUND_DEG {
                 failures.push(format!(
                     "{}: frozen at {at:.2} s ({rate:.1} °/s), the knee travelled {fused:.2}° before the freeze was caught, against {FUSED_BOUND_DEG}° (NaN: never caught)",
                     s.name
