@@ -824,7 +824,7 @@ type_names! {
     MotorCommand => "polyknee::MotorCommand/v1";
     MotorState => "polyknee::MotorState/v2";
     PlantState => "polyknee::PlantState/v3";
-    ControllerStatus => "polyknee::ControllerStatus/v2";
+    ControllerStatus => "polyknee::ControllerStatus/v3";
     Health => "polyknee::Health/v2";
     RunControl => "polyknee::RunControl/v2";
     ArmRequest => "polyknee::ArmRequest/v1";
