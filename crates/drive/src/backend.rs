@@ -137,16 +137,7 @@ impl MotorBackend for SimMotor {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn plant(tick: u64, turns: f64, torque_mnm: f64) -> PlantState {
-        let mut p = PlantState {
-            motor_turns: turns,
-            motor_torque_mnm: torque_mnm,
-            ..PlantState::default()
-        };
-        p.header.tick = tick;
-        p
-    }
+    use crate::sensors::tests::plant;
 
     #[test]
     fn the_model_motor_reads_the_plant_quantised_and_wraps_at_i32_max() {

@@ -69,10 +69,11 @@ impl SimSensors {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
-    fn plant(tick: u64, turns: f64, torque_mnm: f64) -> PlantState {
+    /// A plant state at `tick` with the pump shaft at `turns` and the motor torque.
+    pub(crate) fn plant(tick: u64, turns: f64, torque_mnm: f64) -> PlantState {
         let mut p = PlantState {
             motor_turns: turns,
             motor_torque_mnm: torque_mnm,
