@@ -11,12 +11,15 @@
 //!   same band, then on at the end frequency.
 //! - `step`: a septic smoothstep from the minimum to the maximum at `step_at_s` over
 //!   `step_rise_s` (bounded 3rd derivative).
+//! - `excitation`: the identification experiment of `polyknee identify` ([`excitation`]):
+//!   seeded holds, fast moves, slow ramps and windowed multisines inside the band.
 //!
 //! The knee derivatives are analytic; the rod reference comes from
 //! [`crate::kinematics::rod_derivatives`] (chain rule of eq. 10).
 //!
 //! Where to start: [`PlannerConfig::default`] → [`Trajectory::new`] → [`Trajectory::sample`].
 
+pub mod excitation;
 pub mod gait;
 mod smoothstep;
 
@@ -30,6 +33,8 @@ use std::f64::consts::TAU;
 
 /// Prefix of the planner's configuration keys.
 const SECTION: &str = "planner";
+/// Least part of the band the excitation's hold angles range over, deg.
+const EXCITATION_MIN_ROOM_DEG: f64 = 10.0;
 
 /// Which reference the planner generates.
 #[cfg_attr(feature = "arbitrary", derive(arbitrary::Arbitrary))]
@@ -44,6 +49,9 @@ pub enum TrajectoryKind {
     Chirp,
     /// Septic-smoothstep step from the minimum to the maximum.
     Step,
+    /// The identification experiment ([`excitation`]): holds, fast moves, slow ramps and
+    /// multisines between seeded angles of the band.
+    Excitation,
 }
 
 /// Configuration of the planner's reference (flat: every kind's fields are always present, so
@@ -73,6 +81,21 @@ pub struct PlannerConfig {
     pub step_at_s: f64,
     /// Rise time of the step (0 → 100 %), s.
     pub step_rise_s: f64,
+    /// Excitation: seed of its hold angles and multisine phases.
+    pub excitation_seed: u64,
+    /// Excitation: peak amplitude of the multisine, deg (0..=20; hold angles keep this far
+    /// inside the band).
+    pub excitation_amplitude_deg: f64,
+    /// Excitation: lowest multisine frequency, Hz.
+    pub excitation_min_hz: f64,
+    /// Excitation: highest multisine frequency, Hz.
+    pub excitation_max_hz: f64,
+    /// Excitation: duration of each hold, s.
+    pub excitation_hold_s: f64,
+    /// Excitation: duration of a multisine move, s (a slow ramp lasts twice this).
+    pub excitation_move_s: f64,
+    /// Excitation: duration of a fast move, s (short enough that the command saturates).
+    pub excitation_fast_move_s: f64,
 }
 
 impl Default for PlannerConfig {
@@ -88,6 +111,13 @@ impl Default for PlannerConfig {
             chirp_duration_s: 120.0,
             step_at_s: 2.0,
             step_rise_s: 4.0,
+            excitation_seed: 1,
+            excitation_amplitude_deg: 6.0,
+            excitation_min_hz: 0.2,
+            excitation_max_hz: 1.5,
+            excitation_hold_s: 2.0,
+            excitation_move_s: 6.0,
+            excitation_fast_move_s: 1.0,
         }
     }
 }
@@ -130,7 +160,63 @@ impl PlannerConfig {
         )?;
         check_range(prefix, "step_at_s", self.step_at_s, 0.0, 3600.0, "s")?;
         check_range(prefix, "step_rise_s", self.step_rise_s, 0.01, 600.0, "s")?;
+        self.validate_excitation(prefix)
+    }
+
+    /// The excitation's keys: ranges, and room for its hold angles inside the band.
+    fn validate_excitation(&self, prefix: &str) -> Result<(), ConfigError> {
+        let amp = self.excitation_amplitude_deg;
+        check_range(prefix, "excitation_amplitude_deg", amp, 0.0, 20.0, "deg")?;
+        let (lo, hi) = (self.excitation_min_hz, self.excitation_max_hz);
+        check_range(prefix, "excitation_min_hz", lo, 0.01, 5.0, "Hz")?;
+        check_range(prefix, "excitation_max_hz", hi, 0.01, 5.0, "Hz")?;
+        if hi < lo {
+            return Err(relation_error(
+                prefix,
+                "excitation_max_hz",
+                format!("{hi} Hz (excitation_min_hz = {lo} Hz)"),
+                "a value at or above excitation_min_hz",
+            ));
+        }
+        check_range(prefix, "excitation_hold_s", self.excitation_hold_s, 0.1, 60.0, "s")?;
+        check_range(prefix, "excitation_move_s", self.excitation_move_s, 0.5, 120.0, "s")?;
+        check_range(
+            prefix,
+            "excitation_fast_move_s",
+            self.excitation_fast_move_s,
+            0.2,
+            60.0,
+            "s",
+        )?;
+        let room = self.max_knee_deg - self.min_knee_deg - 2.0 * amp;
+        if room < EXCITATION_MIN_ROOM_DEG {
+            return Err(relation_error(
+                prefix,
+                "excitation_amplitude_deg",
+                format!(
+                    "{amp} deg (band {} to {} deg)",
+                    self.min_knee_deg, self.max_knee_deg
+                ),
+                "an amplitude that leaves at least 10 deg of the band for the hold angles: \
+                 (max_knee_deg - min_knee_deg - 10) / 2 or less",
+            ));
+        }
         Ok(())
+    }
+
+    /// The excitation's parameters.
+    fn excitation(&self) -> excitation::ExcitationParams {
+        excitation::ExcitationParams {
+            lo_deg: self.min_knee_deg,
+            hi_deg: self.max_knee_deg,
+            seed: self.excitation_seed,
+            amplitude_deg: self.excitation_amplitude_deg,
+            min_hz: self.excitation_min_hz,
+            max_hz: self.excitation_max_hz,
+            hold_s: self.excitation_hold_s,
+            move_s: self.excitation_move_s,
+            fast_move_s: self.excitation_fast_move_s,
+        }
     }
 }
 
@@ -171,6 +257,7 @@ enum Shape {
         fit_min_deg: f64,
         scale: f64,
     },
+    Excitation(Box<excitation::Excitation>),
 }
 
 /// A validated reference generator. `sample(t)` is a pure function of time.
@@ -221,6 +308,11 @@ impl Trajectory {
                 };
                 (shape, start)
             }
+            TrajectoryKind::Excitation => {
+                let e = excitation::Excitation::new(&cfg.excitation());
+                let start = e.start_deg();
+                (Shape::Excitation(Box::new(e)), start)
+            }
         };
         Ok(Self {
             kind: cfg.kind,
@@ -239,27 +331,28 @@ impl Trajectory {
         }
         let mid = 0.5 * (self.lo_deg + self.hi_deg);
         let amp = 0.5 * (self.hi_deg - self.lo_deg);
-        let knee = match self.shape {
-            Shape::Sine { freq_hz } => {
+        let knee = match &self.shape {
+            &Shape::Sine { freq_hz } => {
                 let w = TAU * freq_hz;
                 // Reduced by whole periods first, so that no finite time overflows.
                 cosine_band(mid, amp, [w * (t_s % (1.0 / freq_hz)), w, 0.0, 0.0])
             }
-            Shape::Chirp {
+            &Shape::Chirp {
                 f0_hz,
                 f1_hz,
                 sweep_s,
             } => cosine_band(mid, amp, chirp_phase(t_s, f0_hz, f1_hz, sweep_s)),
-            Shape::Step { at_s, rise_s } => {
+            &Shape::Step { at_s, rise_s } => {
                 let w = smoothstep::ramp(t_s, at_s, rise_s);
                 let d = self.hi_deg - self.lo_deg;
                 [self.lo_deg + d * w[0], d * w[1], d * w[2], d * w[3]]
             }
-            Shape::Gait {
+            &Shape::Gait {
                 period_s,
                 fit_min_deg,
                 scale,
             } => self.gait(t_s, period_s, fit_min_deg, scale),
+            Shape::Excitation(e) => e.knee(t_s),
         };
         Reference::from_knee(knee)
     }

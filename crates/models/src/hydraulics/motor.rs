@@ -283,6 +283,14 @@ impl MotorModel {
         self.speed_rpm = 0.0;
         self.accel_rpm_s = 0.0;
     }
+
+    /// At `speed_rpm` (clamped to the limit; non-finite: 0) with no acceleration: where a
+    /// simulation of a recorded run starts from the measured speed (`polyknee identify`).
+    pub fn set_speed(&mut self, speed_rpm: f64) {
+        let n = if speed_rpm.is_finite() { speed_rpm } else { 0.0 };
+        self.speed_rpm = n.clamp(-self.max_speed_rpm, self.max_speed_rpm);
+        self.accel_rpm_s = 0.0;
+    }
 }
 
 /// Step of [`quick_stop_ms`]'s simulation, s.

@@ -13,11 +13,12 @@ fn traj(kind: TrajectoryKind) -> Trajectory {
     .unwrap()
 }
 
-const KINDS: [TrajectoryKind; 4] = [
+const KINDS: [TrajectoryKind; 5] = [
     TrajectoryKind::Sine,
     TrajectoryKind::Gait,
     TrajectoryKind::Chirp,
     TrajectoryKind::Step,
+    TrajectoryKind::Excitation,
 ];
 
 fn knee4(p: &Reference) -> [f64; 4] {
@@ -30,7 +31,13 @@ fn rod4(p: &Reference) -> [f64; 4] {
 
 /// Checks each derivative against a central difference of the one below it.
 fn assert_derivatives(tr: &Trajectory, t: f64, what: &str, get: fn(&Reference) -> [f64; 4]) {
-    let h = 2e-5;
+    // the excitation's fast move has a 4th derivative ~4·10⁴ mm/s⁴: a smaller step keeps the
+    // difference's truncation (h²/6·f⁗) under the tolerance
+    let h = if tr.kind() == TrajectoryKind::Excitation {
+        5e-6
+    } else {
+        2e-5
+    };
     let (a, b, c) = (
         get(&tr.sample(t - h)),
         get(&tr.sample(t)),
@@ -352,9 +359,70 @@ fn planner_config_is_flat_and_lowercase() {
 
 proptest! {
     #[test]
-    fn any_time_gives_a_finite_sample(t in any::<f64>(), k in 0usize..4) {
+    fn any_time_gives_a_finite_sample(t in any::<f64>(), k in 0usize..5) {
         let p = traj(KINDS[k]).sample(t);
         prop_assert!(knee4(&p).iter().chain(rod4(&p).iter()).all(|v| v.is_finite()));
         prop_assert!((10.0 - 1e-9..=70.0 + 1e-9).contains(&p.knee_deg));
     }
+}
+
+#[test]
+fn excitation_stays_in_the_band_holds_and_moves_fast_and_slow() {
+    let tr = traj(TrajectoryKind::Excitation);
+    let (mut lo, mut hi, mut fastest) = (f64::INFINITY, f64::NEG_INFINITY, 0.0f64);
+    let mut at_rest_s = 0.0;
+    let dt = 2e-3;
+    // one whole pass of the schedule (33 s per four moves with the defaults)
+    for i in 0..(265.0 / dt) as usize {
+        let p = tr.sample(i as f64 * dt);
+        assert!((10.0 - 1e-9..=70.0 + 1e-9).contains(&p.knee_deg), "{} at {i}", p.knee_deg);
+        lo = lo.min(p.knee_deg);
+        hi = hi.max(p.knee_deg);
+        fastest = fastest.max(p.knee_deg_s.abs());
+        if p.knee_deg_s == 0.0 {
+            at_rest_s += dt;
+        }
+    }
+    // holds: 32 of 2 s; the band mostly covered; a fast move far above the 5000 rpm motor's
+    // ~38 deg/s (the gait note of PlannerConfig)
+    assert!((60.0..70.0).contains(&at_rest_s), "{at_rest_s} s at rest");
+    assert!(lo < 25.0 && hi > 55.0, "{lo}..{hi}");
+    assert!(fastest > 50.0, "{fastest} deg/s");
+}
+
+#[test]
+fn excitation_is_the_same_for_a_seed_and_another_for_another() {
+    let cfg = |seed| PlannerConfig {
+        kind: TrajectoryKind::Excitation,
+        excitation_seed: seed,
+        ..PlannerConfig::default()
+    };
+    let a = Trajectory::new(&cfg(1)).unwrap();
+    let b = Trajectory::new(&cfg(1)).unwrap();
+    let c = Trajectory::new(&cfg(2)).unwrap();
+    assert_eq!(a, b);
+    assert_eq!(a.sample(47.3), b.sample(47.3));
+    assert_ne!(a.sample(47.3).knee_deg, c.sample(47.3).knee_deg);
+}
+
+#[test]
+fn an_excitation_too_wide_for_its_band_is_refused_naming_the_key() {
+    let e = Trajectory::new(&PlannerConfig {
+        kind: TrajectoryKind::Excitation,
+        min_knee_deg: 20.0,
+        max_knee_deg: 40.0,
+        excitation_amplitude_deg: 6.0,
+        ..PlannerConfig::default()
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("planner.excitation_amplitude_deg") && e.contains("10 deg"), "{e}");
+    let e = Trajectory::new(&PlannerConfig {
+        excitation_min_hz: 2.0,
+        excitation_max_hz: 1.0,
+        ..PlannerConfig::default()
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("planner.excitation_max_hz"), "{e}");
 }
