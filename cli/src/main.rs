@@ -4,6 +4,7 @@
 mod args;
 mod batch_cmd;
 mod error;
+mod identify_cmd;
 mod long_cmd;
 mod operator;
 mod run_cmd;
@@ -43,6 +44,9 @@ enum Cmd {
     /// Search a controller's gains (CMA-ES) for the best worst case over a scenario library;
     /// writes a profile overlay with the gains and their provenance.
     Tune(TuneArgs),
+    /// Estimate the rig's plant (drive speed limit and response, leakage, seal friction,
+    /// entrained air, leg mass, transport delay) from a recording; writes a profile overlay.
+    Identify(identify_cmd::IdentifyArgs),
     /// A long real-time run with recording: deadline misses per million, every process's
     /// memory at start and end, the recording checked tick by tick, tracking at start and end;
     /// `--stress N` adds N CPU-hog threads.
@@ -105,6 +109,7 @@ fn main() -> ExitCode {
         Some(Cmd::Run(a)) => cmd_run(&a),
         Some(Cmd::Batch(a)) => cmd_batch(&a),
         Some(Cmd::Tune(a)) => cmd_tune(&a),
+        Some(Cmd::Identify(a)) => identify_cmd::cmd_identify(&a),
         Some(Cmd::Soak(a)) => cmd_soak(&a),
         Some(Cmd::Clean { domain }) => cmd_clean(domain),
         Some(Cmd::Domains) => cmd_domains(),

@@ -23,6 +23,8 @@ mod scenario;
 pub use scenario::{Scenario, ScenarioError};
 mod tuned;
 pub use tuned::TunedInfo;
+mod identified;
+pub use identified::{IdentifiedInfo, IdentifiedParameter};
 
 mod encoder;
 mod error;
@@ -97,6 +99,9 @@ pub struct Profile {
     pub disturbance: DisturbanceConfig,
     /// Where tuned gains come from (`polyknee tune`); informative, empty by default.
     pub tuned: TunedInfo,
+    /// Where identified plant parameters come from (`polyknee identify`); informative, empty
+    /// by default.
+    pub identified: IdentifiedInfo,
 }
 
 #[cfg(test)]

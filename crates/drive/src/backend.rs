@@ -91,10 +91,11 @@ impl SimMotor {
         }
     }
 
-    /// The motor of `profile` (`[motor]`, `hydraulics.step_us`, `[sensing]`, `run.seed`).
+    /// The motor of `profile` (`[motor]` as loaded, `disturbance.drive.loaded_speed_limit_rpm`;
+    /// `hydraulics.step_us`, `[sensing]`, `run.seed`).
     pub fn of_profile(p: &polyknee_common::profile::Profile) -> Self {
         Self::new(
-            &p.motor,
+            &p.disturbance.drive.loaded_motor(&p.motor),
             p.hydraulics.step_us * 1e-6,
             &p.sensing,
             p.run.seed,

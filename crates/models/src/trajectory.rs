@@ -178,8 +178,22 @@ impl PlannerConfig {
                 "a value at or above excitation_min_hz",
             ));
         }
-        check_range(prefix, "excitation_hold_s", self.excitation_hold_s, 0.1, 60.0, "s")?;
-        check_range(prefix, "excitation_move_s", self.excitation_move_s, 0.5, 120.0, "s")?;
+        check_range(
+            prefix,
+            "excitation_hold_s",
+            self.excitation_hold_s,
+            0.1,
+            60.0,
+            "s",
+        )?;
+        check_range(
+            prefix,
+            "excitation_move_s",
+            self.excitation_move_s,
+            0.5,
+            120.0,
+            "s",
+        )?;
         check_range(
             prefix,
             "excitation_fast_move_s",

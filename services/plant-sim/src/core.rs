@@ -166,7 +166,7 @@ impl PlantSimCore {
             fourbar,
             last_encoder_deg,
             motor_rpm: 0.0,
-            motor: MotorModel::new(&profile.motor),
+            motor: MotorModel::new(&d.drive.loaded_motor(&profile.motor)),
             substep_s: profile.hydraulics.step_us * 1e-6,
             drive_state: polyknee_common::msg::sim_drive::NONE,
             loads,

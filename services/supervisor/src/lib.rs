@@ -28,6 +28,7 @@
 
 pub mod batch;
 pub mod graph;
+pub mod identify;
 pub mod notify;
 pub use polyknee_runlog as record;
 pub mod regress;

@@ -29,6 +29,11 @@ pub struct DriveImperfectionConfig {
     pub dead_band_rpm: f64,
     /// Speeds are rounded to multiples of this, rpm (0: not quantised; the EPOS4's is 1).
     pub speed_quantum_rpm: f64,
+    /// The fastest the motor turns under load at the supply voltage, rpm, below the drive's
+    /// configured limit `motor.max_speed_rpm` (which the controller also reads): the paper's
+    /// Maxon at 24 V may not reach its 5000 rpm. 0: it reaches `motor.max_speed_rpm`. A rig's
+    /// truth for `polyknee identify` to find, which writes it as `motor.max_speed_rpm`.
+    pub loaded_speed_limit_rpm: f64,
 }
 
 impl Default for DriveImperfectionConfig {
@@ -37,6 +42,7 @@ impl Default for DriveImperfectionConfig {
             transport_delay_periods: 0,
             dead_band_rpm: 0.0,
             speed_quantum_rpm: 0.0,
+            loaded_speed_limit_rpm: 0.0,
         }
     }
 }
@@ -67,7 +73,28 @@ impl DriveImperfectionConfig {
             0.0,
             1000.0,
             "rpm",
+        )?;
+        check_range(
+            prefix,
+            "loaded_speed_limit_rpm",
+            self.loaded_speed_limit_rpm,
+            0.0,
+            20_000.0,
+            "rpm",
         )
+    }
+
+    /// The motor as it turns on this drive: `motor` with its speed limit lowered to
+    /// `loaded_speed_limit_rpm` when that is set and lower.
+    pub fn loaded_motor(
+        &self,
+        motor: &crate::hydraulics::MotorConfig,
+    ) -> crate::hydraulics::MotorConfig {
+        let mut m = motor.clone();
+        if self.loaded_speed_limit_rpm > 0.0 {
+            m.max_speed_rpm = m.max_speed_rpm.min(self.loaded_speed_limit_rpm);
+        }
+        m
     }
 
     /// Whether every part is off (the speed passes unchanged).

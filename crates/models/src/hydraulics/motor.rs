@@ -287,7 +287,11 @@ impl MotorModel {
     /// At `speed_rpm` (clamped to the limit; non-finite: 0) with no acceleration: where a
     /// simulation of a recorded run starts from the measured speed (`polyknee identify`).
     pub fn set_speed(&mut self, speed_rpm: f64) {
-        let n = if speed_rpm.is_finite() { speed_rpm } else { 0.0 };
+        let n = if speed_rpm.is_finite() {
+            speed_rpm
+        } else {
+            0.0
+        };
         self.speed_rpm = n.clamp(-self.max_speed_rpm, self.max_speed_rpm);
         self.accel_rpm_s = 0.0;
     }

@@ -156,7 +156,10 @@ impl Excitation {
     /// `[θ, θ', θ'', θ''']` at `t_s ≥ 0` (deg, deg/s, deg/s², deg/s³).
     pub fn knee(&self, t_s: f64) -> [f64; 4] {
         let t = t_s % self.pass_s;
-        let i = self.steps.partition_point(|s| s.start_s <= t).saturating_sub(1);
+        let i = self
+            .steps
+            .partition_point(|s| s.start_s <= t)
+            .saturating_sub(1);
         let Some(s) = self.steps.get(i) else {
             return [self.start_deg(), 0.0, 0.0, 0.0];
         };

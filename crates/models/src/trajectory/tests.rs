@@ -375,7 +375,11 @@ fn excitation_stays_in_the_band_holds_and_moves_fast_and_slow() {
     // one whole pass of the schedule (33 s per four moves with the defaults)
     for i in 0..(265.0 / dt) as usize {
         let p = tr.sample(i as f64 * dt);
-        assert!((10.0 - 1e-9..=70.0 + 1e-9).contains(&p.knee_deg), "{} at {i}", p.knee_deg);
+        assert!(
+            (10.0 - 1e-9..=70.0 + 1e-9).contains(&p.knee_deg),
+            "{} at {i}",
+            p.knee_deg
+        );
         lo = lo.min(p.knee_deg);
         hi = hi.max(p.knee_deg);
         fastest = fastest.max(p.knee_deg_s.abs());
@@ -416,7 +420,10 @@ fn an_excitation_too_wide_for_its_band_is_refused_naming_the_key() {
     })
     .unwrap_err()
     .to_string();
-    assert!(e.contains("planner.excitation_amplitude_deg") && e.contains("10 deg"), "{e}");
+    assert!(
+        e.contains("planner.excitation_amplitude_deg") && e.contains("10 deg"),
+        "{e}"
+    );
     let e = Trajectory::new(&PlannerConfig {
         excitation_min_hz: 2.0,
         excitation_max_hz: 1.0,

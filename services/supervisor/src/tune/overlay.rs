@@ -12,7 +12,7 @@ use polyknee_common::profile::TunedInfo;
 use super::TuneReport;
 
 /// Inserts `value` at the dotted `key` of `root`, creating the tables on the way.
-fn insert(root: &mut toml::Table, key: &str, value: toml::Value) {
+pub(crate) fn insert(root: &mut toml::Table, key: &str, value: toml::Value) {
     let mut parts: Vec<&str> = key.split('.').collect();
     let Some(leaf) = parts.pop() else { return };
     let mut t = root;
