@@ -171,3 +171,62 @@ fn table(r: &IdentifyReport) -> String {
     }
     s
 }
+
+#[derive(Args)]
+pub struct BenchIdentifyArgs {
+    /// Random rigs.
+    #[arg(long, default_value_t = 20)]
+    pub rigs: usize,
+    /// Their seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Length of each rig's excitation recording, s.
+    #[arg(long, default_value_t = 120.0)]
+    pub duration: f64,
+    /// Where the recordings go (default: a temporary directory, removed at the end).
+    #[arg(long)]
+    pub work_dir: Option<PathBuf>,
+    /// Print every rig's outcome as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn cmd_bench_identify(a: &BenchIdentifyArgs) -> Result<(), CliError> {
+    use polyknee_supervisor::identify::study;
+    if a.duration < identify::MIN_RECORDING_S {
+        return Err(CliError::Usage(format!(
+            "--duration {}: identify needs at least {} s, e.g. --duration 120",
+            a.duration,
+            identify::MIN_RECORDING_S
+        )));
+    }
+    let (work, temporary) = match &a.work_dir {
+        Some(d) => (d.clone(), false),
+        None => (
+            std::env::temp_dir().join(format!("polyknee-bench-identify-{}", std::process::id())),
+            true,
+        ),
+    };
+    let opts = study::StudyOptions {
+        rigs: a.rigs,
+        seed: a.seed,
+        duration_s: a.duration,
+        work: work.clone(),
+        threads: std::thread::available_parallelism().map_or(1, |n| n.get()),
+    };
+    let progress = |done: usize, total: usize| eprintln!("rig {done}/{total} identified");
+    let r = study::study(&opts, &progress);
+    if temporary {
+        let _ = std::fs::remove_dir_all(&work);
+    }
+    let rigs = r.map_err(CliError::Usage)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&rigs).map_err(|e| CliError::Usage(e.to_string()))?
+        );
+    } else {
+        print!("{}", study::table(&rigs, a.seed));
+    }
+    Ok(())
+}

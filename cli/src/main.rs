@@ -34,6 +34,17 @@ struct Cli {
     command: Option<Cmd>,
 }
 
+/// `polyknee bench`: the bench crate's benches, and identify's (which needs the supervisor).
+#[derive(Subcommand)]
+enum BenchWhich {
+    #[command(flatten)]
+    Tools(polyknee_bench::BenchCmd),
+    /// Identify on seeded random "unknown rigs" recorded through the five processes: per
+    /// parameter the median and worst relative error, the validation fit, identify's time, and
+    /// the identified overlay's 30 s experiment against the hidden rig's.
+    Identify(identify_cmd::BenchIdentifyArgs),
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Start the profile's process graph, run it, stop it and report (the default command).
@@ -73,7 +84,7 @@ enum Cmd {
     /// Benchmarks that print their figures.
     Bench {
         #[command(subcommand)]
-        which: polyknee_bench::BenchCmd,
+        which: BenchWhich,
     },
     /// Draw a recording (run directory, .mcap or .csv) as a PNG: tracking and error (like the
     /// paper's Fig. 12), motor speed with its limit, chamber pressures.
@@ -131,9 +142,12 @@ fn main() -> ExitCode {
         Some(Cmd::Arm { domain }) => cmd_arm(domain, true),
         Some(Cmd::Disarm { domain }) => cmd_arm(domain, false),
         Some(Cmd::Stop { domain }) => cmd_stop(domain),
-        Some(Cmd::Bench { which }) => {
-            polyknee_bench::run(&which, &bench_graph).map_err(CliError::tool)
-        }
+        Some(Cmd::Bench {
+            which: BenchWhich::Tools(which),
+        }) => polyknee_bench::run(&which, &bench_graph).map_err(CliError::tool),
+        Some(Cmd::Bench {
+            which: BenchWhich::Identify(a),
+        }) => identify_cmd::cmd_bench_identify(&a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

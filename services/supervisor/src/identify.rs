@@ -24,6 +24,7 @@ pub mod model;
 pub mod overlay;
 pub mod params;
 pub mod solve;
+pub mod study;
 pub mod tape;
 
 use std::path::{Path, PathBuf};
@@ -52,7 +53,7 @@ const GLOBAL_BUDGET: usize = 160;
 /// Largest transport delay the grid tries, periods.
 const MAX_DELAY_PERIODS: u64 = 4;
 /// Least sensitivity (Jacobian column norm, relative to the largest) of a determined parameter.
-const MIN_SENSITIVITY: f64 = 1e-6;
+const MIN_SENSITIVITY: f64 = 1e-4;
 /// Largest relative standard deviation of a determined parameter.
 const MAX_RELATIVE_SIGMA: f64 = 0.25;
 /// Default validation fit of the knee angle below which no overlay is written, %.

@@ -10,7 +10,7 @@ mod operator;
 mod shell;
 mod sink;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use polyknee_common::msg::ServiceId;
@@ -159,6 +159,19 @@ pub fn run(opts: &RunOptions) -> Result<RunOutcome, RunError> {
             source,
         })?;
 
+    // the recording's directory keeps the profile too (replay and identify read it there),
+    // also when the services' work directory is another one (`--work-dir`)
+    if let Some(dir) = opts.record.as_deref().and_then(Path::parent)
+        && dir != opts.work_dir.as_path()
+    {
+        let beside = dir.join("profile.resolved.toml");
+        profile
+            .write(&beside)
+            .map_err(|source| RunError::WriteProfile {
+                path: beside.clone(),
+                source,
+            })?;
+    }
     let mut procs: Vec<ServiceProcess> = Vec::new();
     let result = run_inner(opts, &domain, &resolved, &mut procs, &mut events);
     // stop everything, whatever happened

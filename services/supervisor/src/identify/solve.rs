@@ -267,6 +267,9 @@ impl LeastSquaresProblem<f64, Dyn, Dyn> for Fit<'_> {
     }
 }
 
+/// Relative column norm under which a coordinate counts as unresolved (rounding only).
+const UNRESOLVED: f64 = 1e-6;
+
 /// The parameters' spread at an optimum.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Spread {
@@ -315,13 +318,26 @@ pub fn spread(j: &DMatrix<f64>, r: &DVector<f64>, lens: &[usize]) -> Spread {
         cov += &e * e.transpose();
     }
     cov *= (s - 1.0) / s;
-    let sigma: Vec<f64> = (0..n).map(|i| cov[(i, i)].max(0.0).sqrt()).collect();
+    // a column the pseudo-inverse cut (no information in the recording) has no finite spread
+    let sigma: Vec<f64> = (0..n)
+        .map(|i| {
+            if sensitivity[i] < UNRESOLVED {
+                f64::INFINITY
+            } else {
+                cov[(i, i)].max(0.0).sqrt()
+            }
+        })
+        .collect();
     let correlation = (0..n)
         .map(|a| {
             (0..n)
                 .map(|b| {
                     let d = sigma[a] * sigma[b];
-                    if d > 0.0 { cov[(a, b)] / d } else { 0.0 }
+                    if d > 0.0 && d.is_finite() {
+                        cov[(a, b)] / d
+                    } else {
+                        0.0
+                    }
                 })
                 .collect()
         })
@@ -347,8 +363,8 @@ mod tests {
         let j = DMatrix::from_column_slice(4, 1, &x);
         let r = DVector::from_iterator(4, x.iter().zip(&y).map(|(x, y)| a * x - y));
         let s = spread(&j, &r, &[2, 2]);
-        // δ₁ = (0.2·1 + 0.4·2)/10 = 0.1, δ₂ = (0.2 − 1.2)/10... r₂ = (0.2, −0.6): (0.2 − 1.2)/10 = −0.1
-        // mean 0, var = 1/2 · (0.01 + 0.01) = 0.01
+        // r = (0.2, 0.4 | 0.2, −0.6), H = Σx² = 10: δ₁ = (0.2 + 0.8)/10 = 0.1,
+        // δ₂ = (0.2 − 1.2)/10 = −0.1; mean 0, var = (2 − 1)/2 · (0.01 + 0.01) = 0.01
         assert!((s.sigma[0] - 0.1).abs() < 1e-12, "{:?}", s.sigma);
         assert_eq!(s.sensitivity, vec![1.0]);
     }
@@ -359,6 +375,7 @@ mod tests {
         let r = DVector::from_column_slice(&[0.1, -0.1, 0.2, -0.1]);
         let s = spread(&j, &r, &[2, 2]);
         assert_eq!(s.sensitivity[1], 0.0);
-        assert_eq!(s.sigma[1], 0.0);
+        assert_eq!(s.sigma[1], f64::INFINITY);
+        assert!(s.sigma[0].is_finite());
     }
 }
