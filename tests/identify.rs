@@ -92,11 +92,29 @@ fn experiment(t: &TestRun, args: &[String]) -> (f64, f64) {
 
 #[test]
 fn a_hidden_rig_is_recovered_and_its_experiment_predicted() {
-    let t = TestRun::new("identify");
-    let dir = record(
-        &t,
-        &sets(&["planner.kind=excitation", "run.duration_s=120"]),
-    );
+    hidden_rig_case("identify", &[]);
+}
+
+#[test]
+fn a_recording_through_the_wire_protocols_identifies_as_well() {
+    // the EPOS4 driver on the simulated EPOS4 (CANopen over cannelloni) and the AMT203-V
+    // driver on the simulated encoder (SPI frames)
+    let mut args = vec![
+        "--profile".to_string(),
+        "profiles/sim-wire.toml".to_string(),
+    ];
+    for s in polyknee_tests::wire_sets() {
+        args.extend(["--set".to_string(), s]);
+    }
+    hidden_rig_case("identify_wire", &args);
+}
+
+/// The hidden rig recorded on `profile_args`, identified, and its experiment predicted.
+fn hidden_rig_case(tag: &str, profile_args: &[String]) {
+    let t = TestRun::new(tag);
+    let mut args = profile_args.to_vec();
+    args.extend(sets(&["planner.kind=excitation", "run.duration_s=120"]));
+    let dir = record(&t, &args);
     let overlay = t.dir.join("o.toml");
     let out = identify(
         &t,

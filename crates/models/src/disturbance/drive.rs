@@ -152,11 +152,26 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_loaded_limit_lowers_the_motors_speed_limit_only_when_set_and_lower() {
+        let m = crate::hydraulics::MotorConfig::default(); // 5000 rpm
+        let mut cfg = DriveImperfectionConfig::default();
+        assert_eq!(cfg.loaded_motor(&m), m);
+        cfg.loaded_speed_limit_rpm = 4200.0;
+        assert_eq!(cfg.loaded_motor(&m).max_speed_rpm, 4200.0);
+        assert_eq!(cfg.loaded_motor(&m).response_hz, m.response_hz);
+        cfg.loaded_speed_limit_rpm = 6000.0;
+        assert_eq!(cfg.loaded_motor(&m).max_speed_rpm, 5000.0);
+        cfg.loaded_speed_limit_rpm = -1.0;
+        assert!(cfg.validate("disturbance.drive").is_err());
+    }
+
+    #[test]
     fn delay_of_two_periods_then_dead_band_and_quantum() {
         let cfg = DriveImperfectionConfig {
             transport_delay_periods: 2,
             dead_band_rpm: 10.0,
             speed_quantum_rpm: 1.0,
+            ..DriveImperfectionConfig::default()
         };
         let mut d = DriveLine::new(&cfg);
         assert_eq!(d.period(0.0, 100.4), (0.0, 0.0));

@@ -37,7 +37,7 @@ pub const CYCLES: usize = 32;
 /// Fraction of a multisine move over which the multisine fades in (and out).
 const WINDOW_FRACTION: f64 = 0.2;
 /// The noise stream of the schedule (a constant of its own, see [`Noise::new`]).
-const STREAM: u64 = 0x45_5843_4954_45; // "EXCITE"
+const STREAM: u64 = 0x4558_4349_5445; // "EXCITE"
 
 /// The excitation's parameters, from `[planner]` (validated there).
 #[derive(Debug, Clone, Copy, PartialEq)]
