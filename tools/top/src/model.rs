@@ -3,7 +3,9 @@
 
 use std::collections::BTreeMap;
 
-use polyknee_common::msg::{Health, MotorState, RunControl};
+use polyknee_common::msg::{
+    ControllerStatus, Health, MotorState, RunControl, controller_flags, motor_sensing,
+};
 use polyknee_common::stats::percentile;
 use polyknee_common::timing::{InputHealth, TOPIC_NAMES, topic_index};
 
@@ -113,10 +115,28 @@ pub struct Snapshot {
     pub graph: Option<GraphState>,
     /// The motor's newest `drive_state` code; `None` before any motor state.
     pub drive_state: Option<u32>,
+    /// What the drive and the estimator measure now; `None` before any motor state.
+    pub sensing: Option<Sensing>,
     /// One row per data topic, always all of them.
     pub topics: Vec<TopicRow>,
     /// One row per service seen, in start order.
     pub services: Vec<ServiceRow>,
+}
+
+/// The drive's newest measurements and the fused estimate (issue 23).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Sensing {
+    /// Motor speed actual, rpm.
+    pub speed_rpm: f64,
+    /// Motor position actual, increments (`None`: the drive does not report it, TPDO2).
+    pub position_inc: Option<i32>,
+    /// Motor torque actual, mN·m (`None`: not reported).
+    pub torque_mnm: Option<f64>,
+    /// The controller's fused rod length and its σ, mm (`None`: encoder feedback, or no
+    /// status yet).
+    pub fused_rod_mm: Option<(f64, f64)>,
+    /// The estimator reported lost lock (`controller_flags::FUSION_LOST`).
+    pub fusion_lost: bool,
 }
 
 /// Rates, latencies and liveness of one graph, fed with what the observer receives.
@@ -130,6 +150,7 @@ pub struct TopModel {
     services: BTreeMap<u32, ServiceStats>,
     graph: Option<GraphState>,
     drive_state: Option<u32>,
+    sensing: Option<Sensing>,
 }
 
 impl TopModel {
@@ -145,6 +166,7 @@ impl TopModel {
             services: BTreeMap::new(),
             graph: None,
             drive_state: None,
+            sensing: None,
         }
     }
 
@@ -213,9 +235,21 @@ impl TopModel {
         self.graph
     }
 
-    /// The newest motor state.
+    /// The newest motor state: its drive state and measurements.
     pub fn on_motor(&mut self, m: &MotorState) {
         self.drive_state = Some(m.drive_state);
+        let s = self.sensing.get_or_insert_with(Sensing::default);
+        s.speed_rpm = m.speed_rpm;
+        s.position_inc = (m.sensing & motor_sensing::POSITION != 0).then_some(m.position_inc);
+        s.torque_mnm = (m.sensing & motor_sensing::TORQUE != 0).then_some(m.torque_mnm);
+    }
+
+    /// The newest controller status: the fused estimate, where the controller fuses.
+    pub fn on_status(&mut self, st: &ControllerStatus) {
+        let s = self.sensing.get_or_insert_with(Sensing::default);
+        s.fused_rod_mm = (st.fused_rod_mm.is_finite() && st.fused_sigma_mm.is_finite())
+            .then_some((st.fused_rod_mm, st.fused_sigma_mm));
+        s.fusion_lost = st.flags & controller_flags::FUSION_LOST != 0;
     }
 
     /// The figures at `now_ns`; closes the current interval (rates and latencies start over).
@@ -255,6 +289,7 @@ impl TopModel {
             interval_ms: interval_ns as f64 / 1e6,
             graph: self.graph,
             drive_state: self.drive_state,
+            sensing: self.sensing,
             topics,
             services,
         }

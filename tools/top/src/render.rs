@@ -19,7 +19,7 @@ pub const HELP: &str = "q, Esc or Ctrl-C quits";
 /// Width of the plain-text frame of `--once`, columns.
 pub const TEXT_WIDTH: u16 = 118;
 
-const HEADER_ROWS: u16 = 4;
+const HEADER_ROWS: u16 = 5;
 
 /// Rows the frame needs to show every table row (and the help line).
 pub fn frame_height(snap: &Snapshot) -> u16 {
@@ -103,11 +103,35 @@ fn header(snap: &Snapshot) -> Paragraph<'static> {
         Span::raw(drive),
         Span::styled(format!("   interval {:.0} ms", snap.interval_ms), dim()),
     ]);
-    let line2 = Line::from(snap.note.clone());
-    Paragraph::new(vec![line1, line2]).block(
+    let line2 = Line::from(vec![
+        Span::styled("sensing ", dim()),
+        Span::raw(sensing_text(snap.sensing.as_ref())),
+    ]);
+    let line3 = Line::from(snap.note.clone());
+    Paragraph::new(vec![line1, line2, line3]).block(
         Block::default()
             .borders(Borders::ALL)
             .title(" polyknee top "),
+    )
+}
+
+/// The drive's measurements and the fused estimate, one line.
+pub fn sensing_text(s: Option<&crate::model::Sensing>) -> String {
+    let Some(s) = s else {
+        return "no data".to_string();
+    };
+    let position = s
+        .position_inc
+        .map_or_else(|| "no TPDO2".to_string(), |p| format!("{p} inc"));
+    let torque = num(s.torque_mnm, 1);
+    let fused = match (s.fused_rod_mm, s.fusion_lost) {
+        (_, true) => "fused: LOST LOCK (encoder alone)".to_string(),
+        (Some((r, sd)), false) => format!("fused rod {r:.3} ± {sd:.3} mm"),
+        (None, false) => "encoder feedback".to_string(),
+    };
+    format!(
+        "speed {:.0} rpm   position {position}   torque {torque} mN·m   {fused}",
+        s.speed_rpm
     )
 }
 

@@ -202,8 +202,10 @@ impl Taps {
         })?;
         self.plant
             .drain(|s| model.on_sample(self.plant.topic(), s.header.stamp_ns, now_ns()))?;
-        self.status
-            .drain(|s| model.on_sample(self.status.topic(), s.header.stamp_ns, now_ns()))?;
+        self.status.drain(|s| {
+            model.on_sample(self.status.topic(), s.header.stamp_ns, now_ns());
+            model.on_status(&s);
+        })?;
         self.health.drain(|h| model.on_health(&h, now_ns()))?;
         self.run.drain(|r| model.on_run(&r))?;
         Ok(())

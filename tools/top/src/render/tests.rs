@@ -125,3 +125,56 @@ fn a_small_terminal_clips_without_panicking() {
         assert_eq!(text.lines().count(), usize::from(h));
     }
 }
+
+#[test]
+fn the_sensing_line_shows_the_drives_measurements_and_the_fused_estimate() {
+    use polyknee_common::msg::{ControllerStatus, controller_flags, motor_sensing};
+    let mut m = TopModel::new("lab-2", T0);
+    let text = |m: &mut TopModel| match to_text(&m.snapshot(T0 + 500 * MS), TEXT_WIDTH) {
+        Ok(t) => t,
+        Err(e) => panic!("{e}"),
+    };
+    assert!(line_with(&text(&mut m), "sensing").contains("sensing no data"));
+    m.on_motor(&MotorState {
+        drive_state: drive_state::RUNNING,
+        speed_rpm: 1234.4,
+        position_inc: -77,
+        torque_mnm: 12.34,
+        sensing: motor_sensing::POSITION | motor_sensing::TORQUE,
+        ..MotorState::default()
+    });
+    m.on_status(&ControllerStatus {
+        fused_rod_mm: 101.2345,
+        fused_sigma_mm: 0.012,
+        ..ControllerStatus::default()
+    });
+    let t = text(&mut m);
+    let line = line_with(&t, "sensing");
+    for want in [
+        "1234 rpm",
+        "-77 inc",
+        "12.3 mN",
+        "fused rod 101.234 ± 0.012 mm",
+    ] {
+        assert!(line.contains(want), "`{want}` in {line}");
+    }
+    // a drive without TPDO2, the encoder alone, then lost lock
+    m.on_motor(&MotorState::default());
+    m.on_status(&ControllerStatus {
+        fused_rod_mm: f64::NAN,
+        fused_sigma_mm: f64::NAN,
+        ..ControllerStatus::default()
+    });
+    let t = text(&mut m);
+    let line = line_with(&t, "sensing");
+    assert!(
+        line.contains("no TPDO2") && line.contains("encoder feedback"),
+        "{line}"
+    );
+    m.on_status(&ControllerStatus {
+        flags: controller_flags::FUSION_LOST,
+        ..ControllerStatus::default()
+    });
+    let t = text(&mut m);
+    assert!(line_with(&t, "sensing").contains("LOST LOCK"), "{t}");
+}
