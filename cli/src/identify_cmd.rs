@@ -92,24 +92,12 @@ pub fn cmd_identify(a: &IdentifyArgs) -> Result<(), CliError> {
             out.display()
         )));
     }
-    let ratio = breakaway_ratio(a)?;
-    let text = identify::overlay::render(&r, &identify::recording_name(&a.run_dir), ratio)?;
+    let text = identify::overlay::render(&r, &identify::recording_name(&a.run_dir))?;
     std::fs::write(out, text).map_err(CliError::write(out))?;
     if !a.json {
         println!("identified profile overlay written to {}", out.display());
     }
     Ok(())
-}
-
-/// The prior's ratio of breakaway to Coulomb force (the overlay keeps it).
-fn breakaway_ratio(a: &IdentifyArgs) -> Result<f64, CliError> {
-    let p = polyknee_common::profile::Profile::load(a.prior.as_deref(), &[])?;
-    let f = &p.disturbance.seal_friction;
-    Ok(if f.coulomb_n > 0.0 {
-        f.breakaway_n / f.coulomb_n
-    } else {
-        1.5
-    })
 }
 
 /// The report as a table.

@@ -172,6 +172,8 @@ pub struct IdentifyReport {
     pub max_speed_rpm: f64,
     /// The drive's transport delay found by the grid, periods.
     pub transport_delay_periods: u64,
+    /// The prior's ratio of seal breakaway to Coulomb force, kept by the overlay.
+    pub breakaway_ratio: f64,
     /// Each parameter asked for.
     pub parameters: Vec<ParamResult>,
     /// Fits on the training part.
@@ -439,6 +441,7 @@ fn identify_on(
         max_applied_rpm: tape.max_applied_rpm(),
         max_speed_rpm: tape.max_speed_rpm(),
         transport_delay_periods: delay,
+        breakaway_ratio: s.breakaway_ratio,
         parameters: results,
         training,
         validation,
@@ -693,4 +696,20 @@ pub fn recording_name(input: &Path) -> String {
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "recording".into())
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_lm_version_written_in_the_provenance_is_the_one_linked() {
+        let lock = include_str!("../../../Cargo.lock");
+        let want = format!(
+            "name = \"levenberg-marquardt\"\nversion = \"{}\"",
+            super::LM_VERSION
+        );
+        assert!(
+            lock.contains(&want),
+            "Cargo.lock has no {want}: update LM_VERSION"
+        );
+    }
 }

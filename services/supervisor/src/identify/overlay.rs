@@ -41,8 +41,9 @@ pub fn provenance(r: &IdentifyReport) -> IdentifiedInfo {
     }
 }
 
-/// The overlay's text; `breakaway_ratio` ties the seal's breakaway force to its Coulomb force.
-pub fn render(r: &IdentifyReport, name: &str, breakaway_ratio: f64) -> Result<String, String> {
+/// The overlay's text (the seal's breakaway force tied to its Coulomb force by the report's
+/// `breakaway_ratio`).
+pub fn render(r: &IdentifyReport, name: &str) -> Result<String, String> {
     let mut root = toml::Table::new();
     root.insert(
         "name".into(),
@@ -58,7 +59,7 @@ pub fn render(r: &IdentifyReport, name: &str, breakaway_ratio: f64) -> Result<St
     for p in r.parameters.iter().filter(|p| p.identifiable) {
         insert(&mut root, p.key, toml::Value::Float(p.value));
         if let Some(param) = super::params::find(p.key) {
-            for (k, v) in param.companions(p.value, breakaway_ratio) {
+            for (k, v) in param.companions(p.value, r.breakaway_ratio) {
                 insert(&mut root, k, v);
             }
         }

@@ -180,7 +180,7 @@ fn outcome(
         .map(|((e, t), f)| e.map(|e| (e - t).abs() / t.abs().max(f)))
         .collect();
     let hidden = Profile::load(None, sets).map_err(|e| e.to_string())?;
-    let text = overlay::render(r, &format!("rig-{i}"), 1.5)?;
+    let text = overlay::render(r, &format!("rig-{i}"))?;
     // the rig's own sensor settings beside the identified plant: the same encoder noise
     let noise = [format!("encoder.noise_counts={NOISE_COUNTS}")];
     let identified =
